@@ -1,0 +1,19 @@
+//! `rf-model`: what an antenna array on a multirotor receives.
+//!
+//! - [`geometry`]: array geometries (element positions in body FRD, metres), the
+//!   direction convention of DESIGN.md and the array manifold (steering vectors).
+//! - [`ifc`]: the identification-friend-code (IFC) spreading-code family.
+//! - [`synth`]: snapshot synthesis from sources, noise and a ground reflection.
+//! - [`sigmf`]: SigMF recordings (core plus the `spatial` extension).
+//!
+//! Complex baseband samples are `Complex<f32>` on the wire and on disk and
+//! `Complex<f64>` inside the maths.
+
+pub mod geometry;
+
+pub use geometry::{ArrayGeometry, Direction, Element, SPEED_OF_LIGHT_MPS};
+
+/// Complex sample as stored and transported (`cf32_le`).
+pub type Cf32 = num_complex::Complex<f32>;
+/// Complex number used in the maths.
+pub type C64 = num_complex::Complex<f64>;
