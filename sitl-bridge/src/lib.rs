@@ -1,14 +1,15 @@
-pub fn add(left: u64, right: u64) -> u64 {
-    left + right
-}
+//! `sitl-bridge`: the simulated world for the swarm.
+//!
+//! - [`sim`]: quadrotor rigid-body dynamics, motors, wind, GPS (pure maths, no I/O).
+//! - [`control`]: the ArduCopter-like cascaded controller and mixer (pure maths).
+//! - [`autopilot`]: one ArduCopter-like autopilot per vehicle: modes, commands,
+//!   guided setpoints, missions, parameters and message streams, behind one MAVLink
+//!   dispatcher.
+//! - [`net`]: TCP endpoints, routing between a vehicle's ports, `.tlog` writing.
+//! - [`world`]: N vehicles stepped together under a lockstep or real-time clock.
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn it_works() {
-        let result = add(2, 2);
-        assert_eq!(result, 4);
-    }
-}
+pub mod autopilot;
+pub mod control;
+pub mod net;
+pub mod sim;
+pub mod world;
