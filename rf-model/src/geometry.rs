@@ -46,7 +46,10 @@ impl Direction {
 
     /// Great-circle angle between two directions, degrees.
     pub fn angle_to_deg(&self, other: &Direction) -> f64 {
-        let d = self.unit_vector().dot(&other.unit_vector()).clamp(-1.0, 1.0);
+        let d = self
+            .unit_vector()
+            .dot(&other.unit_vector())
+            .clamp(-1.0, 1.0);
         d.acos().to_degrees()
     }
 }

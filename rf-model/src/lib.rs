@@ -4,14 +4,20 @@
 //!   direction convention of DESIGN.md and the array manifold (steering vectors).
 //! - [`ifc`]: the identification-friend-code (IFC) spreading-code family.
 //! - [`synth`]: snapshot synthesis from sources, noise and a ground reflection.
-//! - [`sigmf`]: SigMF recordings (core plus the `spatial` extension).
 //!
 //! Complex baseband samples are `Complex<f32>` on the wire and on disk and
 //! `Complex<f64>` inside the maths.
 
 pub mod geometry;
+pub mod ifc;
+pub mod synth;
 
 pub use geometry::{ArrayGeometry, Direction, Element, SPEED_OF_LIGHT_MPS};
+pub use ifc::{IfcCode, IfcError, IfcId};
+pub use synth::{
+    GroundReflection, Noise, Reflectivity, Snapshots, Source, SourcePhase, SynthConfig, SynthError,
+    Synthesizer, Waveform, synthesize, synthesize_block,
+};
 
 /// Complex sample as stored and transported (`cf32_le`).
 pub type Cf32 = num_complex::Complex<f32>;
