@@ -326,10 +326,10 @@ pub fn synthesize_block<R: Rng + ?Sized>(
     let mut paths: Vec<(DVector<C64>, Baseband)> = Vec::with_capacity(sources.len());
     for (i, (src, ph)) in sources.iter().zip(phases).enumerate() {
         let mut a = array.steering(&src.dir);
-        if let (Some(ground), Some(range_m)) = (cfg.ground, src.range_m) {
-            if let Some((img_dir, gain, _)) = ground.image(&src.dir, range_m, lambda) {
-                a += array.steering(&img_dir) * gain;
-            }
+        if let (Some(ground), Some(range_m)) = (cfg.ground, src.range_m)
+            && let Some((img_dir, gain, _)) = ground.image(&src.dir, range_m, lambda)
+        {
+            a += array.steering(&img_dir) * gain;
         }
         let amp = dbm_to_mw(src.power_dbm).sqrt();
         let carrier = C64::from_polar(amp, ph.carrier_rad);
