@@ -2,16 +2,19 @@
 //!
 //! - [`geometry`]: array geometries (element positions in body FRD, metres), the
 //!   direction convention of DESIGN.md and the array manifold (steering vectors).
+//! - [`array`]: array geometries from an airframe file's `[array]` section (TOML).
 //! - [`ifc`]: the identification-friend-code (IFC) spreading-code family.
 //! - [`synth`]: snapshot synthesis from sources, noise and a ground reflection.
 //!
 //! Complex baseband samples are `Complex<f32>` on the wire and on disk and
 //! `Complex<f64>` inside the maths.
 
+pub mod array;
 pub mod geometry;
 pub mod ifc;
 pub mod synth;
 
+pub use array::{ConfigError, load_airframe_array, parse_airframe_array};
 pub use geometry::{ArrayGeometry, Direction, Element, SPEED_OF_LIGHT_MPS};
 pub use ifc::{IfcCode, IfcError, IfcId};
 pub use synth::{
