@@ -1098,4 +1098,52 @@ mod tests {
             "{e}"
         );
     }
+
+    fn shipped(name: &str) -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../config/airframes")
+            .join(name)
+    }
+
+    #[test]
+    fn shipped_default_airframe_equals_the_code_default() {
+        let file = load_airframe_array(&shipped("default.toml")).unwrap();
+        let code = ArrayGeometry::default_airframe();
+        assert_eq!(file.len(), 16);
+        assert_eq!(file.freq_hz, code.freq_hz);
+        for (f, c) in file.elements.iter().zip(&code.elements) {
+            assert!(
+                (f.pos_m - c.pos_m).norm() < 1e-12,
+                "{:?} vs {:?}",
+                f.pos_m,
+                c.pos_m
+            );
+            assert_eq!((f.gain, f.phase_rad), (c.gain, c.phase_rad));
+        }
+    }
+
+    #[test]
+    fn shipped_paper_airframe_is_the_four_element_ula() {
+        let a = load_airframe_array(&shipped("paper-table1.toml")).unwrap();
+        assert_eq!(a.len(), 4);
+        assert_eq!(a.freq_hz, 2.4e9);
+        for k in 1..4 {
+            let d = a.elements[k].pos_m - a.elements[k - 1].pos_m;
+            assert!((d - Vector3::new(0.0, LAMBDA / 2.0, 0.0)).norm() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn every_shipped_airframe_has_a_valid_array() {
+        let dir = shipped("");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                load_airframe_array(&path).unwrap_or_else(|e| panic!("{e}"));
+                n += 1;
+            }
+        }
+        assert!(n >= 2);
+    }
 }

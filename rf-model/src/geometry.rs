@@ -10,6 +10,9 @@
 use crate::C64;
 use nalgebra::{DVector, Vector3};
 
+/// Carrier frequency of the default airframe array, Hz.
+pub const DEFAULT_CARRIER_HZ: f64 = 2.4e9;
+
 /// Speed of light in vacuum, m/s.
 pub const SPEED_OF_LIGHT_MPS: f64 = 299_792_458.0;
 
@@ -104,6 +107,28 @@ impl ArrayGeometry {
             elements: positions_m.iter().copied().map(Element::ideal).collect(),
             freq_hz,
         }
+    }
+
+    /// The default airframe array (`config/airframes/default.toml`): two stacked
+    /// uniform circular rings of 8 elements about the body z axis, λ/2 between
+    /// neighbours on a ring and λ/2 between the rings, at 2.4 GHz; element 0 of each
+    /// ring at azimuth 0, ring 0 on top, channels ring by ring. See the crate README
+    /// for why this geometry (CRB table).
+    pub fn default_airframe() -> Self {
+        let freq_hz = DEFAULT_CARRIER_HZ;
+        let lambda = SPEED_OF_LIGHT_MPS / freq_hz;
+        let per_ring = 8;
+        let radius_m = 0.5 * lambda / (2.0 * (std::f64::consts::PI / per_ring as f64).sin());
+        let ring_spacing_m = 0.5 * lambda;
+        let mut pos = Vec::with_capacity(2 * per_ring);
+        for ring in 0..2 {
+            let z = (ring as f64 - 0.5) * ring_spacing_m;
+            for k in 0..per_ring {
+                let a = std::f64::consts::TAU * k as f64 / per_ring as f64;
+                pos.push(Vector3::new(radius_m * a.cos(), radius_m * a.sin(), z));
+            }
+        }
+        Self::from_positions(&pos, freq_hz)
     }
 
     /// Number of elements (channels).

@@ -3,6 +3,7 @@
 //! - [`geometry`]: array geometries (element positions in body FRD, metres), the
 //!   direction convention of DESIGN.md and the array manifold (steering vectors).
 //! - [`array`]: array geometries from an airframe file's `[array]` section (TOML).
+//! - [`crb`]: the stochastic Cramér–Rao bound and the null-to-null beamwidth.
 //! - [`ifc`]: the identification-friend-code (IFC) spreading-code family.
 //! - [`synth`]: snapshot synthesis from sources, noise and a ground reflection.
 //!
@@ -10,11 +11,13 @@
 //! `Complex<f64>` inside the maths.
 
 pub mod array;
+pub mod crb;
 pub mod geometry;
 pub mod ifc;
 pub mod synth;
 
 pub use array::{ConfigError, load_airframe_array, parse_airframe_array};
+pub use crb::{Beamwidth, CrbEntry, CrbError, null_to_null_beamwidth_deg, stochastic_crb};
 pub use geometry::{ArrayGeometry, Direction, Element, SPEED_OF_LIGHT_MPS};
 pub use ifc::{IfcCode, IfcError, IfcId};
 pub use synth::{
