@@ -6,9 +6,11 @@
 //!   guided setpoints, missions, parameters and message streams, behind one MAVLink
 //!   dispatcher.
 //! - [`net`]: TCP endpoints, routing between a vehicle's ports, `.tlog` writing.
+//! - [`clock`]: real-time and lockstep pacing of the world's steps.
 //! - [`world`]: N vehicles stepped together under a lockstep or real-time clock.
 
 pub mod autopilot;
+pub mod clock;
 pub mod control;
 pub mod net;
 pub mod sim;

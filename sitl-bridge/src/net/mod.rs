@@ -1,1 +1,19 @@
-//! See the crate documentation.
+//! The bridge's network side: MAVLink framing, TCP endpoints per vehicle port,
+//! routing between a vehicle's ports as ArduPilot does, and `.tlog` writing.
+//!
+//! - [`frame`]: frame finding, checking and decoding on a byte stream; MAVLink 2
+//!   encoding.
+//! - [`endpoint`]: TCP listeners (GCS side 5760 + 10·i, companion side
+//!   5762 + 10·i), one client at a time per port.
+//! - [`routing`]: ArduPilot's `MAVLink_routing` rules.
+//! - [`tlog`]: telemetry logs.
+
+pub mod endpoint;
+pub mod frame;
+pub mod routing;
+pub mod tlog;
+
+pub use endpoint::{EndpointConfig, EndpointError, Endpoints, PortEvent, VehiclePorts};
+pub use frame::{DecodeStats, Frame, FrameDecoder, encode_v2};
+pub use routing::{RouteDecision, Router};
+pub use tlog::{TlogError, TlogWriter};

@@ -1,0 +1,372 @@
+//! The TCP side: one listener per vehicle port, each serving one client at a
+//! time and the next client once the last one left (as ArduPilot SITL does).
+//!
+//! Sockets run on a small tokio runtime of their own; the world thread talks
+//! to them through channels only: decoded frames and connection events come
+//! out of [`Endpoints::try_recv`], encoded frames go in through
+//! [`Endpoints::send`]. A port's send queue is bounded: when a client reads too
+//! slowly (or none is connected) frames are dropped, as a full UART drops them
+//! on a flight controller.
+
+use std::io;
+use std::net::{IpAddr, SocketAddr, TcpListener as StdListener};
+use std::sync::Arc;
+use std::sync::mpsc as std_mpsc;
+
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::{mpsc, watch};
+
+use super::frame::{DecodeStats, Frame, FrameDecoder};
+/// A vehicle port, as the autopilot numbers its channels (0 = GCS side).
+pub type Chan = usize;
+
+/// Channel numbers of a vehicle's MAVLink ports.
+pub const CHAN_GCS: Chan = 0;
+pub const CHAN_COMPANION: Chan = 1;
+/// MAVLink ports per vehicle.
+pub const NUM_CHANS: usize = 2;
+/// Port offsets from the vehicle's base (5760 + 10·i): SERIAL0 and SERIAL2.
+pub const PORT_OFFSETS: [u16; NUM_CHANS] = [0, 2];
+/// Port stride between vehicles, as ArduPilot's `-I` instance option.
+pub const INSTANCE_STRIDE: u16 = 10;
+/// The default base port (vehicle 0's GCS port).
+pub const DEFAULT_BASE_PORT: u16 = 5760;
+/// Frames queued per port before new ones are dropped.
+const SEND_QUEUE: usize = 4096;
+
+/// Where the ports listen.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EndpointConfig {
+    pub bind: IpAddr,
+    /// Vehicle 0's GCS port; vehicle i uses base + 10·i and base + 10·i + 2.
+    /// 0 lets the system choose every port (tests).
+    pub base_port: u16,
+    pub vehicles: usize,
+}
+
+/// The addresses one vehicle serves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct VehiclePorts {
+    /// GCS side (SERIAL0), 5760 + 10·i by default.
+    pub gcs: SocketAddr,
+    /// Companion side (SERIAL2 / TELEM2), 5762 + 10·i by default.
+    pub companion: SocketAddr,
+}
+
+impl VehiclePorts {
+    pub fn chan(&self, chan: Chan) -> SocketAddr {
+        if chan == CHAN_COMPANION {
+            self.companion
+        } else {
+            self.gcs
+        }
+    }
+}
+
+/// Something that happened on a port.
+#[derive(Debug)]
+pub enum PortEvent {
+    Connected {
+        vehicle: usize,
+        chan: Chan,
+        peer: SocketAddr,
+    },
+    Frame {
+        vehicle: usize,
+        chan: Chan,
+        frame: Frame,
+    },
+    /// The client left; `stats` covers its whole connection.
+    Disconnected {
+        vehicle: usize,
+        chan: Chan,
+        peer: SocketAddr,
+        stats: DecodeStats,
+    },
+}
+
+/// Opening the ports failed.
+#[derive(Debug, thiserror::Error)]
+pub enum EndpointError {
+    #[error(
+        "base port {base} leaves no room for {vehicles} vehicles: ports up to {last} are needed, 65535 is the highest"
+    )]
+    PortRange {
+        base: u16,
+        vehicles: usize,
+        last: u64,
+    },
+    #[error("cannot listen on {addr} (vehicle {vehicle}, {side} port): {source}")]
+    Bind {
+        addr: SocketAddr,
+        vehicle: usize,
+        side: &'static str,
+        source: io::Error,
+    },
+    #[error("cannot start the network runtime: {0}")]
+    Runtime(io::Error),
+}
+
+/// All listening ports of a world.
+#[derive(Debug)]
+pub struct Endpoints {
+    ports: Vec<VehiclePorts>,
+    senders: Vec<[mpsc::Sender<Arc<[u8]>>; NUM_CHANS]>,
+    events: std_mpsc::Receiver<PortEvent>,
+    shutdown: watch::Sender<bool>,
+    runtime: Option<tokio::runtime::Runtime>,
+}
+
+fn side_name(chan: Chan) -> &'static str {
+    if chan == CHAN_COMPANION {
+        "companion"
+    } else {
+        "GCS"
+    }
+}
+
+impl Endpoints {
+    /// Binds every port now (so a port in use is reported at once) and starts
+    /// serving them.
+    pub fn bind(cfg: &EndpointConfig) -> Result<Self, EndpointError> {
+        if cfg.base_port != 0 && cfg.vehicles > 0 {
+            let last = u64::from(cfg.base_port)
+                + u64::from(INSTANCE_STRIDE) * (cfg.vehicles as u64 - 1)
+                + u64::from(PORT_OFFSETS[NUM_CHANS - 1]);
+            if last > u64::from(u16::MAX) {
+                return Err(EndpointError::PortRange {
+                    base: cfg.base_port,
+                    vehicles: cfg.vehicles,
+                    last,
+                });
+            }
+        }
+        let mut listeners = Vec::with_capacity(cfg.vehicles);
+        for v in 0..cfg.vehicles {
+            let mut pair = Vec::with_capacity(NUM_CHANS);
+            for (chan, off) in PORT_OFFSETS.iter().enumerate() {
+                let port = if cfg.base_port == 0 {
+                    0
+                } else {
+                    cfg.base_port + INSTANCE_STRIDE * v as u16 + off
+                };
+                let addr = SocketAddr::new(cfg.bind, port);
+                let bind_err = |source| EndpointError::Bind {
+                    addr,
+                    vehicle: v,
+                    side: side_name(chan),
+                    source,
+                };
+                let l = StdListener::bind(addr).map_err(bind_err)?;
+                l.set_nonblocking(true).map_err(bind_err)?;
+                let local = l.local_addr().map_err(bind_err)?;
+                pair.push((l, local));
+            }
+            listeners.push(pair);
+        }
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .thread_name("sitl-net")
+            .enable_io()
+            .enable_time()
+            .build()
+            .map_err(EndpointError::Runtime)?;
+        let (event_tx, events) = std_mpsc::channel();
+        let (shutdown, shutdown_rx) = watch::channel(false);
+        let mut ports = Vec::with_capacity(cfg.vehicles);
+        let mut senders = Vec::with_capacity(cfg.vehicles);
+        for (vehicle, pair) in listeners.into_iter().enumerate() {
+            let addrs: Vec<SocketAddr> = pair.iter().map(|(_, a)| *a).collect();
+            ports.push(VehiclePorts {
+                gcs: addrs[CHAN_GCS],
+                companion: addrs[CHAN_COMPANION],
+            });
+            let mut txs = Vec::with_capacity(NUM_CHANS);
+            for (chan, (std_listener, addr)) in pair.into_iter().enumerate() {
+                let (tx, rx) = mpsc::channel(SEND_QUEUE);
+                txs.push(tx);
+                let port = Port {
+                    vehicle,
+                    chan,
+                    events: event_tx.clone(),
+                    shutdown: shutdown_rx.clone(),
+                };
+                let _guard = runtime.enter();
+                let listener = TcpListener::from_std(std_listener).map_err(|source| {
+                    EndpointError::Bind {
+                        addr,
+                        vehicle,
+                        side: side_name(chan),
+                        source,
+                    }
+                })?;
+                runtime.spawn(port.run(listener, rx));
+            }
+            let [gcs, companion]: [mpsc::Sender<Arc<[u8]>>; NUM_CHANS] = txs
+                .try_into()
+                .map_err(|_| EndpointError::Runtime(io::Error::other("port count")))?;
+            senders.push([gcs, companion]);
+        }
+        Ok(Self {
+            ports,
+            senders,
+            events,
+            shutdown,
+            runtime: Some(runtime),
+        })
+    }
+
+    /// The bound addresses, by vehicle.
+    pub fn ports(&self) -> &[VehiclePorts] {
+        &self.ports
+    }
+
+    /// Queues one encoded frame for a port; false if it was dropped (queue full
+    /// or port closed).
+    pub fn send(&self, vehicle: usize, chan: Chan, frame: Arc<[u8]>) -> bool {
+        self.senders
+            .get(vehicle)
+            .and_then(|s| s.get(chan))
+            .is_some_and(|tx| tx.try_send(frame).is_ok())
+    }
+
+    /// The next port event, if any, without waiting.
+    pub fn try_recv(&self) -> Option<PortEvent> {
+        self.events.try_recv().ok()
+    }
+
+    /// The next port event, waiting at most `timeout`.
+    pub fn recv_timeout(&self, timeout: std::time::Duration) -> Option<PortEvent> {
+        self.events.recv_timeout(timeout).ok()
+    }
+
+    /// Closes every port and client connection.
+    pub fn shutdown(mut self) {
+        self.stop();
+    }
+
+    fn stop(&mut self) {
+        let _ = self.shutdown.send(true);
+        if let Some(rt) = self.runtime.take() {
+            rt.shutdown_timeout(std::time::Duration::from_secs(1));
+        }
+    }
+}
+
+impl Drop for Endpoints {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// One listening port's task.
+struct Port {
+    vehicle: usize,
+    chan: Chan,
+    events: std_mpsc::Sender<PortEvent>,
+    shutdown: watch::Receiver<bool>,
+}
+
+/// How a client session ended.
+enum SessionEnd {
+    /// The client left or the connection failed: serve the next one.
+    ClientGone,
+    /// The bridge is shutting down.
+    Shutdown,
+}
+
+impl Port {
+    async fn run(mut self, listener: TcpListener, mut rx: mpsc::Receiver<Arc<[u8]>>) {
+        loop {
+            tokio::select! {
+                accepted = listener.accept() => match accepted {
+                    Ok((stream, peer)) => {
+                        if let SessionEnd::Shutdown = self.session(stream, peer, &mut rx).await {
+                            return;
+                        }
+                    }
+                    Err(e) => {
+                        tracing::warn!(vehicle = self.vehicle, chan = self.chan, "accept failed: {e}");
+                        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+                    }
+                },
+                // Nobody connected: what the vehicle sends is lost, as on an
+                // unplugged serial port.
+                out = rx.recv() => if out.is_none() { return },
+                _ = self.shutdown.changed() => return,
+            }
+        }
+    }
+
+    async fn session(
+        &mut self,
+        stream: TcpStream,
+        peer: SocketAddr,
+        rx: &mut mpsc::Receiver<Arc<[u8]>>,
+    ) -> SessionEnd {
+        let _ = stream.set_nodelay(true);
+        // Frames queued before this client came are not its business.
+        while rx.try_recv().is_ok() {}
+        tracing::info!(vehicle = self.vehicle, chan = self.chan, %peer, "client connected");
+        let _ = self.events.send(PortEvent::Connected {
+            vehicle: self.vehicle,
+            chan: self.chan,
+            peer,
+        });
+        let (mut rd, mut wr) = stream.into_split();
+        let mut decoder = FrameDecoder::new();
+        let mut buf = vec![0u8; 8192];
+        let mut out = Vec::with_capacity(8192);
+        let end = loop {
+            tokio::select! {
+                n = rd.read(&mut buf) => match n {
+                    Ok(0) | Err(_) => break SessionEnd::ClientGone,
+                    Ok(n) => {
+                        decoder.push(&buf[..n]);
+                        while let Some(frame) = decoder.next_frame() {
+                            let ev = PortEvent::Frame { vehicle: self.vehicle, chan: self.chan, frame };
+                            if self.events.send(ev).is_err() {
+                                break;
+                            }
+                        }
+                    }
+                },
+                msg = rx.recv() => match msg {
+                    Some(first) => {
+                        // Write what is queued in one go.
+                        out.clear();
+                        out.extend_from_slice(&first);
+                        while out.len() < 64 * 1024 {
+                            match rx.try_recv() {
+                                Ok(m) => out.extend_from_slice(&m),
+                                Err(_) => break,
+                            }
+                        }
+                        if wr.write_all(&out).await.is_err() {
+                            break SessionEnd::ClientGone;
+                        }
+                    }
+                    None => break SessionEnd::Shutdown,
+                },
+                _ = self.shutdown.changed() => break SessionEnd::Shutdown,
+            }
+        };
+        let stats = decoder.stats();
+        tracing::info!(
+            vehicle = self.vehicle,
+            chan = self.chan,
+            %peer,
+            frames = stats.frames,
+            bad_frames = stats.bad_frames(),
+            "client left"
+        );
+        let _ = self.events.send(PortEvent::Disconnected {
+            vehicle: self.vehicle,
+            chan: self.chan,
+            peer,
+            stats,
+        });
+        end
+    }
+}

@@ -1,0 +1,354 @@
+//! MAVLink framing on a byte stream: finding frames among arbitrary bytes,
+//! checking them, decoding them, and encoding outgoing MAVLink 2 frames.
+//!
+//! The decoder never panics and never gives up on a stream: bytes that are not
+//! part of a valid frame are skipped one at a time (so a frame marker inside
+//! garbage cannot hide the real frame behind it) and counted in
+//! [`DecodeStats`].
+
+use mavlink::dialects::ardupilotmega::MavMessage;
+use mavlink::{MAV_STX, MAV_STX_V2, MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message};
+
+/// MAVLink 1 header length after the marker: len, seq, sys, comp, msgid.
+const V1_HEADER_LEN: usize = 5;
+/// MAVLink 2 header length after the marker: len, incompat, compat, seq, sys, comp,
+/// msgid (3 bytes).
+const V2_HEADER_LEN: usize = 9;
+const CHECKSUM_LEN: usize = 2;
+/// MAVLink 2 signature: link id, 6-byte timestamp, 6-byte signature.
+const SIGNATURE_LEN: usize = 13;
+/// The only incompatibility flag the MAVLink 2 standard defines (signed frame).
+const IFLAG_SIGNED: u8 = 0x01;
+/// Largest frame the decoder waits for (MAVLink 2, full payload, signed).
+pub const MAX_FRAME_LEN: usize = 1 + V2_HEADER_LEN + 255 + CHECKSUM_LEN + SIGNATURE_LEN;
+
+/// One valid MAVLink frame taken from a stream.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    pub version: MavlinkVersion,
+    pub header: MavHeader,
+    pub msg_id: u32,
+    /// The frame exactly as received (marker to checksum or signature), for
+    /// forwarding unchanged and for the telemetry log.
+    pub bytes: Vec<u8>,
+    pub message: MavMessage,
+}
+
+/// Counts of what the decoder rejected or skipped, since it was created.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DecodeStats {
+    /// Frames decoded and returned.
+    pub frames: u64,
+    /// Bytes skipped while looking for a frame marker, and markers that did not
+    /// start a valid frame.
+    pub skipped_bytes: u64,
+    /// Candidate frames whose checksum did not match.
+    pub bad_crc: u64,
+    /// Candidate frames with a message id the dialect does not know (their
+    /// checksum cannot be checked).
+    pub unknown_id: u64,
+    /// Candidate MAVLink 2 frames with incompatibility flags other than "signed".
+    pub bad_flags: u64,
+    /// Frames with a good checksum whose payload would not decode (e.g. an enum
+    /// value out of range).
+    pub bad_payload: u64,
+}
+
+impl DecodeStats {
+    /// Every rejected candidate frame, whatever the reason.
+    pub fn bad_frames(&self) -> u64 {
+        self.bad_crc + self.unknown_id + self.bad_flags + self.bad_payload
+    }
+}
+
+/// Incremental decoder: feed it bytes as they arrive, take frames out.
+#[derive(Debug, Default)]
+pub struct FrameDecoder {
+    buf: Vec<u8>,
+    /// Start of the unparsed bytes in `buf`.
+    start: usize,
+    stats: DecodeStats,
+}
+
+enum Candidate {
+    /// Not enough bytes yet to judge the candidate at `start`.
+    Incomplete,
+    /// The candidate at `start` is not a frame: skip its marker byte.
+    Reject,
+    Frame(Frame, usize),
+}
+
+impl FrameDecoder {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    pub fn stats(&self) -> DecodeStats {
+        self.stats
+    }
+
+    /// Appends received bytes.
+    pub fn push(&mut self, bytes: &[u8]) {
+        // Compact before growing so the buffer stays about one frame long.
+        if self.start > 0 {
+            self.buf.drain(..self.start);
+            self.start = 0;
+        }
+        self.buf.extend_from_slice(bytes);
+    }
+
+    /// The next complete, valid frame, or `None` until more bytes arrive.
+    pub fn next_frame(&mut self) -> Option<Frame> {
+        loop {
+            let pending = &self.buf[self.start..];
+            let Some(offset) = pending.iter().position(|&b| b == MAV_STX || b == MAV_STX_V2)
+            else {
+                self.stats.skipped_bytes += pending.len() as u64;
+                self.buf.clear();
+                self.start = 0;
+                return None;
+            };
+            self.stats.skipped_bytes += offset as u64;
+            self.start += offset;
+            match self.candidate() {
+                Candidate::Incomplete => return None,
+                Candidate::Reject => {
+                    self.stats.skipped_bytes += 1;
+                    self.start += 1;
+                }
+                Candidate::Frame(frame, len) => {
+                    self.start += len;
+                    self.stats.frames += 1;
+                    return Some(frame);
+                }
+            }
+        }
+    }
+
+    /// Judges the candidate frame whose marker is at `self.start`.
+    fn candidate(&mut self) -> Candidate {
+        let c = &self.buf[self.start..];
+        let v2 = c[0] == MAV_STX_V2;
+        let header_len = if v2 { V2_HEADER_LEN } else { V1_HEADER_LEN };
+        if c.len() < 1 + header_len {
+            return Candidate::Incomplete;
+        }
+        let payload_len = usize::from(c[1]);
+        let mut signature_len = 0;
+        if v2 {
+            let incompat = c[2];
+            if incompat & !IFLAG_SIGNED != 0 {
+                self.stats.bad_flags += 1;
+                return Candidate::Reject;
+            }
+            if incompat & IFLAG_SIGNED != 0 {
+                signature_len = SIGNATURE_LEN;
+            }
+        }
+        let crc_end = 1 + header_len + payload_len;
+        let frame_len = crc_end + CHECKSUM_LEN + signature_len;
+        if c.len() < frame_len {
+            return Candidate::Incomplete;
+        }
+        let (seq, sys, comp, msg_id) = if v2 {
+            let id = u32::from_le_bytes([c[7], c[8], c[9], 0]);
+            (c[4], c[5], c[6], id)
+        } else {
+            (c[2], c[3], c[4], u32::from(c[5]))
+        };
+        // Unknown ids have no CRC_EXTRA to check against: the frame cannot be
+        // trusted, as in ArduPilot's parser.
+        if MavMessage::default_message_from_id(msg_id).is_none() {
+            self.stats.unknown_id += 1;
+            return Candidate::Reject;
+        }
+        let extra = MavMessage::extra_crc(msg_id);
+        let expected = u16::from_le_bytes([c[crc_end], c[crc_end + 1]]);
+        if mavlink::calculate_crc(&c[1..crc_end], extra) != expected {
+            self.stats.bad_crc += 1;
+            return Candidate::Reject;
+        }
+        let version = if v2 {
+            MavlinkVersion::V2
+        } else {
+            MavlinkVersion::V1
+        };
+        let payload = &c[1 + header_len..crc_end];
+        let message = match MavMessage::parse(version, msg_id, payload) {
+            Ok(m) => m,
+            Err(_) => {
+                self.stats.bad_payload += 1;
+                return Candidate::Reject;
+            }
+        };
+        let frame = Frame {
+            version,
+            header: MavHeader {
+                system_id: u32::from(sys),
+                component_id: comp,
+                sequence: seq,
+            },
+            msg_id,
+            bytes: c[..frame_len].to_vec(),
+            message,
+        };
+        Candidate::Frame(frame, frame_len)
+    }
+}
+
+/// Encodes one message as an unsigned MAVLink 2 frame.
+pub fn encode_v2(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
+    let mut raw = MAVLinkV2MessageRaw::new();
+    raw.serialize_message(header, msg);
+    raw.raw_bytes().to_vec()
+}
+
+/// Encodes one message as a MAVLink 1 frame (for tests of MAVLink 1 input).
+pub fn encode_v1(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
+    let mut raw = mavlink::MAVLinkV1MessageRaw::new();
+    raw.serialize_message(header, msg);
+    raw.raw_bytes().to_vec()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::ardupilotmega::{
+        HEARTBEAT_DATA, MavAutopilot, MavModeFlag, MavState, MavType, PARAM_SET_DATA,
+    };
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn heartbeat() -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 4,
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            system_status: MavState::MAV_STATE_STANDBY,
+            mavlink_version: 3,
+        })
+    }
+
+    fn param_set() -> MavMessage {
+        MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: 3.5,
+            target_system: 1,
+            target_component: 1,
+            param_id: "WPNAV_SPEED".into(),
+            param_type: mavlink::dialects::ardupilotmega::MavParamType::MAV_PARAM_TYPE_REAL32,
+        })
+    }
+
+    fn hdr(seq: u8) -> MavHeader {
+        MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: seq,
+        }
+    }
+
+    fn decode_all(d: &mut FrameDecoder) -> Vec<Frame> {
+        std::iter::from_fn(|| d.next_frame()).collect()
+    }
+
+    #[test]
+    fn round_trip_v2_and_v1() {
+        let mut d = FrameDecoder::new();
+        d.push(&encode_v2(hdr(7), &heartbeat()));
+        d.push(&encode_v1(hdr(8), &param_set()));
+        let frames = decode_all(&mut d);
+        assert_eq!(frames.len(), 2);
+        assert_eq!(frames[0].version, MavlinkVersion::V2);
+        assert_eq!(frames[0].header, hdr(7));
+        assert_eq!(frames[0].message, heartbeat());
+        assert_eq!(frames[1].version, MavlinkVersion::V1);
+        assert_eq!(frames[1].message, param_set());
+        assert_eq!(d.stats().bad_frames(), 0);
+    }
+
+    #[test]
+    fn frames_split_across_pushes_are_reassembled() {
+        let bytes = encode_v2(hdr(1), &param_set());
+        let mut d = FrameDecoder::new();
+        for b in &bytes[..bytes.len() - 1] {
+            d.push(std::slice::from_ref(b));
+            assert!(d.next_frame().is_none());
+        }
+        d.push(&bytes[bytes.len() - 1..]);
+        assert_eq!(d.next_frame().map(|f| f.message), Some(param_set()));
+    }
+
+    #[test]
+    fn garbage_between_frames_is_skipped_and_counted() {
+        let mut d = FrameDecoder::new();
+        d.push(b"hello");
+        d.push(&encode_v2(hdr(1), &heartbeat()));
+        // A stray marker with a plausible header, then a frame.
+        d.push(&[0xFD, 3, 0, 0, 1, 1, 1, 0, 0, 0, 1, 2, 3, 0xAA, 0xBB, 0x00]);
+        d.push(&encode_v2(hdr(2), &param_set()));
+        let mut corrupted = encode_v2(hdr(3), &heartbeat());
+        let n = corrupted.len();
+        corrupted[n - 3] ^= 0x55; // payload byte: the checksum no longer matches
+        d.push(&corrupted);
+        d.push(&encode_v2(hdr(4), &heartbeat()));
+        let frames = decode_all(&mut d);
+        let seqs: Vec<u8> = frames.iter().map(|f| f.header.sequence).collect();
+        assert_eq!(seqs, vec![1, 2, 4]);
+        let s = d.stats();
+        assert!(s.bad_crc >= 2, "stray marker and corrupted frame: {s:?}");
+        assert!(s.skipped_bytes >= 5, "{s:?}");
+    }
+
+    #[test]
+    fn unknown_message_id_is_counted() {
+        let mut bytes = encode_v2(hdr(1), &heartbeat());
+        // Message id 0xFFFFFF is not in the dialect.
+        bytes[7] = 0xFF;
+        bytes[8] = 0xFF;
+        bytes[9] = 0xFF;
+        let mut d = FrameDecoder::new();
+        d.push(&bytes);
+        d.push(&encode_v2(hdr(2), &heartbeat()));
+        let frames = decode_all(&mut d);
+        assert_eq!(frames.len(), 1);
+        assert_eq!(frames[0].header.sequence, 2);
+        assert_eq!(d.stats().unknown_id, 1);
+    }
+
+    /// Random bytes with real frames mixed in: nothing panics, every frame that
+    /// was not overwritten comes out, and the buffer stays bounded. Fixed seed;
+    /// the check on recovered frames is exact because frames are never cut.
+    #[test]
+    fn random_bytes_never_panic_and_frames_survive() {
+        let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_f00d);
+        let mut d = FrameDecoder::new();
+        let mut sent = 0u64;
+        let mut got = 0u64;
+        for round in 0..2000u32 {
+            let n = rng.random_range(0..300usize);
+            let mut junk: Vec<u8> = (0..n).map(|_| rng.random::<u8>()).collect();
+            // Make markers common so the candidate checks get exercised.
+            for b in junk.iter_mut() {
+                if rng.random_bool(0.05) {
+                    *b = if rng.random_bool(0.5) { MAV_STX } else { MAV_STX_V2 };
+                }
+            }
+            d.push(&junk);
+            got += decode_all(&mut d).len() as u64;
+            if round % 3 == 0 {
+                // Junk may have left an incomplete candidate that swallows part
+                // of this frame; that costs at most this frame.
+                d.push(&encode_v2(hdr((round % 256) as u8), &heartbeat()));
+                sent += 1;
+            }
+            got += decode_all(&mut d).len() as u64;
+            assert!(d.buf.len() <= MAX_FRAME_LEN + 600, "buffer grows: {}", d.buf.len());
+        }
+        // Random junk rarely forms a valid frame (16-bit CRC), and a frame is
+        // lost only when a junk marker's declared length reaches into it.
+        assert!(got >= sent * 8 / 10, "recovered {got} of {sent} frames");
+        assert!(got <= sent + 5, "junk decoded as frames: {got} of {sent}");
+        assert!(d.stats().bad_frames() > 0);
+    }
+}
