@@ -6,6 +6,7 @@
 //! - [`crb`]: the stochastic Cramér–Rao bound and the null-to-null beamwidth.
 //! - [`ifc`]: the identification-friend-code (IFC) spreading-code family.
 //! - [`synth`]: snapshot synthesis from sources, noise and a ground reflection.
+//! - [`sigmf`]: SigMF recordings (core plus the `spatial` extension).
 //!
 //! Complex baseband samples are `Complex<f32>` on the wire and on disk and
 //! `Complex<f64>` inside the maths.
@@ -14,12 +15,14 @@ pub mod array;
 pub mod crb;
 pub mod geometry;
 pub mod ifc;
+pub mod sigmf;
 pub mod synth;
 
 pub use array::{ConfigError, load_airframe_array, parse_airframe_array};
 pub use crb::{Beamwidth, CrbEntry, CrbError, null_to_null_beamwidth_deg, stochastic_crb};
 pub use geometry::{ArrayGeometry, Direction, Element, SPEED_OF_LIGHT_MPS};
 pub use ifc::{IfcCode, IfcError, IfcId};
+pub use sigmf::{SigmfError, SigmfMeta, SigmfReader, SigmfWriter, SourceAnnotation};
 pub use synth::{
     GroundReflection, Noise, Reflectivity, Snapshots, Source, SourcePhase, SynthConfig, SynthError,
     Synthesizer, Waveform, synthesize, synthesize_block,
