@@ -1,0 +1,270 @@
+//! The per-frame direction-finding chain with preallocated buffers:
+//! covariance → source count → 2-D MUSIC with refinement → source powers →
+//! LCMV beam on each source → leader identification by code.
+
+use super::covariance::{centro_symmetric_exchange, forward_backward, CovarianceWorkspace};
+use super::detect::{count_sources, max_resolvable, SourceCount};
+use super::eig::HermitianEigen;
+use super::identify::{identify_with, CodeCorrelator, IdentifyConfig, LeaderEstimate};
+use super::music::{Music2d, MusicConfig};
+use super::mvdr::lcmv_weights;
+use super::{sample_covariance_into, CMatrix, CVector, DfError, Snapshots};
+use rf_model::{ArrayGeometry, Direction, IfcId, C64};
+
+/// Settings of the per-frame pipeline.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DfConfig {
+    /// How many sources: `Auto(Mdl|Aic)` or `Fixed(n)` (n < elements).
+    pub sources: SourceCount,
+    /// Cap on an automatic count (also capped at elements − 1).
+    pub max_sources: usize,
+    /// MUSIC search region and resolution.
+    pub music: MusicConfig,
+    /// Diagonal loading of the beamformers, fraction of the mean element power
+    /// (tr R / M); 0.01 = 1 %.
+    pub loading_rel: f64,
+    /// Forward–backward averaging of the covariance (centro-symmetric arrays only):
+    /// decorrelates coherent pairs such as a direct path and its ground reflection.
+    pub forward_backward: bool,
+    /// The leader's code; `None` skips identification.
+    pub expected_ifc: Option<IfcId>,
+    /// Receiver sample rate over the IFC chip rate, samples per chip (≥ 1).
+    pub samples_per_chip: f64,
+    /// False-alarm probability of leader detection on noise alone.
+    pub false_alarm_prob: f64,
+}
+
+impl Default for DfConfig {
+    fn default() -> Self {
+        Self {
+            sources: SourceCount::default(),
+            max_sources: 6,
+            music: MusicConfig::default(),
+            loading_rel: 0.01,
+            forward_backward: false,
+            expected_ifc: None,
+            samples_per_chip: 1.0,
+            false_alarm_prob: 1e-6,
+        }
+    }
+}
+
+/// One estimated source.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct SourceEstimate {
+    /// Direction of arrival, body frame.
+    #[serde(flatten)]
+    pub dir: Direction,
+    /// MUSIC pseudo-spectrum at the peak, dB (fit to the signal subspace, not power).
+    pub spectrum_db: f64,
+    /// Least-squares power per element, dBm when samples are scaled so that |x|² is
+    /// milliwatts (as rf_model::synth makes them); otherwise dB of the sample scale.
+    pub power_dbm: f64,
+}
+
+/// What one block of snapshots says.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct FrameResult {
+    /// Number of sources reported (the length of `sources`).
+    pub num_sources: usize,
+    /// The sources, strongest (by estimated power) first.
+    pub sources: Vec<SourceEstimate>,
+    /// The leader, when a code is expected and a source carries it.
+    pub leader: Option<LeaderEstimate>,
+    /// The count the criterion (or the fixed setting) gave; `sources` can hold fewer
+    /// when the spectrum has fewer distinct peaks in the search region.
+    #[serde(skip)]
+    pub detected_sources: usize,
+    /// Covariance eigenvalues, largest first.
+    #[serde(skip)]
+    pub eigenvalues: Vec<f64>,
+    /// Noise power per element (mean of the noise eigenvalues), sample units.
+    #[serde(skip)]
+    pub noise_power: f64,
+    /// Per-source peak correlation with the expected code, in `sources` order.
+    #[serde(skip)]
+    pub correlations: Vec<f64>,
+    /// The LCMV weights on the leader (unit gain on it, nulls on the others).
+    #[serde(skip)]
+    pub leader_weights: Option<CVector>,
+}
+
+/// The per-frame pipeline for one array, reusing its buffers across frames.
+#[derive(Debug, Clone)]
+pub struct DfPipeline {
+    geometry: ArrayGeometry,
+    config: DfConfig,
+    exchange: Option<Vec<usize>>,
+    cov_ws: CovarianceWorkspace,
+    r: CMatrix,
+    music: Music2d,
+    correlator: Option<CodeCorrelator>,
+}
+
+impl DfPipeline {
+    /// Build the pipeline: validates the configuration, precomputes the MUSIC
+    /// manifold and the code reference.
+    pub fn new(geometry: &ArrayGeometry, config: DfConfig) -> Result<Self, DfError> {
+        let m = geometry.len();
+        if let SourceCount::Fixed(n) = config.sources {
+            if n > max_resolvable(m) {
+                return Err(DfError::TooManySources {
+                    requested: n,
+                    elements: m,
+                    max: max_resolvable(m),
+                });
+            }
+        }
+        if !(config.loading_rel >= 0.0 && config.loading_rel <= 10.0) {
+            return Err(DfError::Config {
+                name: "loading_rel",
+                value: config.loading_rel.to_string(),
+                expected: "0..=10 (fraction of the mean element power)",
+            });
+        }
+        let exchange = if config.forward_backward {
+            Some(centro_symmetric_exchange(geometry)?)
+        } else {
+            None
+        };
+        let correlator = match config.expected_ifc {
+            Some(id) => Some(CodeCorrelator::new(IdentifyConfig {
+                expected: id,
+                samples_per_chip: config.samples_per_chip,
+                false_alarm_prob: config.false_alarm_prob,
+                loading_rel: config.loading_rel,
+            })?),
+            None => None,
+        };
+        Ok(Self {
+            geometry: geometry.clone(),
+            config,
+            exchange,
+            cov_ws: CovarianceWorkspace::new(m, 256),
+            r: CMatrix::zeros(m, m),
+            music: Music2d::new(geometry, config.music)?,
+            correlator,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &DfConfig {
+        &self.config
+    }
+
+    /// The array.
+    pub fn geometry(&self) -> &ArrayGeometry {
+        &self.geometry
+    }
+
+    /// The covariance of the last block processed (after forward–backward averaging).
+    pub fn covariance(&self) -> &CMatrix {
+        &self.r
+    }
+
+    /// Run the chain on one block of snapshots (elements × snapshots).
+    pub fn process(&mut self, x: &Snapshots) -> Result<FrameResult, DfError> {
+        let m = self.geometry.len();
+        sample_covariance_into(x, &mut self.cov_ws, &mut self.r)?;
+        if let Some(j) = &self.exchange {
+            self.r = forward_backward(&self.r, j);
+        }
+        let eig = HermitianEigen::new(&self.r)?;
+        eig.check_nonsingular()?;
+        let count = count_sources(
+            &eig.values,
+            x.ncols(),
+            self.config.sources,
+            self.config.max_sources,
+        )?;
+        let noise_power = if count < m {
+            eig.values[count..].iter().sum::<f64>() / (m - count) as f64
+        } else {
+            0.0
+        };
+        let es = eig.vectors.columns(0, count).into_owned();
+        let peaks = self.music.search(&es, count)?;
+
+        let steering: Vec<CVector> = peaks.iter().map(|p| self.geometry.steering(&p.dir)).collect();
+        let powers = ls_powers(&self.r, &steering, noise_power);
+        let mut order: Vec<usize> = (0..peaks.len()).collect();
+        order.sort_by(|&a, &b| powers[b].total_cmp(&powers[a]));
+        let sources: Vec<SourceEstimate> = order
+            .iter()
+            .map(|&i| SourceEstimate {
+                dir: peaks[i].dir,
+                spectrum_db: peaks[i].spectrum_db,
+                power_dbm: 10.0 * powers[i].max(1e-30).log10(),
+            })
+            .collect();
+        let steering: Vec<CVector> = order.iter().map(|&i| steering[i].clone()).collect();
+        let dirs: Vec<Direction> = sources.iter().map(|s| s.dir).collect();
+
+        let (leader, correlations, leader_weights) = match self.correlator.as_mut() {
+            Some(corr) if !sources.is_empty() => {
+                let id = identify_with(corr, x, &self.r, &dirs, &steering)?;
+                let weights = match &id.leader {
+                    Some(l) => {
+                        let nulls: Vec<CVector> = steering
+                            .iter()
+                            .enumerate()
+                            .filter(|(j, _)| *j != l.source_index)
+                            .map(|(_, a)| a.clone())
+                            .collect();
+                        Some(lcmv_weights(
+                            &self.r,
+                            &steering[l.source_index],
+                            &nulls,
+                            self.config.loading_rel,
+                        )?)
+                    }
+                    None => None,
+                };
+                let c = id.matches.iter().map(|m| m.correlation).collect();
+                (id.leader, c, weights)
+            }
+            _ => (None, Vec::new(), None),
+        };
+        Ok(FrameResult {
+            num_sources: sources.len(),
+            sources,
+            leader,
+            detected_sources: count,
+            eigenvalues: eig.values,
+            noise_power,
+            correlations,
+            leader_weights,
+        })
+    }
+}
+
+/// Least-squares source powers `diag(A⁺·(R − σ²I)·A⁺ᴴ)`, floored at zero. Unlike the
+/// MUSIC peak height this is an estimate of each source's power per element.
+pub fn ls_powers(r: &CMatrix, steering: &[CVector], noise_power: f64) -> Vec<f64> {
+    let (m, n) = (r.nrows(), steering.len());
+    if n == 0 {
+        return Vec::new();
+    }
+    let mut a = CMatrix::zeros(m, n);
+    for (i, s) in steering.iter().enumerate() {
+        a.set_column(i, s);
+    }
+    let mut rs = r.clone();
+    for i in 0..m {
+        rs[(i, i)] -= C64::new(noise_power, 0.0);
+    }
+    let gram = a.adjoint() * &a;
+    match gram.cholesky() {
+        Some(ch) => {
+            let pinv = ch.solve(&a.adjoint());
+            let p = &pinv * rs * pinv.adjoint();
+            (0..n).map(|i| p[(i, i)].re.max(0.0)).collect()
+        }
+        // Coincident estimates: fall back to the single-source (beamformer) power.
+        None => steering
+            .iter()
+            .map(|s| (s.dotc(&(&rs * s)).re / s.norm_squared().powi(2)).max(0.0))
+            .collect(),
+    }
+}
