@@ -1,1 +1,512 @@
-//! See the crate documentation.
+//! The simulated world: N vehicles, each a rigid body, its flight controller and
+//! its autopilot, stepped together at the physics rate. Pure: no sockets and no
+//! clocks — the caller ([`crate::net::bridge`], the benchmark, a test) decides
+//! when to step and carries the MAVLink.
+//!
+//! Frames: every vehicle flies in its own local NED frame whose origin is its
+//! own home (where it spawned), as each ArduPilot SITL instance does with its
+//! own `--home`. Vehicle i spawns on the ground on a grid around the world's
+//! home: 10 per row eastwards, rows southwards, [`WorldConfig::spacing_m`]
+//! apart; vehicle 0 sits exactly on the world's home. `spawn_ned_m` gives a
+//! vehicle's origin in the world's NED frame (from the world's home).
+//!
+//! Each physics step (400 Hz by default): the autopilot runs on every
+//! `autopilot_divisor`-th step with the sensors of that instant and returns a
+//! control target; the flight controller turns target and navigation state
+//! into motor commands every step; the body integrates one step in the shared
+//! wind. Parameters set over MAVLink reach the controller and the wind at the
+//! next autopilot update.
+
+use std::str::FromStr;
+
+use mavlink::MavHeader;
+use mavlink::dialects::ardupilotmega::MavMessage;
+use nalgebra::Vector3;
+
+use crate::autopilot::geo::{geo_from_ned, ned_from_geo};
+use crate::autopilot::{
+    Autopilot, BatteryReading, Chan, GeoPoint, GpsFixKind, GpsReport, Outbox, ParamDef,
+    ParamKind, ParamTable, SensorInput, TruthState,
+};
+use crate::control::{ControlParams, ControlTarget, FlightController, NavState};
+use crate::net::endpoint::NUM_CHANS;
+use crate::sim::{Airframe, Copter};
+
+/// Default physics rate, Hz (ArduCopter's main loop rate).
+pub const PHYSICS_HZ: f64 = 400.0;
+
+/// ArduPilot SITL's default home, "CMAC" (Canberra Model Aircraft Club).
+pub const CMAC_HOME: Home = Home {
+    lat_deg: -35.363261,
+    lon_deg: 149.165230,
+    alt_m: 584.0,
+    yaw_deg: 353.0,
+};
+
+/// Where the world starts: WGS-84 position (altitude above mean sea level,
+/// metres) and the heading every vehicle spawns with, degrees clockwise from
+/// north.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Home {
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    pub alt_m: f64,
+    pub yaw_deg: f64,
+}
+
+impl Default for Home {
+    fn default() -> Self {
+        CMAC_HOME
+    }
+}
+
+impl Home {
+    pub fn geo(&self) -> GeoPoint {
+        GeoPoint {
+            lat_deg: self.lat_deg,
+            lon_deg: self.lon_deg,
+            alt_m: self.alt_m,
+        }
+    }
+}
+
+/// A home that cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum HomeError {
+    #[error("home `{0}`: expected LAT,LON,ALT,YAW (degrees, degrees, metres AMSL, degrees)")]
+    Fields(String),
+    #[error("home `{text}`: {field} `{value}` is not a number")]
+    NotNumber {
+        text: String,
+        field: &'static str,
+        value: String,
+    },
+    #[error("home `{text}`: {field} {value} is out of range; expected {range}")]
+    OutOfRange {
+        text: String,
+        field: &'static str,
+        value: f64,
+        range: &'static str,
+    },
+}
+
+impl FromStr for Home {
+    type Err = HomeError;
+
+    /// Parses `LAT,LON,ALT,YAW` as ArduPilot SITL's `--home` does.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+        if parts.len() != 4 {
+            return Err(HomeError::Fields(s.to_string()));
+        }
+        const FIELDS: [(&str, f64, f64, &str); 4] = [
+            ("latitude", -90.0, 90.0, "-90 ..= 90 degrees"),
+            ("longitude", -180.0, 180.0, "-180 ..= 180 degrees"),
+            ("altitude", -500.0, 10_000.0, "-500 ..= 10000 metres AMSL"),
+            ("yaw", -360.0, 360.0, "-360 ..= 360 degrees"),
+        ];
+        let mut v = [0.0; 4];
+        for (i, (field, min, max, range)) in FIELDS.iter().enumerate() {
+            let x: f64 = parts[i].parse().map_err(|_| HomeError::NotNumber {
+                text: s.to_string(),
+                field,
+                value: parts[i].to_string(),
+            })?;
+            if !(x.is_finite() && x >= *min && x <= *max) {
+                return Err(HomeError::OutOfRange {
+                    text: s.to_string(),
+                    field,
+                    value: x,
+                    range,
+                });
+            }
+            v[i] = x;
+        }
+        Ok(Home {
+            lat_deg: v[0],
+            lon_deg: v[1],
+            alt_m: v[2],
+            yaw_deg: v[3].rem_euclid(360.0),
+        })
+    }
+}
+
+/// How to build a world.
+#[derive(Debug, Clone)]
+pub struct WorldConfig {
+    /// Number of vehicles, 1 ..= [`MAX_VEHICLES`]; vehicle i has system id i + 1.
+    pub vehicles: usize,
+    pub home: Home,
+    pub airframe: Airframe,
+    /// Physics (and flight controller) rate, Hz.
+    pub physics_hz: f64,
+    /// The autopilot runs every this many physics steps (1 = at the physics rate).
+    pub autopilot_divisor: u32,
+    /// Distance between neighbouring spawn points, metres.
+    pub spacing_m: f64,
+}
+
+/// Vehicles a world can hold: system ids 1 ..= 254 (255 is the usual GCS id).
+pub const MAX_VEHICLES: usize = 254;
+/// Spawn points per grid row.
+const SPAWN_ROW: usize = 10;
+
+impl WorldConfig {
+    /// `vehicles` of `airframe` at `home`, 400 Hz physics, autopilot at the
+    /// physics rate, 5 m apart.
+    pub fn new(vehicles: usize, home: Home, airframe: Airframe) -> Self {
+        Self {
+            vehicles,
+            home,
+            airframe,
+            physics_hz: PHYSICS_HZ,
+            autopilot_divisor: 1,
+            spacing_m: 5.0,
+        }
+    }
+}
+
+/// A world that cannot be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WorldError {
+    #[error("vehicles = {0} is out of range; expected 1 ..= {MAX_VEHICLES}")]
+    Vehicles(usize),
+    #[error("physics rate {0} Hz is out of range; expected 100 ..= 10000 Hz")]
+    PhysicsRate(f64),
+    #[error("autopilot divisor {0} is out of range; expected 1 ..= 100")]
+    Divisor(u32),
+    #[error("spawn spacing {0} m is out of range; expected 0.5 ..= 1000 m")]
+    Spacing(f64),
+    #[error("the parameter table cannot be built: {0}")]
+    Params(String),
+}
+
+/// One simulated vehicle.
+#[derive(Debug)]
+pub struct Vehicle {
+    copter: Copter,
+    controller: FlightController,
+    autopilot: Autopilot,
+    target: ControlTarget,
+    motor_cmd: [f64; 4],
+    /// This vehicle's home: the origin of its local NED frame.
+    home: GeoPoint,
+    /// Its home in the world's NED frame, metres.
+    spawn_ned_m: Vector3<f64>,
+    /// Simulated time of the next GPS fix, s.
+    next_gps_s: f64,
+}
+
+impl Vehicle {
+    pub fn copter(&self) -> &Copter {
+        &self.copter
+    }
+
+    pub fn autopilot(&self) -> &Autopilot {
+        &self.autopilot
+    }
+
+    pub fn controller(&self) -> &FlightController {
+        &self.controller
+    }
+
+    /// The control target of the last autopilot update.
+    pub fn target(&self) -> &ControlTarget {
+        &self.target
+    }
+
+    pub fn home(&self) -> GeoPoint {
+        self.home
+    }
+
+    /// Its home in the world's NED frame, metres.
+    pub fn spawn_ned_m(&self) -> Vector3<f64> {
+        self.spawn_ned_m
+    }
+
+    /// True position in the world's NED frame, metres.
+    pub fn world_pos_ned_m(&self) -> Vector3<f64> {
+        self.spawn_ned_m + self.copter.state().pos_ned_m
+    }
+
+    /// True position, WGS-84.
+    pub fn geo(&self) -> GeoPoint {
+        geo_from_ned(&self.home, &self.copter.state().pos_ned_m)
+    }
+
+    fn nav(&self) -> NavState {
+        let s = self.copter.state();
+        NavState {
+            pos_ned_m: s.pos_ned_m,
+            vel_ned_mps: s.vel_ned_mps,
+            att: s.att,
+            rate_frd_radps: s.rate_frd_radps,
+            accel_ned_mss: s.accel_ned_mss,
+            landed: s.landed,
+        }
+    }
+
+    fn truth(&self) -> TruthState {
+        let s = self.copter.state();
+        TruthState {
+            pos_ned_m: s.pos_ned_m,
+            vel_ned_mps: s.vel_ned_mps,
+            att: s.att,
+            rate_frd_radps: s.rate_frd_radps,
+            accel_frd_mss: s.specific_force_frd_mss(),
+        }
+    }
+}
+
+/// The controller's parameters as the autopilot's parameter protocol serves
+/// them, with the airframe's values as defaults.
+fn control_param_defs(cp: &ControlParams) -> Vec<ParamDef> {
+    ControlParams::param_defs()
+        .iter()
+        .map(|d| ParamDef {
+            name: d.name,
+            unit: d.unit,
+            min: f64::from(d.min),
+            max: f64::from(d.max),
+            default: f64::from(cp.get(d.name).unwrap_or(d.default)),
+            kind: ParamKind::Real32,
+            description: d.description,
+        })
+        .collect()
+}
+
+/// N vehicles under one wind.
+#[derive(Debug)]
+pub struct World {
+    vehicles: Vec<Vehicle>,
+    dt_s: f64,
+    autopilot_divisor: u64,
+    steps: u64,
+    wind_ned_mps: Vector3<f64>,
+}
+
+impl World {
+    pub fn new(cfg: &WorldConfig) -> Result<Self, WorldError> {
+        if cfg.vehicles == 0 || cfg.vehicles > MAX_VEHICLES {
+            return Err(WorldError::Vehicles(cfg.vehicles));
+        }
+        if !(cfg.physics_hz.is_finite() && (100.0..=10_000.0).contains(&cfg.physics_hz)) {
+            return Err(WorldError::PhysicsRate(cfg.physics_hz));
+        }
+        if !(1..=100).contains(&cfg.autopilot_divisor) {
+            return Err(WorldError::Divisor(cfg.autopilot_divisor));
+        }
+        if !(cfg.spacing_m.is_finite() && (0.5..=1000.0).contains(&cfg.spacing_m)) {
+            return Err(WorldError::Spacing(cfg.spacing_m));
+        }
+        let af = &cfg.airframe;
+        let world_home = cfg.home.geo();
+        let yaw_rad = cfg.home.yaw_deg.to_radians();
+        let cp = ControlParams::for_airframe(af);
+        let table = ParamTable::new(&control_param_defs(&cp))
+            .map_err(|e| WorldError::Params(e.to_string()))?;
+        let vehicles = (0..cfg.vehicles)
+            .map(|i| {
+                let spawn_ned_m = Vector3::new(
+                    -((i / SPAWN_ROW) as f64) * cfg.spacing_m,
+                    (i % SPAWN_ROW) as f64 * cfg.spacing_m,
+                    0.0,
+                );
+                let home = geo_from_ned(&world_home, &spawn_ned_m);
+                let sysid = (i + 1) as u8;
+                Vehicle {
+                    copter: Copter::new(af, Vector3::zeros(), yaw_rad),
+                    controller: FlightController::new(af, cp.clone()),
+                    autopilot: Autopilot::new(sysid, home, NUM_CHANS, table.clone()),
+                    target: ControlTarget::Idle { armed: false },
+                    motor_cmd: [0.0; 4],
+                    home,
+                    spawn_ned_m,
+                    next_gps_s: 0.0,
+                }
+            })
+            .collect();
+        Ok(Self {
+            vehicles,
+            dt_s: 1.0 / cfg.physics_hz,
+            autopilot_divisor: u64::from(cfg.autopilot_divisor),
+            steps: 0,
+            wind_ned_mps: Vector3::zeros(),
+        })
+    }
+
+    pub fn num_vehicles(&self) -> usize {
+        self.vehicles.len()
+    }
+
+    /// Vehicle i's MAVLink system id.
+    pub fn sysid(&self, i: usize) -> u8 {
+        self.vehicles.get(i).map_or(0, |v| v.autopilot.sysid())
+    }
+
+    pub fn vehicle(&self, i: usize) -> Option<&Vehicle> {
+        self.vehicles.get(i)
+    }
+
+    pub fn vehicles(&self) -> &[Vehicle] {
+        &self.vehicles
+    }
+
+    /// Physics step, s.
+    pub fn dt_s(&self) -> f64 {
+        self.dt_s
+    }
+
+    /// Steps taken.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Simulated time, s.
+    pub fn time_s(&self) -> f64 {
+        self.steps as f64 * self.dt_s
+    }
+
+    /// The steady wind, m/s NED (the velocity of the air).
+    pub fn wind_ned_mps(&self) -> Vector3<f64> {
+        self.wind_ned_mps
+    }
+
+    /// Hands a message addressed to vehicle `i`'s autopilot to it.
+    pub fn handle_msg(
+        &mut self,
+        i: usize,
+        chan: Chan,
+        header: &MavHeader,
+        msg: &MavMessage,
+        out: &mut Outbox,
+    ) {
+        let now_s = self.time_s();
+        if let Some(v) = self.vehicles.get_mut(i) {
+            v.autopilot.handle_msg(chan, header, msg, now_s, out);
+        }
+        self.apply_param_changes(i);
+    }
+
+    /// One physics step of every vehicle; `outs[i]` collects what vehicle i's
+    /// autopilot emits. `outs` shorter than the vehicle list leaves the rest
+    /// silent (their messages are dropped).
+    pub fn step(&mut self, outs: &mut [Outbox]) {
+        let now_s = self.time_s();
+        let run_autopilot = self.steps.is_multiple_of(self.autopilot_divisor);
+        let dt = self.dt_s;
+        let wind = self.wind_ned_mps;
+        let mut scratch = Outbox::new();
+        for i in 0..self.vehicles.len() {
+            if run_autopilot {
+                let out = outs.get_mut(i).unwrap_or(&mut scratch);
+                self.update_autopilot(i, now_s, out);
+                scratch.clear();
+            }
+            let v = &mut self.vehicles[i];
+            let nav = v.nav();
+            v.motor_cmd = v.controller.update(dt, &nav, &v.target);
+            v.copter.step(dt, &v.motor_cmd, &wind);
+        }
+        self.steps += 1;
+    }
+
+    fn update_autopilot(&mut self, i: usize, now_s: f64, out: &mut Outbox) {
+        let v = &mut self.vehicles[i];
+        let nav = v.nav();
+        let truth = v.truth();
+        let gps = if now_s >= v.next_gps_s {
+            let rate_hz = v.autopilot.params().get("SIM_GPS_HZ").unwrap_or(5.0).max(1.0);
+            v.next_gps_s = now_s + 1.0 / rate_hz;
+            let disabled = v.autopilot.params().get("SIM_GPS_DISABLE").unwrap_or(0.0) >= 0.5;
+            Some(GpsReport {
+                fix: if disabled {
+                    GpsFixKind::NoFix
+                } else {
+                    GpsFixKind::Fix3d
+                },
+                pos: geo_from_ned(&v.home, &truth.pos_ned_m),
+                vel_ned_mps: truth.vel_ned_mps,
+                h_acc_m: 0.5,
+                v_acc_m: 0.8,
+                satellites: v.autopilot.params().get("SIM_GPS_NUMSATS").unwrap_or(10.0) as u8,
+                time_unix_s: 0.0,
+            })
+        } else {
+            None
+        };
+        let throttle = v.motor_cmd.iter().sum::<f64>() / 4.0;
+        let input = SensorInput {
+            time_s: now_s,
+            nav: &nav,
+            truth: &truth,
+            gps,
+            nav_ok: true,
+            battery: BatteryReading::default(),
+            landed: nav.landed,
+            throttle,
+        };
+        v.target = v.autopilot.update(&input, out);
+        self.apply_param_changes(i);
+    }
+
+    /// Passes parameters set over MAVLink to the controller and the world.
+    fn apply_param_changes(&mut self, i: usize) {
+        let Some(v) = self.vehicles.get_mut(i) else {
+            return;
+        };
+        let changes = v.autopilot.take_param_changes();
+        if changes.is_empty() {
+            return;
+        }
+        let mut wind_changed = false;
+        for (name, value) in changes {
+            if ControlParams::index_of(name).is_some() {
+                // The autopilot's table has the same range, so this holds.
+                if let Err(e) = v.controller.params_mut().set(name, value as f32) {
+                    tracing::warn!("parameter {name} not applied to the controller: {e}");
+                }
+            }
+            wind_changed |= name.starts_with("SIM_WIND");
+        }
+        if wind_changed {
+            let p = v.autopilot.params();
+            let spd = p.get("SIM_WIND_SPD").unwrap_or(0.0);
+            let from_rad = p.get("SIM_WIND_DIR").unwrap_or(0.0).to_radians();
+            // The direction is where the wind blows from: the air moves the
+            // other way.
+            self.wind_ned_mps = Vector3::new(-spd * from_rad.cos(), -spd * from_rad.sin(), 0.0);
+        }
+    }
+
+    /// Offset of `p` from vehicle i's home in its local NED frame, metres.
+    pub fn local_ned_of(&self, i: usize, p: &GeoPoint) -> Option<Vector3<f64>> {
+        self.vehicles.get(i).map(|v| ned_from_geo(&v.home, p))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn home_parses_like_arducopter_sitl() {
+        let h: Home = "-35.363261,149.165230,584,353".parse().expect("CMAC");
+        assert_eq!(h, CMAC_HOME);
+        let h: Home = " 51.5, -0.12 , 20, -90".parse().expect("spaces and negative yaw");
+        assert_eq!(h.yaw_deg, 270.0);
+    }
+
+    #[test]
+    fn bad_homes_say_what_is_wrong() {
+        let e = "1,2,3".parse::<Home>().unwrap_err();
+        assert!(e.to_string().contains("expected LAT,LON,ALT,YAW"), "{e}");
+        let e = "1,x,3,4".parse::<Home>().unwrap_err();
+        assert!(e.to_string().contains("longitude `x` is not a number"), "{e}");
+        let e = "95,2,3,4".parse::<Home>().unwrap_err();
+        assert!(
+            e.to_string().contains("latitude 95 is out of range; expected -90 ..= 90"),
+            "{e}"
+        );
+    }
+}

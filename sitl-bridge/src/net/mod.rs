@@ -1,6 +1,7 @@
 //! The bridge's network side: MAVLink framing, TCP endpoints per vehicle port,
 //! routing between a vehicle's ports as ArduPilot does, and `.tlog` writing.
 //!
+//! - [`bridge`]: the running bridge: world thread, clock, routing, endpoints, logs.
 //! - [`frame`]: frame finding, checking and decoding on a byte stream; MAVLink 2
 //!   encoding.
 //! - [`endpoint`]: TCP listeners (GCS side 5760 + 10·i, companion side
@@ -8,6 +9,7 @@
 //! - [`routing`]: ArduPilot's `MAVLink_routing` rules.
 //! - [`tlog`]: telemetry logs.
 
+pub mod bridge;
 pub mod endpoint;
 pub mod frame;
 pub mod routing;

@@ -76,6 +76,8 @@ impl Router {
     }
 
     /// Learns the sender's route and decides where `msg` goes.
+    // RADIO is deprecated in the dialect but still sent by old radios.
+    #[allow(deprecated)]
     pub fn route(&mut self, in_chan: Chan, header: &MavHeader, msg: &MavMessage) -> RouteDecision {
         let sender_sys = u8::try_from(header.system_id).unwrap_or(u8::MAX);
         if sender_sys == self.sysid && header.component_id == self.compid {
@@ -86,8 +88,6 @@ impl Router {
         }
         self.learn(in_chan, sender_sys, header.component_id, msg);
 
-        // RADIO is deprecated in the dialect but still sent by old radios.
-        #[allow(deprecated)]
         match msg {
             MavMessage::RADIO(_) | MavMessage::RADIO_STATUS(_) | MavMessage::ADSB_VEHICLE(_) => {
                 return RouteDecision {
