@@ -146,6 +146,9 @@ pub struct SigmfMeta {
     pub sources: Vec<SourceAnnotation>,
     /// Free-text description (`core:description`), if any.
     pub description: Option<String>,
+    /// IFC chip rate of the beacons in the recording, chips/s (`rfmodel:ifc_chip_rate`),
+    /// if known: the receiver needs it to despread the codes.
+    pub ifc_chip_rate_hz: Option<f64>,
 }
 
 impl SigmfMeta {
@@ -161,6 +164,7 @@ impl SigmfMeta {
             }],
             sources: Vec::new(),
             description: None,
+            ifc_chip_rate_hz: None,
         }
     }
 
@@ -211,6 +215,9 @@ impl SigmfMeta {
         global.insert("spatial:num_elements".into(), json!(self.num_channels));
         global.insert("spatial:channel_index".into(), json!(0));
         global.insert("rfmodel:frame".into(), json!("body_frd"));
+        if let Some(r) = self.ifc_chip_rate_hz {
+            global.insert("rfmodel:ifc_chip_rate".into(), json!(r));
+        }
 
         let captures: Vec<Value> = self
             .captures
@@ -356,6 +363,19 @@ pub fn parse_meta(text: &str, file: &str) -> Result<SigmfMeta, SigmfError> {
         .get("core:description")
         .and_then(Value::as_str)
         .map(str::to_string);
+    let ifc_chip_rate_hz = match global.get("rfmodel:ifc_chip_rate") {
+        None => None,
+        Some(v) => match v.as_f64() {
+            Some(r) if r.is_finite() && r > 0.0 => Some(r),
+            _ => {
+                return Err(f.invalid(
+                    "global.rfmodel:ifc_chip_rate",
+                    v.to_string(),
+                    "a positive number of chips/s",
+                ));
+            }
+        },
+    };
 
     let caps = root.get("captures").ok_or_else(|| f.missing("captures"))?;
     let caps = caps
@@ -417,6 +437,7 @@ pub fn parse_meta(text: &str, file: &str) -> Result<SigmfMeta, SigmfError> {
         captures,
         sources,
         description,
+        ifc_chip_rate_hz,
     })
 }
 
