@@ -49,7 +49,12 @@ impl UlaLayout {
         if axis0.norm() <= tol {
             return Err(not_ula("all elements coincide".into()));
         }
-        let axis0 = axis0.normalize();
+        // Canonical orientation: the largest component of the axis is positive, so a
+        // ULA along body y runs towards +y whatever the channel order.
+        let mut axis0 = axis0.normalize();
+        if axis0[axis0.iamax()] < 0.0 {
+            axis0 = -axis0;
+        }
         let mut proj: Vec<(usize, f64)> = geometry
             .elements
             .iter()
