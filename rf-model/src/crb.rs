@@ -302,4 +302,52 @@ mod tests {
             "{bw:?} vs {want}"
         );
     }
+
+    fn stacked_rings(ring_spacing_wl: f64) -> ArrayGeometry {
+        let lambda = SPEED_OF_LIGHT_MPS / 2.4e9;
+        let r = lambda / (4.0 * (std::f64::consts::PI / 8.0).sin());
+        let mut pos = Vec::new();
+        for z in [-0.5, 0.5] {
+            for k in 0..8 {
+                let a = std::f64::consts::TAU * k as f64 / 8.0;
+                pos.push(Vector3::new(
+                    r * a.cos(),
+                    r * a.sin(),
+                    z * ring_spacing_wl * lambda,
+                ));
+            }
+        }
+        ArrayGeometry::from_positions(&pos, 2.4e9)
+    }
+
+    /// |a(d1)ᴴ·a(d2)| / M: 1 means the array cannot tell d1 from d2.
+    fn similarity(arr: &ArrayGeometry, d1: Direction, d2: Direction) -> f64 {
+        arr.steering(&d1).dotc(&arr.steering(&d2)).norm() / arr.len() as f64
+    }
+
+    #[test]
+    fn default_array_tells_elevation_from_its_mirror_image() {
+        // A ground reflection arrives at about −el: the array must not confuse them.
+        // (Towards the zenith and nadir the rings' phase difference π·sin(el) nears ±π
+        // and the two meet: the array is for directions near the horizon.)
+        let arr = ArrayGeometry::default_airframe();
+        assert_eq!(arr, stacked_rings(0.5));
+        for el in [5.0, 10.0, 30.0, 45.0, 60.0] {
+            let s = similarity(&arr, Direction::new(40.0, el), Direction::new(40.0, -el));
+            assert!(s < 0.99, "el ±{el}: {s}");
+        }
+    }
+
+    #[test]
+    fn rings_a_wavelength_apart_confuse_plus_and_minus_thirty_degrees() {
+        // Why the rings are λ/2 apart, not λ: at λ the two rings' phase difference
+        // 2π·sin(el) wraps, and ±30° give the same steering vector up to a sign.
+        let arr = stacked_rings(1.0);
+        let s = similarity(
+            &arr,
+            Direction::new(40.0, 30.0),
+            Direction::new(40.0, -30.0),
+        );
+        assert!((s - 1.0).abs() < 1e-9, "{s}");
+    }
 }
