@@ -1067,12 +1067,14 @@ mod tests {
         assert!(e.contains(":9: in `array.ula`: give exactly one of `spacing_m`, `spacing_wavelengths`; several"), "{e}");
         let e = err("[array.ula]\nelements = 4\n");
         assert!(
-            e.contains("in `array.ula`: give exactly one of") && e.contains("none is given"),
+            e.starts_with("t.toml:6: in `array.ula`: give exactly one of")
+                && e.contains("none is given"),
             "{e}"
         );
         let e = err("");
         assert!(
-            e.contains("give exactly one layout table") && e.contains("none"),
+            e.starts_with("t.toml:4: in `array`: give exactly one layout table")
+                && e.contains("none"),
             "{e}"
         );
         let e = err(
