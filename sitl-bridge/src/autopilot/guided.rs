@@ -1,0 +1,505 @@
+//! GUIDED mode: takeoff and the SET_POSITION_TARGET_* setpoints, following
+//! ArduCopter's `GCS_MAVLink_Copter.cpp` and `mode_guided.cpp`:
+//!
+//! - Frames LOCAL_NED (from the origin, here home), LOCAL_OFFSET_NED (position
+//!   added to the current position), BODY_NED and BODY_OFFSET_NED (position,
+//!   velocity and acceleration x/y rotated by the current heading, position
+//!   added to the current position, yaw relative to the current heading). For
+//!   the global message GLOBAL(_INT) (altitude above mean sea level) and
+//!   GLOBAL_RELATIVE_ALT(_INT) (altitude above home); terrain frames are not
+//!   supported.
+//! - Accepted type_mask combinations: position only (flown as a straight track
+//!   at WPNAV_SPEED, like ArduCopter's WP sub-mode), position+velocity(+accel),
+//!   velocity(+accel), accel only; each with yaw, yaw rate or neither. A group
+//!   is used only when none of its three ignore bits is set; a partly ignored
+//!   group (ArduCopter would read it as used) is refused. FORCE_SET with
+//!   acceleration is ignored, as in ArduCopter.
+//! - Outside GUIDED a setpoint is ignored silently (counted). An invalid one
+//!   (NaN, unsupported frame or mask) stops the vehicle at its stopping point.
+//! - Velocity and acceleration targets time out after GUID_TIMEOUT: velocity
+//!   and acceleration go to zero and the vehicle stops.
+
+use mavlink::dialects::ardupilotmega::{
+    MavFrame, PositionTargetTypemask as Tm, SET_POSITION_TARGET_GLOBAL_INT_DATA,
+    SET_POSITION_TARGET_LOCAL_NED_DATA,
+};
+use nalgebra::Vector3;
+
+use super::geo::{GeoPoint, ned_from_geo};
+use super::modes::{FlightMode, NavCtx};
+use super::wpnav::Track;
+use super::{Autopilot, Outbox};
+use crate::control::{ControlTarget, YawTarget};
+
+/// What GUIDED is doing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum GuidedSub {
+    /// No target yet: hold the stopping point once airborne.
+    None,
+    /// Flying a straight track to a position (also the takeoff climb).
+    Wp {
+        track: Track,
+        takeoff: bool,
+        yaw: YawTarget,
+    },
+    /// Position target moving with its velocity, plus feed-forwards.
+    PosVelAccel {
+        pos_ned_m: Vector3<f64>,
+        vel_ned_mps: Vector3<f64>,
+        accel_ned_mss: Vector3<f64>,
+        yaw: YawTarget,
+        set_s: f64,
+    },
+    VelAccel {
+        vel_ned_mps: Vector3<f64>,
+        accel_ned_mss: Vector3<f64>,
+        yaw: YawTarget,
+        set_s: f64,
+    },
+    Accel {
+        accel_ned_mss: Vector3<f64>,
+        yaw: YawTarget,
+        set_s: f64,
+    },
+}
+
+#[derive(Debug, Clone)]
+pub(crate) struct GuidedState {
+    pub sub: GuidedSub,
+    /// Setpoints refused as invalid (each one stopped the vehicle).
+    pub rejected: u64,
+}
+
+impl GuidedState {
+    pub(crate) fn new() -> Self {
+        Self {
+            sub: GuidedSub::None,
+            rejected: 0,
+        }
+    }
+}
+
+/// One decoded setpoint, already in local NED.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Setpoint {
+    pos_ned_m: Option<Vector3<f64>>,
+    vel_ned_mps: Option<Vector3<f64>>,
+    accel_ned_mss: Option<Vector3<f64>>,
+    yaw: YawTarget,
+}
+
+/// Why a setpoint was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Invalid {
+    Frame,
+    Mask,
+    NotFinite,
+    LatLon,
+}
+
+/// Which groups a type_mask uses; `Err` for a partly ignored group.
+fn groups(mask: Tm) -> Result<(bool, bool, bool, bool, bool, bool), Invalid> {
+    let group = |a: Tm, b: Tm, c: Tm| -> Result<bool, Invalid> {
+        match (mask.contains(a), mask.contains(b), mask.contains(c)) {
+            (false, false, false) => Ok(true),
+            (true, true, true) => Ok(false),
+            _ => Err(Invalid::Mask),
+        }
+    };
+    let pos = group(
+        Tm::POSITION_TARGET_TYPEMASK_X_IGNORE,
+        Tm::POSITION_TARGET_TYPEMASK_Y_IGNORE,
+        Tm::POSITION_TARGET_TYPEMASK_Z_IGNORE,
+    )?;
+    let vel = group(
+        Tm::POSITION_TARGET_TYPEMASK_VX_IGNORE,
+        Tm::POSITION_TARGET_TYPEMASK_VY_IGNORE,
+        Tm::POSITION_TARGET_TYPEMASK_VZ_IGNORE,
+    )?;
+    let acc = group(
+        Tm::POSITION_TARGET_TYPEMASK_AX_IGNORE,
+        Tm::POSITION_TARGET_TYPEMASK_AY_IGNORE,
+        Tm::POSITION_TARGET_TYPEMASK_AZ_IGNORE,
+    )?;
+    let yaw = !mask.contains(Tm::POSITION_TARGET_TYPEMASK_YAW_IGNORE);
+    let yaw_rate = !mask.contains(Tm::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE);
+    let force = mask.contains(Tm::POSITION_TARGET_TYPEMASK_FORCE_SET);
+    Ok((pos, vel, acc, yaw, yaw_rate, force))
+}
+
+fn finite(v: &Vector3<f64>) -> Result<Vector3<f64>, Invalid> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(*v)
+    } else {
+        Err(Invalid::NotFinite)
+    }
+}
+
+/// Rotates x/y from the heading frame into north/east (ArduCopter's
+/// `rotate_body_frame_to_NE`: heading only, z untouched).
+fn heading_to_ne(v: Vector3<f64>, yaw_rad: f64) -> Vector3<f64> {
+    let (s, c) = yaw_rad.sin_cos();
+    Vector3::new(v.x * c - v.y * s, v.x * s + v.y * c, v.z)
+}
+
+fn yaw_target(
+    use_yaw: bool,
+    yaw: f32,
+    use_rate: bool,
+    rate: f32,
+    relative_to: Option<f64>,
+) -> Result<YawTarget, Invalid> {
+    if use_yaw {
+        let y = f64::from(yaw);
+        if !y.is_finite() {
+            return Err(Invalid::NotFinite);
+        }
+        let yaw_rad = y + relative_to.unwrap_or(0.0);
+        return Ok(YawTarget::Angle {
+            yaw_rad: (yaw_rad + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI,
+        });
+    }
+    if use_rate {
+        let r = f64::from(rate);
+        if !r.is_finite() {
+            return Err(Invalid::NotFinite);
+        }
+        return Ok(YawTarget::Rate { yaw_rate_radps: r });
+    }
+    Ok(YawTarget::Hold)
+}
+
+/// Groups used and yaw decoded, shared by both messages; `None` = ignore the
+/// message without stopping (FORCE_SET with acceleration).
+type Decoded = Option<Setpoint>;
+
+impl Autopilot {
+    pub(crate) fn guided_enter(&mut self) {
+        self.guided.sub = GuidedSub::None;
+    }
+
+    pub(crate) fn guided_exit(&mut self) {
+        self.guided.sub = GuidedSub::None;
+    }
+
+    pub(crate) fn guided_is_taking_off(&self) -> bool {
+        matches!(self.guided.sub, GuidedSub::Wp { takeoff: true, .. })
+    }
+
+    /// Setpoints refused as invalid since boot.
+    pub fn guided_rejected(&self) -> u64 {
+        self.guided.rejected
+    }
+
+    /// MAV_CMD_NAV_TAKEOFF in GUIDED: climb vertically to `alt_m` above home.
+    /// Err holds the reason for the refusal.
+    pub(crate) fn guided_takeoff(&mut self, alt_m: f64) -> Result<(), &'static str> {
+        if self.modes.mode != FlightMode::Guided {
+            return Err("takeoff needs GUIDED");
+        }
+        if !self.armed {
+            return Err("not armed");
+        }
+        if !self.sensed.landed {
+            return Err("already flying");
+        }
+        if !alt_m.is_finite() || alt_m <= 0.0 {
+            return Err("altitude must be above home");
+        }
+        let p = self.sensed.nav.pos_ned_m;
+        let dest = Vector3::new(p.x, p.y, -alt_m);
+        self.guided.sub = GuidedSub::Wp {
+            track: Track::new(p, dest, Vector3::zeros()),
+            takeoff: true,
+            yaw: YawTarget::Hold,
+        };
+        Ok(())
+    }
+
+    /// Stops the vehicle: ArduCopter's `mode_guided.init(true)` after an invalid
+    /// setpoint (hold the stopping point).
+    fn guided_stop(&mut self) {
+        self.guided.rejected += 1;
+        let ctx = self.nav_ctx(0.0);
+        let stop = ctx.stopping_point();
+        self.guided.sub = GuidedSub::Wp {
+            track: Track::new(stop, stop, Vector3::zeros()),
+            takeoff: false,
+            yaw: YawTarget::Hold,
+        };
+    }
+
+    fn accepts_setpoints(&mut self) -> bool {
+        if self.modes.mode == FlightMode::Guided {
+            true
+        } else {
+            self.ignored_msgs += 1;
+            false
+        }
+    }
+
+    pub(super) fn handle_set_position_target_local(
+        &mut self,
+        m: &SET_POSITION_TARGET_LOCAL_NED_DATA,
+    ) {
+        if !self.accepts_setpoints() {
+            return;
+        }
+        match self.decode_local(m) {
+            Ok(Some(sp)) => self.apply_setpoint(sp),
+            Ok(None) => {}
+            Err(_) => self.guided_stop(),
+        }
+    }
+
+    pub(super) fn handle_set_position_target_global(
+        &mut self,
+        m: &SET_POSITION_TARGET_GLOBAL_INT_DATA,
+    ) {
+        if !self.accepts_setpoints() {
+            return;
+        }
+        match self.decode_global(m) {
+            Ok(Some(sp)) => self.apply_setpoint(sp),
+            Ok(None) => {}
+            Err(_) => self.guided_stop(),
+        }
+    }
+
+    fn decode_local(&self, m: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> Result<Decoded, Invalid> {
+        let (body, offset) = match m.coordinate_frame {
+            MavFrame::MAV_FRAME_LOCAL_NED => (false, false),
+            MavFrame::MAV_FRAME_LOCAL_OFFSET_NED => (false, true),
+            MavFrame::MAV_FRAME_BODY_NED | MavFrame::MAV_FRAME_BODY_OFFSET_NED => (true, true),
+            _ => return Err(Invalid::Frame),
+        };
+        let (use_pos, use_vel, use_acc, use_yaw, use_rate, force) = groups(m.type_mask)?;
+        if force && use_acc {
+            return Ok(None);
+        }
+        let yaw_now = self.sensed.yaw_rad();
+        let rot = |v: Vector3<f64>| if body { heading_to_ne(v, yaw_now) } else { v };
+        let v3 = |x: f32, y: f32, z: f32| Vector3::new(f64::from(x), f64::from(y), f64::from(z));
+        let pos = if use_pos {
+            let p = rot(finite(&v3(m.x, m.y, m.z))?);
+            Some(if offset {
+                p + self.sensed.nav.pos_ned_m
+            } else {
+                p
+            })
+        } else {
+            None
+        };
+        let vel = if use_vel {
+            Some(rot(finite(&v3(m.vx, m.vy, m.vz))?))
+        } else {
+            None
+        };
+        let acc = if use_acc {
+            Some(rot(finite(&v3(m.afx, m.afy, m.afz))?))
+        } else {
+            None
+        };
+        let yaw = yaw_target(
+            use_yaw,
+            m.yaw,
+            use_rate,
+            m.yaw_rate,
+            body.then_some(yaw_now),
+        )?;
+        Ok(Some(Setpoint {
+            pos_ned_m: pos,
+            vel_ned_mps: vel,
+            accel_ned_mss: acc,
+            yaw,
+        }))
+    }
+
+    fn decode_global(&self, m: &SET_POSITION_TARGET_GLOBAL_INT_DATA) -> Result<Decoded, Invalid> {
+        let relative = match m.coordinate_frame {
+            MavFrame::MAV_FRAME_GLOBAL | MavFrame::MAV_FRAME_GLOBAL_INT => false,
+            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT
+            | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT => true,
+            _ => return Err(Invalid::Frame),
+        };
+        let (use_pos, use_vel, use_acc, use_yaw, use_rate, force) = groups(m.type_mask)?;
+        if force && use_acc {
+            return Ok(None);
+        }
+        let v3 = |x: f32, y: f32, z: f32| Vector3::new(f64::from(x), f64::from(y), f64::from(z));
+        let pos = if use_pos {
+            if m.lat_int.unsigned_abs() > 900_000_000 || m.lon_int.unsigned_abs() > 1_800_000_000 {
+                return Err(Invalid::LatLon);
+            }
+            let alt = f64::from(m.alt);
+            if !alt.is_finite() {
+                return Err(Invalid::NotFinite);
+            }
+            let p = GeoPoint {
+                lat_deg: f64::from(m.lat_int) * 1e-7,
+                lon_deg: f64::from(m.lon_int) * 1e-7,
+                alt_m: if relative { self.home.alt_m + alt } else { alt },
+            };
+            Some(ned_from_geo(&self.home, &p))
+        } else {
+            None
+        };
+        let vel = if use_vel {
+            Some(finite(&v3(m.vx, m.vy, m.vz))?)
+        } else {
+            None
+        };
+        let acc = if use_acc {
+            Some(finite(&v3(m.afx, m.afy, m.afz))?)
+        } else {
+            None
+        };
+        let yaw = yaw_target(use_yaw, m.yaw, use_rate, m.yaw_rate, None)?;
+        Ok(Some(Setpoint {
+            pos_ned_m: pos,
+            vel_ned_mps: vel,
+            accel_ned_mss: acc,
+            yaw,
+        }))
+    }
+
+    fn apply_setpoint(&mut self, sp: Setpoint) {
+        let now = self.now_s;
+        let zero = Vector3::zeros();
+        self.guided.sub = match (sp.pos_ned_m, sp.vel_ned_mps, sp.accel_ned_mss) {
+            (Some(p), Some(v), a) => GuidedSub::PosVelAccel {
+                pos_ned_m: p,
+                vel_ned_mps: v,
+                accel_ned_mss: a.unwrap_or(zero),
+                yaw: sp.yaw,
+                set_s: now,
+            },
+            (None, Some(v), a) => GuidedSub::VelAccel {
+                vel_ned_mps: v,
+                accel_ned_mss: a.unwrap_or(zero),
+                yaw: sp.yaw,
+                set_s: now,
+            },
+            (None, None, Some(a)) => GuidedSub::Accel {
+                accel_ned_mss: a,
+                yaw: sp.yaw,
+                set_s: now,
+            },
+            (Some(p), None, None) => {
+                // Start the track from where the current target is, so a
+                // stream of position targets gives a smooth path.
+                let (from, vel) = match self.last_target {
+                    ControlTarget::Position {
+                        pos_ned_m,
+                        vel_ff_ned_mps,
+                        ..
+                    } if !self.sensed.landed => (pos_ned_m, vel_ff_ned_mps),
+                    _ => (self.sensed.nav.pos_ned_m, self.sensed.nav.vel_ned_mps),
+                };
+                GuidedSub::Wp {
+                    track: Track::new(from, p, vel),
+                    takeoff: false,
+                    yaw: sp.yaw,
+                }
+            }
+            _ => {
+                self.guided_stop();
+                return;
+            }
+        };
+    }
+
+    pub(super) fn run_guided(&mut self, ctx: &NavCtx, _out: &mut Outbox) -> ControlTarget {
+        let timeout_s = self.param("GUID_TIMEOUT");
+        let taking_off = self.guided_is_taking_off();
+        if ctx.landed && !taking_off {
+            // ArduCopter keeps the motors at ground idle until a takeoff.
+            return ControlTarget::Idle { armed: true };
+        }
+        let zero = Vector3::zeros();
+        match &mut self.guided.sub {
+            GuidedSub::None => {
+                let stop = ctx.stopping_point();
+                self.guided.sub = GuidedSub::Wp {
+                    track: Track::new(stop, stop, zero),
+                    takeoff: false,
+                    yaw: YawTarget::Hold,
+                };
+                NavCtx::hold(stop, YawTarget::Hold)
+            }
+            GuidedSub::Wp {
+                track,
+                takeoff,
+                yaw,
+            } => {
+                track.step(ctx.dt, &ctx.lim, &ctx.pos_ned_m);
+                if *takeoff && track.target_at_end() && (track.dest() - ctx.pos_ned_m).norm() < 0.5
+                {
+                    *takeoff = false;
+                }
+                track.target(*yaw)
+            }
+            GuidedSub::PosVelAccel {
+                pos_ned_m,
+                vel_ned_mps,
+                accel_ned_mss,
+                yaw,
+                set_s,
+            } => {
+                if ctx.now_s - *set_s > timeout_s {
+                    *vel_ned_mps = zero;
+                    *accel_ned_mss = zero;
+                }
+                *pos_ned_m += *vel_ned_mps * ctx.dt;
+                *vel_ned_mps += *accel_ned_mss * ctx.dt;
+                ControlTarget::Position {
+                    pos_ned_m: *pos_ned_m,
+                    vel_ff_ned_mps: *vel_ned_mps,
+                    accel_ff_ned_mss: *accel_ned_mss,
+                    yaw: *yaw,
+                }
+            }
+            GuidedSub::VelAccel {
+                vel_ned_mps,
+                accel_ned_mss,
+                yaw,
+                set_s,
+            } => {
+                if ctx.now_s - *set_s > timeout_s {
+                    *vel_ned_mps = zero;
+                    *accel_ned_mss = zero;
+                }
+                ControlTarget::Velocity {
+                    vel_ned_mps: *vel_ned_mps,
+                    accel_ff_ned_mss: *accel_ned_mss,
+                    yaw: *yaw,
+                }
+            }
+            GuidedSub::Accel {
+                accel_ned_mss,
+                yaw,
+                set_s,
+            } => {
+                if ctx.now_s - *set_s > timeout_s {
+                    let yaw = *yaw;
+                    self.guided.sub = GuidedSub::VelAccel {
+                        vel_ned_mps: zero,
+                        accel_ned_mss: zero,
+                        yaw,
+                        set_s: f64::NEG_INFINITY,
+                    };
+                    return ControlTarget::Velocity {
+                        vel_ned_mps: zero,
+                        accel_ff_ned_mss: zero,
+                        yaw,
+                    };
+                }
+                ControlTarget::Accel {
+                    accel_ned_mss: *accel_ned_mss,
+                    yaw: *yaw,
+                }
+            }
+        }
+    }
+}

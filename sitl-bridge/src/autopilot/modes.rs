@@ -1,0 +1,517 @@
+//! Flight modes: which ones exist, when a change is allowed, and the control
+//! target each one produces every step.
+
+use mavlink::dialects::ardupilotmega::{
+    COMMAND_ACK_DATA, MavCmd, MavMessage, MavResult, MavSeverity, SET_MODE_DATA,
+};
+use nalgebra::Vector3;
+
+use super::wpnav::{LandSpeeds, Lander, Limits, Track};
+use super::{Autopilot, Chan, Dest, Outbox, statustext};
+use crate::control::{ControlTarget, YawTarget};
+
+/// ArduCopter flight modes, numbered as ArduCopter's `custom_mode`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FlightMode {
+    Stabilize,
+    Auto,
+    Guided,
+    Loiter,
+    Rtl,
+    Land,
+    Brake,
+}
+
+impl FlightMode {
+    pub const ALL: [FlightMode; 7] = [
+        FlightMode::Stabilize,
+        FlightMode::Auto,
+        FlightMode::Guided,
+        FlightMode::Loiter,
+        FlightMode::Rtl,
+        FlightMode::Land,
+        FlightMode::Brake,
+    ];
+
+    pub fn custom_mode(self) -> u32 {
+        match self {
+            FlightMode::Stabilize => 0,
+            FlightMode::Auto => 3,
+            FlightMode::Guided => 4,
+            FlightMode::Loiter => 5,
+            FlightMode::Rtl => 6,
+            FlightMode::Land => 9,
+            FlightMode::Brake => 17,
+        }
+    }
+
+    pub fn from_custom_mode(n: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|m| m.custom_mode() == n)
+    }
+
+    /// The name ArduCopter prints (and pymavlink's mode mapping uses).
+    pub fn name(self) -> &'static str {
+        match self {
+            FlightMode::Stabilize => "STABILIZE",
+            FlightMode::Auto => "AUTO",
+            FlightMode::Guided => "GUIDED",
+            FlightMode::Loiter => "LOITER",
+            FlightMode::Rtl => "RTL",
+            FlightMode::Land => "LAND",
+            FlightMode::Brake => "BRAKE",
+        }
+    }
+
+    /// ArduCopter's `Mode::allows_arming` for a GCS arming request.
+    pub(crate) fn allows_arming(self) -> bool {
+        matches!(
+            self,
+            FlightMode::Stabilize | FlightMode::Guided | FlightMode::Loiter
+        )
+    }
+
+    /// ArduCopter's `Mode::requires_GPS`.
+    pub(crate) fn requires_position(self) -> bool {
+        !matches!(self, FlightMode::Stabilize | FlightMode::Land)
+    }
+}
+
+/// What the step functions of the modes need to know, gathered once per step.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct NavCtx {
+    pub dt: f64,
+    pub now_s: f64,
+    pub pos_ned_m: Vector3<f64>,
+    pub vel_ned_mps: Vector3<f64>,
+    pub landed: bool,
+    pub lim: Limits,
+    pub wp_radius_m: f64,
+    pub rtl_alt_m: f64,
+    pub rtl_speed_mps: f64,
+    pub rtl_loit_s: f64,
+    pub land: LandSpeeds,
+    /// Home in the local frame (RTL's destination), metres NED.
+    pub home_ned_m: Vector3<f64>,
+}
+
+impl NavCtx {
+    /// Where the vehicle would stop if it braked now at the track acceleration
+    /// (horizontally; vertically it holds the current altitude).
+    pub(crate) fn stopping_point(&self) -> Vector3<f64> {
+        let v = self.vel_ned_mps.xy();
+        let a = self.lim.accel_mss.max(0.1);
+        let d = v * (v.norm() / (2.0 * a));
+        Vector3::new(
+            self.pos_ned_m.x + d.x,
+            self.pos_ned_m.y + d.y,
+            self.pos_ned_m.z,
+        )
+    }
+
+    pub(crate) fn hold(pos_ned_m: Vector3<f64>, yaw: YawTarget) -> ControlTarget {
+        ControlTarget::Position {
+            pos_ned_m,
+            vel_ff_ned_mps: Vector3::zeros(),
+            accel_ff_ned_mss: Vector3::zeros(),
+            yaw,
+        }
+    }
+}
+
+/// Phases of a return to launch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum RtlPhase {
+    Climb(Track),
+    Return(Track),
+    /// Hover above home until the time, s since boot.
+    Loiter {
+        until_s: f64,
+        pos_ned_m: Vector3<f64>,
+    },
+    Land(Lander),
+}
+
+/// A return to launch in progress (RTL mode, or a mission's
+/// NAV_RETURN_TO_LAUNCH).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Rtl {
+    pub phase: RtlPhase,
+}
+
+impl Rtl {
+    /// Climbs to RTL_ALT (or stays higher if already above it), flies home,
+    /// hovers RTL_LOIT_TIME, then lands.
+    pub(crate) fn start(ctx: &NavCtx) -> Self {
+        let alt_m = ctx.rtl_alt_m.max(-ctx.pos_ned_m.z);
+        let top = Vector3::new(ctx.pos_ned_m.x, ctx.pos_ned_m.y, -alt_m);
+        Self {
+            phase: RtlPhase::Climb(Track::new(ctx.pos_ned_m, top, ctx.vel_ned_mps)),
+        }
+    }
+
+    pub(crate) fn is_landing(&self) -> bool {
+        matches!(self.phase, RtlPhase::Land(_))
+    }
+
+    pub(crate) fn step(&mut self, ctx: &NavCtx) -> ControlTarget {
+        let yaw = YawTarget::Hold;
+        let mut lim = ctx.lim;
+        lim.speed_xy_mps = ctx.rtl_speed_mps;
+        // Bounded: each phase change moves forward, so four passes suffice.
+        for _ in 0..4 {
+            match &mut self.phase {
+                RtlPhase::Climb(t) => {
+                    if t.target_at_end() {
+                        let top = t.dest();
+                        let home = Vector3::new(ctx.home_ned_m.x, ctx.home_ned_m.y, top.z);
+                        self.phase = RtlPhase::Return(Track::new(top, home, Vector3::zeros()));
+                        continue;
+                    }
+                    t.step(ctx.dt, &lim, &ctx.pos_ned_m);
+                    return t.target(yaw);
+                }
+                RtlPhase::Return(t) => {
+                    let arrived = (t.dest() - ctx.pos_ned_m).norm() < ctx.wp_radius_m;
+                    if t.target_at_end() && arrived {
+                        self.phase = RtlPhase::Loiter {
+                            until_s: ctx.now_s + ctx.rtl_loit_s,
+                            pos_ned_m: t.dest(),
+                        };
+                        continue;
+                    }
+                    t.step(ctx.dt, &lim, &ctx.pos_ned_m);
+                    return t.target(yaw);
+                }
+                RtlPhase::Loiter { until_s, pos_ned_m } => {
+                    if ctx.now_s >= *until_s {
+                        self.phase = RtlPhase::Land(Lander::new(pos_ned_m));
+                        continue;
+                    }
+                    return NavCtx::hold(*pos_ned_m, yaw);
+                }
+                RtlPhase::Land(l) => {
+                    if ctx.landed {
+                        return ControlTarget::Idle { armed: true };
+                    }
+                    return l.step(ctx.dt, &ctx.land, &ctx.pos_ned_m, yaw);
+                }
+            }
+        }
+        NavCtx::hold(ctx.pos_ned_m, yaw)
+    }
+}
+
+/// Mode-specific state.
+#[derive(Debug, Clone)]
+pub(crate) struct ModeState {
+    pub mode: FlightMode,
+    /// Position held by LOITER / BRAKE (BRAKE first slows down: `None` until stopped).
+    hold_ned_m: Option<Vector3<f64>>,
+    rtl: Option<Rtl>,
+    land: Option<Lander>,
+    /// DO_CHANGE_SPEED override of the horizontal speed until the next mode change, m/s.
+    pub speed_xy_override_mps: Option<f64>,
+    pub speed_up_override_mps: Option<f64>,
+    pub speed_dn_override_mps: Option<f64>,
+    /// True until the mode has run its first step (entry actions need the
+    /// current position, which `set_mode` may not have fresh).
+    entering: bool,
+    /// Landed continuously since this time (s since boot), for auto-disarm.
+    pub landed_idle_since_s: Option<f64>,
+}
+
+impl ModeState {
+    pub(crate) fn new() -> Self {
+        Self {
+            mode: FlightMode::Stabilize,
+            hold_ned_m: None,
+            rtl: None,
+            land: None,
+            speed_xy_override_mps: None,
+            speed_up_override_mps: None,
+            speed_dn_override_mps: None,
+            entering: true,
+            landed_idle_since_s: None,
+        }
+    }
+}
+
+/// Why a mode change was refused (the text follows ArduCopter's
+/// "Mode change to X failed: …").
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) enum ModeChangeError {
+    RequiresPosition,
+    NoMission,
+    MissingTakeoff,
+}
+
+impl ModeChangeError {
+    fn reason(&self) -> &'static str {
+        match self {
+            ModeChangeError::RequiresPosition => "requires position",
+            ModeChangeError::NoMission => "init failed (no mission)",
+            ModeChangeError::MissingTakeoff => "Missing Takeoff Cmd",
+        }
+    }
+}
+
+impl Autopilot {
+    pub(crate) fn nav_ctx(&self, dt: f64) -> NavCtx {
+        let m = &self.modes;
+        let cm = |n: &str| self.param(n) / 100.0;
+        let speed_xy = m.speed_xy_override_mps.unwrap_or(cm("WPNAV_SPEED"));
+        let rtl_speed = match self.param("RTL_SPEED") {
+            s if s > 0.0 => s / 100.0,
+            _ => speed_xy,
+        };
+        let speed_dn = m.speed_dn_override_mps.unwrap_or(cm("WPNAV_SPEED_DN"));
+        let land_high = match self.param("LAND_SPEED_HIGH") {
+            s if s > 0.0 => s / 100.0,
+            _ => speed_dn,
+        };
+        NavCtx {
+            dt,
+            now_s: self.now_s,
+            pos_ned_m: self.sensed.nav.pos_ned_m,
+            vel_ned_mps: self.sensed.nav.vel_ned_mps,
+            landed: self.sensed.landed,
+            lim: Limits {
+                speed_xy_mps: speed_xy,
+                speed_up_mps: m.speed_up_override_mps.unwrap_or(cm("WPNAV_SPEED_UP")),
+                speed_dn_mps: speed_dn,
+                accel_mss: cm("WPNAV_ACCEL"),
+            },
+            wp_radius_m: cm("WPNAV_RADIUS"),
+            rtl_alt_m: cm("RTL_ALT"),
+            rtl_speed_mps: rtl_speed,
+            rtl_loit_s: self.param("RTL_LOIT_TIME") / 1000.0,
+            land: LandSpeeds {
+                final_mps: cm("LAND_SPEED"),
+                high_mps: land_high,
+                alt_low_m: cm("LAND_ALT_LOW"),
+            },
+            home_ned_m: super::geo::ned_from_geo(&self.origin, &self.home),
+        }
+    }
+
+    /// Changes mode if allowed; on refusal sends ArduCopter's STATUSTEXT and
+    /// returns false.
+    pub(crate) fn set_mode(&mut self, mode: FlightMode, out: &mut Outbox) -> bool {
+        if let Err(e) = self.check_mode_change(mode) {
+            statustext(
+                out,
+                MavSeverity::MAV_SEVERITY_WARNING,
+                &format!("Mode change to {} failed: {}", mode.name(), e.reason()),
+            );
+            return false;
+        }
+        if mode == self.modes.mode {
+            return true;
+        }
+        self.exit_mode(self.modes.mode);
+        let m = &mut self.modes;
+        m.mode = mode;
+        m.entering = true;
+        m.hold_ned_m = None;
+        m.rtl = None;
+        m.land = None;
+        m.speed_xy_override_mps = None;
+        m.speed_up_override_mps = None;
+        m.speed_dn_override_mps = None;
+        match mode {
+            FlightMode::Guided => self.guided_enter(),
+            FlightMode::Auto => self.auto_enter(),
+            _ => {}
+        }
+        true
+    }
+
+    fn check_mode_change(&self, mode: FlightMode) -> Result<(), ModeChangeError> {
+        // ArduCopter lets a disarmed vehicle enter any mode; arming checks the
+        // mode later.
+        let ignore_checks = !self.armed;
+        if ignore_checks {
+            return Ok(());
+        }
+        if mode.requires_position() && !self.position_ok() {
+            return Err(ModeChangeError::RequiresPosition);
+        }
+        if mode == FlightMode::Auto {
+            if self.mission.num_items() <= 1 {
+                return Err(ModeChangeError::NoMission);
+            }
+            if self.sensed.landed && !self.mission.current_is_takeoff() {
+                return Err(ModeChangeError::MissingTakeoff);
+            }
+        }
+        Ok(())
+    }
+
+    fn exit_mode(&mut self, mode: FlightMode) {
+        if mode == FlightMode::Guided {
+            self.guided_exit();
+        }
+    }
+
+    pub(super) fn handle_set_mode(&mut self, chan: Chan, m: &SET_MODE_DATA, out: &mut Outbox) {
+        // ArduCopter acknowledges SET_MODE with COMMAND_ACK for command 11
+        // (MAV_CMD_DO_SET_MODE's legacy id in the ACK).
+        let result = self.change_mode_by_number(m.custom_mode, out);
+        out.push(
+            Dest::Chan(chan),
+            MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                command: set_mode_ack_cmd(),
+                result,
+            }),
+        );
+    }
+
+    /// Mode change requested by number (SET_MODE, MAV_CMD_DO_SET_MODE).
+    pub(crate) fn change_mode_by_number(
+        &mut self,
+        custom_mode: u32,
+        out: &mut Outbox,
+    ) -> MavResult {
+        match FlightMode::from_custom_mode(custom_mode) {
+            None => {
+                statustext(
+                    out,
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    &format!("Unsupported mode {custom_mode}"),
+                );
+                MavResult::MAV_RESULT_FAILED
+            }
+            Some(mode) if self.set_mode(mode, out) => MavResult::MAV_RESULT_ACCEPTED,
+            Some(_) => MavResult::MAV_RESULT_FAILED,
+        }
+    }
+
+    /// True while the current mode is descending to land (for EXTENDED_SYS_STATE
+    /// and the quick disarm after touchdown).
+    pub(crate) fn is_landing(&self) -> bool {
+        match self.modes.mode {
+            FlightMode::Land => true,
+            FlightMode::Rtl => self.modes.rtl.is_some_and(|r| r.is_landing()),
+            FlightMode::Auto => self.auto_is_landing(),
+            _ => false,
+        }
+    }
+
+    pub(crate) fn is_taking_off(&self) -> bool {
+        match self.modes.mode {
+            FlightMode::Guided => self.guided_is_taking_off(),
+            FlightMode::Auto => self.auto_is_taking_off(),
+            _ => false,
+        }
+    }
+
+    pub(super) fn run_mode(&mut self, dt: f64, out: &mut Outbox) -> ControlTarget {
+        if !self.armed {
+            self.modes.entering = true;
+            return ControlTarget::Idle { armed: false };
+        }
+        let ctx = self.nav_ctx(dt);
+        let entering = std::mem::replace(&mut self.modes.entering, false);
+        let yaw = YawTarget::Hold;
+        match self.modes.mode {
+            FlightMode::Stabilize => {
+                if ctx.landed {
+                    ControlTarget::Idle { armed: true }
+                } else {
+                    ControlTarget::Level {
+                        climb_rate_mps: 0.0,
+                        yaw,
+                    }
+                }
+            }
+            FlightMode::Guided => self.run_guided(&ctx, out),
+            FlightMode::Auto => self.run_auto(&ctx, out),
+            FlightMode::Loiter => {
+                if ctx.landed {
+                    self.modes.hold_ned_m = None;
+                    return ControlTarget::Idle { armed: true };
+                }
+                let p = *self
+                    .modes
+                    .hold_ned_m
+                    .get_or_insert_with(|| ctx.stopping_point());
+                NavCtx::hold(p, yaw)
+            }
+            FlightMode::Brake => {
+                if ctx.landed {
+                    return ControlTarget::Idle { armed: true };
+                }
+                if entering {
+                    self.modes.hold_ned_m = None;
+                }
+                if self.modes.hold_ned_m.is_none() && ctx.vel_ned_mps.norm() < 0.2 {
+                    self.modes.hold_ned_m = Some(ctx.pos_ned_m);
+                }
+                match self.modes.hold_ned_m {
+                    Some(p) => NavCtx::hold(p, yaw),
+                    None => ControlTarget::Velocity {
+                        vel_ned_mps: Vector3::zeros(),
+                        accel_ff_ned_mss: Vector3::zeros(),
+                        yaw,
+                    },
+                }
+            }
+            FlightMode::Rtl => {
+                if ctx.landed && self.modes.rtl.is_none_or(|r| !r.is_landing()) && entering {
+                    // Landed already: nothing to return from.
+                    return ControlTarget::Idle { armed: true };
+                }
+                let rtl = self.modes.rtl.get_or_insert_with(|| Rtl::start(&ctx));
+                rtl.step(&ctx)
+            }
+            FlightMode::Land => {
+                if ctx.landed {
+                    return ControlTarget::Idle { armed: true };
+                }
+                let sp = ctx.stopping_point();
+                let l = self.modes.land.get_or_insert_with(|| Lander::new(&sp));
+                l.step(ctx.dt, &ctx.land, &ctx.pos_ned_m, yaw)
+            }
+        }
+    }
+
+    /// Disarms after touchdown: one second after landing in a landing phase
+    /// (ArduCopter's land-complete disarm), DISARM_DELAY seconds landed at idle
+    /// otherwise.
+    pub(super) fn update_landing_disarm(&mut self, out: &mut Outbox) {
+        let idle_on_ground = self.armed
+            && self.sensed.landed
+            && self.last_target == ControlTarget::Idle { armed: true };
+        if !idle_on_ground {
+            self.modes.landed_idle_since_s = None;
+            return;
+        }
+        let landing = self.is_landing() || self.modes.mode == FlightMode::Land;
+        let since = *self.modes.landed_idle_since_s.get_or_insert_with(|| {
+            if landing {
+                statustext(out, MavSeverity::MAV_SEVERITY_INFO, "Landed");
+            }
+            self.now_s
+        });
+        let delay = if landing {
+            1.0
+        } else {
+            match self.param("DISARM_DELAY") {
+                d if d > 0.0 => d,
+                _ => return,
+            }
+        };
+        if self.now_s - since >= delay {
+            self.disarm(out);
+        }
+    }
+}
+
+/// The command id in the COMMAND_ACK answering SET_MODE. ArduCopter puts 11
+/// there (the SET_MODE message id, not a MAV_CMD); the mavlink crate's typed
+/// `MavCmd` cannot hold 11, and a Rust client would fail to parse such an ACK,
+/// so the ACK names MAV_CMD_DO_SET_MODE (176), the command form of the same
+/// request.
+fn set_mode_ack_cmd() -> MavCmd {
+    MavCmd::MAV_CMD_DO_SET_MODE
+}

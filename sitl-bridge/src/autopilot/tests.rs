@@ -1,0 +1,1 @@
+//! Message-sequence tests of the autopilot against a kinematic plant.
