@@ -166,6 +166,12 @@ impl DfPipeline {
     /// Run the chain on one block of snapshots (elements × snapshots).
     pub fn process(&mut self, x: &Snapshots) -> Result<FrameResult, DfError> {
         let m = self.geometry.len();
+        if x.nrows() != m {
+            return Err(DfError::ChannelMismatch {
+                got: x.nrows(),
+                expected: m,
+            });
+        }
         sample_covariance_into(x, &mut self.cov_ws, &mut self.r)?;
         if let Some(j) = &self.exchange {
             self.r = forward_backward(&self.r, j);
