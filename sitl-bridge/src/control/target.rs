@@ -56,6 +56,8 @@ pub struct NavState {
     pub att: UnitQuaternion<f64>,
     /// Body rates, rad/s, FRD.
     pub rate_frd_radps: Vector3<f64>,
+    /// Acceleration, m/s², NED (what the EKF's corrected accelerometers give).
+    pub accel_ned_mss: Vector3<f64>,
     /// True when the vehicle rests on the ground.
     pub landed: bool,
 }
