@@ -13,6 +13,7 @@
 
 pub mod array;
 pub mod crb;
+pub mod geo;
 pub mod geometry;
 pub mod ifc;
 pub mod sigmf;
