@@ -64,7 +64,8 @@ impl Mixer {
             lim.roll_pitch = true;
         }
         // Move the collective only as far as roll and pitch need.
-        let thr = thr_in.clamp(-rp_lo, 1.0 - rp_hi);
+        let (lo, hi) = (-rp_lo, 1.0 - rp_hi);
+        let thr = if lo <= hi { thr_in.clamp(lo, hi) } else { 0.5 * (lo + hi) };
         if (thr - thr_in).abs() > 1e-12 {
             lim.throttle = true;
         }

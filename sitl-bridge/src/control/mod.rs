@@ -18,3 +18,6 @@ pub use controller::{ControllerOutput, FlightController};
 pub use mixer::{MixLimits, Mixer};
 pub use params::{ControlParams, ParamDef, ParamError, P};
 pub use target::{ControlTarget, NavState, YawTarget};
+
+#[cfg(test)]
+mod step_tests;
