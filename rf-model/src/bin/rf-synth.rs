@@ -201,6 +201,7 @@ fn run(args: Args) -> Result<String, String> {
         noise.power_dbm(),
         args.seed
     ));
+    meta.ifc_chip_rate_hz = Some(args.chip_rate);
     let mut w = SigmfWriter::create(&args.out, meta).map_err(|e| e.to_string())?;
     let mut left = args.snapshots;
     while left > 0 {
@@ -316,5 +317,56 @@ mod tests {
             total += b.ncols();
         }
         assert_eq!(total, 20000);
+    }
+
+    #[test]
+    fn thermal_noise_and_noise_dbm_exclude_each_other() {
+        let ok = Args::try_parse_from(["rf-synth", "--out", "x", "--thermal", "1e6,6"]).unwrap();
+        let Some(Noise::Thermal {
+            bandwidth_hz,
+            noise_figure_db,
+        }) = ok.thermal
+        else {
+            panic!("thermal noise expected");
+        };
+        assert_eq!((bandwidth_hz, noise_figure_db), (1e6, 6.0));
+        let both = [
+            "rf-synth",
+            "--out",
+            "x",
+            "--thermal",
+            "1e6,6",
+            "--noise-dbm",
+            "-90",
+        ];
+        let e = Args::try_parse_from(both).unwrap_err().to_string();
+        assert!(e.contains("cannot be used with"), "{e}");
+        let e = Args::try_parse_from(["rf-synth", "--out", "x", "--thermal", "1e6"]).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("expected BANDWIDTH_HZ,NOISE_FIGURE_DB"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_bad_airframe_is_reported_with_its_location() {
+        let dir = std::env::temp_dir().join(format!("rf-synth-af-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let af = dir.join("bad.toml");
+        std::fs::write(&af, "name = \"b\"\ndescription = \"d\"\n[array]\ncarrier_hz = -1.0\n[array.ula]\nelements = 2\nspacing_m = 0.06\n").unwrap();
+        let out = dir.join("rec");
+        let args = Args::parse_from([
+            "rf-synth",
+            "--airframe",
+            af.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let e = run(args).unwrap_err();
+        assert!(
+            e.contains("bad.toml:4: `array.carrier_hz` = -1 is out of range"),
+            "{e}"
+        );
     }
 }
