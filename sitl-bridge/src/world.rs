@@ -18,19 +18,22 @@
 //! next autopilot update.
 
 use std::str::FromStr;
+use std::time::{SystemTime, UNIX_EPOCH};
 
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::MavMessage;
 use nalgebra::Vector3;
+use rf_model::geo::{self, LocalFrame};
 
-use crate::autopilot::geo::{geo_from_ned, ned_from_geo};
 use crate::autopilot::{
     Autopilot, BatteryReading, Chan, GeoPoint, GpsFixKind, GpsReport, Outbox, ParamDef,
     ParamKind, ParamTable, SensorInput, TruthState,
 };
-use crate::control::{ControlParams, ControlTarget, FlightController, NavState};
+use crate::control::{ControlParams, ControlTarget, FlightController};
 use crate::net::endpoint::NUM_CHANS;
-use crate::sim::{Airframe, Copter};
+use crate::sim::{
+    Airframe, GpsFix, GpsSetup, NavSource, SimEnvironment, SimVehicle, WindConfig,
+};
 
 /// Default physics rate, Hz (ArduCopter's main loop rate).
 pub const PHYSICS_HZ: f64 = 400.0;
@@ -144,6 +147,17 @@ pub struct WorldConfig {
     pub autopilot_divisor: u32,
     /// Distance between neighbouring spawn points, metres.
     pub spacing_m: f64,
+    /// What the controllers fly on: the GPS-aided estimate, or the truth.
+    pub nav_source: NavSource,
+    /// GPS receivers and their shared (common-mode) error.
+    pub gps: GpsSetup,
+    /// Initial wind (SIM_WIND_* parameters change it in flight).
+    pub wind: WindConfig,
+    /// Seeds every random process (GPS, estimator, turbulence): the same seed
+    /// gives the same run.
+    pub seed: u64,
+    /// Unix time at simulated time 0, seconds (GPS time, SYSTEM_TIME, tlogs).
+    pub start_unix_s: f64,
 }
 
 /// Vehicles a world can hold: system ids 1 ..= 254 (255 is the usual GCS id).
@@ -152,8 +166,9 @@ pub const MAX_VEHICLES: usize = 254;
 const SPAWN_ROW: usize = 10;
 
 impl WorldConfig {
-    /// `vehicles` of `airframe` at `home`, 400 Hz physics, autopilot at the
-    /// physics rate, 5 m apart.
+    /// `vehicles` of `airframe` at `home`: 400 Hz physics, autopilot at the
+    /// physics rate, 5 m apart, GPS-aided navigation with default receivers,
+    /// calm air, seed 1, starting now.
     pub fn new(vehicles: usize, home: Home, airframe: Airframe) -> Self {
         Self {
             vehicles,
@@ -162,6 +177,13 @@ impl WorldConfig {
             physics_hz: PHYSICS_HZ,
             autopilot_divisor: 1,
             spacing_m: 5.0,
+            nav_source: NavSource::Gps,
+            gps: GpsSetup::default_receivers(),
+            wind: WindConfig::default(),
+            seed: 1,
+            start_unix_s: SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .map_or(0.0, |d| d.as_secs_f64()),
         }
     }
 }
@@ -184,22 +206,21 @@ pub enum WorldError {
 /// One simulated vehicle.
 #[derive(Debug)]
 pub struct Vehicle {
-    copter: Copter,
+    sim: SimVehicle,
     controller: FlightController,
     autopilot: Autopilot,
     target: ControlTarget,
     motor_cmd: [f64; 4],
     /// This vehicle's home: the origin of its local NED frame.
-    home: GeoPoint,
+    frame: LocalFrame,
     /// Its home in the world's NED frame, metres.
     spawn_ned_m: Vector3<f64>,
-    /// Simulated time of the next GPS fix, s.
-    next_gps_s: f64,
 }
 
 impl Vehicle {
-    pub fn copter(&self) -> &Copter {
-        &self.copter
+    /// Body, battery, GPS and estimator.
+    pub fn sim(&self) -> &SimVehicle {
+        &self.sim
     }
 
     pub fn autopilot(&self) -> &Autopilot {
@@ -215,8 +236,14 @@ impl Vehicle {
         &self.target
     }
 
-    pub fn home(&self) -> GeoPoint {
-        self.home
+    /// The last motor outputs, 0..1.
+    pub fn motor_cmd(&self) -> [f64; 4] {
+        self.motor_cmd
+    }
+
+    /// Its home (origin of its local NED frame).
+    pub fn home(&self) -> geo::GeoPoint {
+        *self.frame.origin()
     }
 
     /// Its home in the world's NED frame, metres.
@@ -224,30 +251,23 @@ impl Vehicle {
         self.spawn_ned_m
     }
 
+    /// True position in its own local NED frame, metres.
+    pub fn pos_ned_m(&self) -> Vector3<f64> {
+        self.sim.truth().pos_ned_m
+    }
+
     /// True position in the world's NED frame, metres.
     pub fn world_pos_ned_m(&self) -> Vector3<f64> {
-        self.spawn_ned_m + self.copter.state().pos_ned_m
+        self.spawn_ned_m + self.sim.truth().pos_ned_m
     }
 
     /// True position, WGS-84.
-    pub fn geo(&self) -> GeoPoint {
-        geo_from_ned(&self.home, &self.copter.state().pos_ned_m)
-    }
-
-    fn nav(&self) -> NavState {
-        let s = self.copter.state();
-        NavState {
-            pos_ned_m: s.pos_ned_m,
-            vel_ned_mps: s.vel_ned_mps,
-            att: s.att,
-            rate_frd_radps: s.rate_frd_radps,
-            accel_ned_mss: s.accel_ned_mss,
-            landed: s.landed,
-        }
+    pub fn geo(&self) -> geo::GeoPoint {
+        self.frame.geo_of(&self.sim.truth().pos_ned_m)
     }
 
     fn truth(&self) -> TruthState {
-        let s = self.copter.state();
+        let s = self.sim.truth();
         TruthState {
             pos_ned_m: s.pos_ned_m,
             vel_ned_mps: s.vel_ned_mps,
@@ -255,6 +275,42 @@ impl Vehicle {
             rate_frd_radps: s.rate_frd_radps,
             accel_frd_mss: s.specific_force_frd_mss(),
         }
+    }
+
+    fn battery(&self) -> BatteryReading {
+        let b = self.sim.battery();
+        BatteryReading {
+            voltage_v: b.voltage_v,
+            current_a: b.current_a,
+            consumed_mah: b.consumed_mah,
+            remaining_pct: 100.0 * b.remaining_fraction(),
+        }
+    }
+}
+
+/// The autopilot's view of a GPS fix.
+fn gps_report(fix: &GpsFix, start_unix_s: f64) -> GpsReport {
+    // MAVLink GPS_FIX_TYPE numbering.
+    let kind = match fix.fix_type {
+        0 | 1 => GpsFixKind::NoFix,
+        2 => GpsFixKind::Fix2d,
+        3 => GpsFixKind::Fix3d,
+        4 => GpsFixKind::Dgps,
+        5 => GpsFixKind::RtkFloat,
+        _ => GpsFixKind::RtkFixed,
+    };
+    GpsReport {
+        fix: kind,
+        pos: GeoPoint {
+            lat_deg: fix.lat_deg,
+            lon_deg: fix.lon_deg,
+            alt_m: fix.alt_m,
+        },
+        vel_ned_mps: fix.vel_ned_mps,
+        h_acc_m: fix.eph_m,
+        v_acc_m: fix.epv_m,
+        satellites: fix.num_sats,
+        time_unix_s: start_unix_s + fix.time_s,
     }
 }
 
@@ -275,14 +331,15 @@ fn control_param_defs(cp: &ControlParams) -> Vec<ParamDef> {
         .collect()
 }
 
-/// N vehicles under one wind.
+/// N vehicles sharing one environment (wind, GPS common-mode error, time).
 #[derive(Debug)]
 pub struct World {
     vehicles: Vec<Vehicle>,
+    env: SimEnvironment,
     dt_s: f64,
     autopilot_divisor: u64,
     steps: u64,
-    wind_ned_mps: Vector3<f64>,
+    start_unix_s: f64,
 }
 
 impl World {
@@ -300,8 +357,13 @@ impl World {
             return Err(WorldError::Spacing(cfg.spacing_m));
         }
         let af = &cfg.airframe;
-        let world_home = cfg.home.geo();
+        let world_frame = LocalFrame::new(geo::GeoPoint::new(
+            cfg.home.lat_deg,
+            cfg.home.lon_deg,
+            cfg.home.alt_m,
+        ));
         let yaw_rad = cfg.home.yaw_deg.to_radians();
+        let env = SimEnvironment::new(cfg.wind.clone(), cfg.gps, cfg.seed);
         let cp = ControlParams::for_airframe(af);
         let table = ParamTable::new(&control_param_defs(&cp))
             .map_err(|e| WorldError::Params(e.to_string()))?;
@@ -312,26 +374,52 @@ impl World {
                     (i % SPAWN_ROW) as f64 * cfg.spacing_m,
                     0.0,
                 );
-                let home = geo_from_ned(&world_home, &spawn_ned_m);
-                let sysid = (i + 1) as u8;
+                let home = world_frame.geo_of(&spawn_ned_m);
+                let seed = cfg.seed ^ ((i as u64 + 1) << 32);
+                let sim = SimVehicle::new(
+                    af,
+                    home,
+                    Vector3::zeros(),
+                    yaw_rad,
+                    cfg.nav_source,
+                    &env,
+                    seed,
+                );
+                let ap_home = GeoPoint {
+                    lat_deg: home.lat_deg,
+                    lon_deg: home.lon_deg,
+                    alt_m: home.alt_m,
+                };
+                // The wind the world starts with is what SIM_WIND_* report.
+                let mut params = table.clone();
+                for (name, v) in [
+                    ("SIM_WIND_SPD", cfg.wind.speed_mps),
+                    ("SIM_WIND_DIR", cfg.wind.from_deg.rem_euclid(360.0)),
+                    ("SIM_WIND_TURB", cfg.wind.turbulence_mps),
+                ] {
+                    if let Err(e) = params.set(name, v) {
+                        tracing::warn!("{name} not set from the world's wind: {e}");
+                    }
+                }
+                let autopilot = Autopilot::new((i + 1) as u8, ap_home, NUM_CHANS, params);
                 Vehicle {
-                    copter: Copter::new(af, Vector3::zeros(), yaw_rad),
+                    sim,
                     controller: FlightController::new(af, cp.clone()),
-                    autopilot: Autopilot::new(sysid, home, NUM_CHANS, table.clone()),
+                    autopilot,
                     target: ControlTarget::Idle { armed: false },
                     motor_cmd: [0.0; 4],
-                    home,
+                    frame: LocalFrame::new(home),
                     spawn_ned_m,
-                    next_gps_s: 0.0,
                 }
             })
             .collect();
         Ok(Self {
             vehicles,
+            env,
             dt_s: 1.0 / cfg.physics_hz,
             autopilot_divisor: u64::from(cfg.autopilot_divisor),
             steps: 0,
-            wind_ned_mps: Vector3::zeros(),
+            start_unix_s: cfg.start_unix_s,
         })
     }
 
@@ -352,6 +440,11 @@ impl World {
         &self.vehicles
     }
 
+    /// Wind, GPS common mode.
+    pub fn env(&self) -> &SimEnvironment {
+        &self.env
+    }
+
     /// Physics step, s.
     pub fn dt_s(&self) -> f64 {
         self.dt_s
@@ -367,9 +460,9 @@ impl World {
         self.steps as f64 * self.dt_s
     }
 
-    /// The steady wind, m/s NED (the velocity of the air).
-    pub fn wind_ned_mps(&self) -> Vector3<f64> {
-        self.wind_ned_mps
+    /// Unix time of the simulated present, s.
+    pub fn time_unix_s(&self) -> f64 {
+        self.start_unix_s + self.time_s()
     }
 
     /// Hands a message addressed to vehicle `i`'s autopilot to it.
@@ -389,13 +482,12 @@ impl World {
     }
 
     /// One physics step of every vehicle; `outs[i]` collects what vehicle i's
-    /// autopilot emits. `outs` shorter than the vehicle list leaves the rest
-    /// silent (their messages are dropped).
+    /// autopilot emits (vehicles beyond `outs` are silent).
     pub fn step(&mut self, outs: &mut [Outbox]) {
         let now_s = self.time_s();
         let run_autopilot = self.steps.is_multiple_of(self.autopilot_divisor);
         let dt = self.dt_s;
-        let wind = self.wind_ned_mps;
+        self.env.step(dt);
         let mut scratch = Outbox::new();
         for i in 0..self.vehicles.len() {
             if run_autopilot {
@@ -404,53 +496,33 @@ impl World {
                 scratch.clear();
             }
             let v = &mut self.vehicles[i];
-            let nav = v.nav();
-            v.motor_cmd = v.controller.update(dt, &nav, &v.target);
-            v.copter.step(dt, &v.motor_cmd, &wind);
+            v.motor_cmd = v.controller.update(dt, v.sim.nav(), &v.target);
+            v.sim.step(dt, &v.motor_cmd, &self.env);
         }
         self.steps += 1;
     }
 
     fn update_autopilot(&mut self, i: usize, now_s: f64, out: &mut Outbox) {
+        let start_unix_s = self.start_unix_s;
         let v = &mut self.vehicles[i];
-        let nav = v.nav();
+        let gps = v.sim.take_new_fix().map(|f| gps_report(&f, start_unix_s));
+        let nav = *v.sim.nav();
         let truth = v.truth();
-        let gps = if now_s >= v.next_gps_s {
-            let rate_hz = v.autopilot.params().get("SIM_GPS_HZ").unwrap_or(5.0).max(1.0);
-            v.next_gps_s = now_s + 1.0 / rate_hz;
-            let disabled = v.autopilot.params().get("SIM_GPS_DISABLE").unwrap_or(0.0) >= 0.5;
-            Some(GpsReport {
-                fix: if disabled {
-                    GpsFixKind::NoFix
-                } else {
-                    GpsFixKind::Fix3d
-                },
-                pos: geo_from_ned(&v.home, &truth.pos_ned_m),
-                vel_ned_mps: truth.vel_ned_mps,
-                h_acc_m: 0.5,
-                v_acc_m: 0.8,
-                satellites: v.autopilot.params().get("SIM_GPS_NUMSATS").unwrap_or(10.0) as u8,
-                time_unix_s: 0.0,
-            })
-        } else {
-            None
-        };
-        let throttle = v.motor_cmd.iter().sum::<f64>() / 4.0;
         let input = SensorInput {
             time_s: now_s,
             nav: &nav,
             truth: &truth,
             gps,
-            nav_ok: true,
-            battery: BatteryReading::default(),
+            nav_ok: v.sim.gps_fix().is_some_and(|f| f.fix_type >= 3),
+            battery: v.battery(),
             landed: nav.landed,
-            throttle,
+            throttle: v.motor_cmd.iter().sum::<f64>() / 4.0,
         };
         v.target = v.autopilot.update(&input, out);
         self.apply_param_changes(i);
     }
 
-    /// Passes parameters set over MAVLink to the controller and the world.
+    /// Passes parameters set over MAVLink to the controller and the wind.
     fn apply_param_changes(&mut self, i: usize) {
         let Some(v) = self.vehicles.get_mut(i) else {
             return;
@@ -470,18 +542,14 @@ impl World {
             wind_changed |= name.starts_with("SIM_WIND");
         }
         if wind_changed {
+            // One air mass: the last vehicle told is what every vehicle flies in,
+            // as SIM_WIND_* on any SITL instance sets that instance's world.
             let p = v.autopilot.params();
-            let spd = p.get("SIM_WIND_SPD").unwrap_or(0.0);
-            let from_rad = p.get("SIM_WIND_DIR").unwrap_or(0.0).to_radians();
-            // The direction is where the wind blows from: the air moves the
-            // other way.
-            self.wind_ned_mps = Vector3::new(-spd * from_rad.cos(), -spd * from_rad.sin(), 0.0);
+            let w = &mut self.env.wind.config;
+            w.speed_mps = p.get("SIM_WIND_SPD").unwrap_or(w.speed_mps);
+            w.from_deg = p.get("SIM_WIND_DIR").unwrap_or(w.from_deg);
+            w.turbulence_mps = p.get("SIM_WIND_TURB").unwrap_or(w.turbulence_mps);
         }
-    }
-
-    /// Offset of `p` from vehicle i's home in its local NED frame, metres.
-    pub fn local_ned_of(&self, i: usize, p: &GeoPoint) -> Option<Vector3<f64>> {
-        self.vehicles.get(i).map(|v| ned_from_geo(&v.home, p))
     }
 }
 

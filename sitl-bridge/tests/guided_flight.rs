@@ -49,23 +49,27 @@ fn guided_takeoff_move_and_land() {
     });
     assert!(armed.is_some_and(|b| b.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)));
 
-    // Takeoff to 10 m; settled means 3 s (simulated) within 0.3 m.
+    // Takeoff to 10 m; settled means 3 s (simulated) within 0.3 m of the height.
+    // Horizontally it holds where it took off, which is where the GPS-aided
+    // estimate put it (not exactly the origin).
     let r = gcs.command(
         1,
         MavCmd::MAV_CMD_NAV_TAKEOFF,
         [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0],
     );
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
-    let p = gcs.wait_position(1, [0.0, 0.0, -10.0], 0.3, 3.0, Duration::from_secs(60));
-    eprintln!("hovering at {p:?}");
+    let hover = gcs.wait_down(1, -10.0, 0.3, 3.0, Duration::from_secs(60));
+    eprintln!("hovering at {hover:?}");
+    assert!(hover[0].hypot(hover[1]) < 3.0, "took off from home: {hover:?}");
 
-    // 20 m north in LOCAL_NED; arrived means 2 s within 0.5 m.
+    // 20 m north in LOCAL_NED; arrived means 2 s within 0.5 m of the target.
+    let target = [hover[0] + 20.0, hover[1], -10.0];
     gcs.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(
         SET_POSITION_TARGET_LOCAL_NED_DATA {
             time_boot_ms: 0,
-            x: 20.0,
-            y: 0.0,
-            z: -10.0,
+            x: target[0],
+            y: target[1],
+            z: target[2],
             vx: 0.0,
             vy: 0.0,
             vz: 0.0,
@@ -80,7 +84,7 @@ fn guided_takeoff_move_and_land() {
             coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
         },
     ));
-    let p = gcs.wait_position(1, [20.0, 0.0, -10.0], 0.5, 2.0, Duration::from_secs(60));
+    let p = gcs.wait_position(1, target, 0.5, 2.0, Duration::from_secs(60));
     eprintln!("arrived at {p:?}");
 
     // LAND: down, on the ground, disarmed by itself.
@@ -107,5 +111,5 @@ fn guided_takeoff_move_and_land() {
     });
     let pos = pos.expect("position after landing");
     assert!(pos[2].abs() < 0.2, "on the ground: {pos:?}");
-    assert!((pos[0] - 20.0).abs() < 1.5, "landed where it was: {pos:?}");
+    assert!((pos[0] - target[0]).hypot(pos[1] - target[1]) < 1.5, "landed where it was: {pos:?}");
 }

@@ -80,7 +80,7 @@ fn a_setpoint_outside_guided_is_ignored() {
     gcs.arm(1);
     let r = gcs.command(1, MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 5.0]);
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
-    gcs.wait_position(1, [0.0, 0.0, -5.0], 0.5, 1.0, Duration::from_secs(60));
+    gcs.wait_down(1, -5.0, 0.5, 1.0, Duration::from_secs(60));
     gcs.set_mode(1, BRAKE);
     let mask = PositionTargetTypemask::from_bits_truncate(0b0000_1101_1111_1000);
     gcs.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(
@@ -96,12 +96,12 @@ fn a_setpoint_outside_guided_is_ignored() {
         },
     ));
     // Five simulated seconds later it is still braked near the takeoff point.
-    let mut first_ms = None;
+    let mut first: Option<(u32, f32)> = None;
     let mut max_north = 0.0f32;
     let done = gcs.wait_msg(1, Duration::from_secs(30), |m| match m {
         MavMessage::LOCAL_POSITION_NED(p) => {
-            let t0 = *first_ms.get_or_insert(p.time_boot_ms);
-            max_north = max_north.max(p.x);
+            let (t0, x0) = *first.get_or_insert((p.time_boot_ms, p.x));
+            max_north = max_north.max(p.x - x0);
             (p.time_boot_ms - t0 >= 5000).then_some(())
         }
         _ => None,

@@ -15,7 +15,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
-use std::time::{SystemTime, UNIX_EPOCH};
 
 use mavlink::MavHeader;
 
@@ -118,10 +117,6 @@ impl Bridge {
             clock,
             stop: Arc::clone(&stop),
             duration_s: cfg.duration_s,
-            start_unix_us: SystemTime::now()
-                .duration_since(UNIX_EPOCH)
-                .map(|d| d.as_micros() as u64)
-                .unwrap_or(0),
             summary: BridgeSummary {
                 sim_time_s: 0.0,
                 steps: 0,
@@ -205,7 +200,6 @@ struct Runner {
     clock: Clock,
     stop: Arc<AtomicBool>,
     duration_s: Option<f64>,
-    start_unix_us: u64,
     summary: BridgeSummary,
 }
 
@@ -260,8 +254,10 @@ impl Runner {
         }
     }
 
+    /// Log timestamps follow simulated time (so a lockstep or sped-up run
+    /// replays at its simulated pace), from the world's start time.
     fn time_unix_us(&self) -> u64 {
-        self.start_unix_us + (self.world.time_s() * 1e6) as u64
+        (self.world.time_unix_s() * 1e6).max(0.0) as u64
     }
 
     fn handle_event(&mut self, ev: PortEvent) -> Result<(), BridgeError> {

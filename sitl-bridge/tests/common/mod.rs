@@ -307,6 +307,39 @@ impl Client {
         assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED, "arming");
     }
 
+    /// Waits until LOCAL_POSITION_NED reports a height within `tol_m` of
+    /// `down_m` for `hold_s` simulated seconds (by time_boot_ms); returns the
+    /// last position. Panics after `timeout`.
+    pub fn wait_down(
+        &mut self,
+        sysid: u8,
+        down_m: f32,
+        tol_m: f32,
+        hold_s: f32,
+        timeout: Duration,
+    ) -> [f32; 3] {
+        let mut inside_since_ms: Option<u32> = None;
+        let mut last = [f32::NAN; 3];
+        let found = self.wait_msg(sysid, timeout, |m| match m {
+            MavMessage::LOCAL_POSITION_NED(p) => {
+                last = [p.x, p.y, p.z];
+                if (p.z - down_m).abs() <= tol_m {
+                    let since = *inside_since_ms.get_or_insert(p.time_boot_ms);
+                    if (p.time_boot_ms - since) as f32 >= hold_s * 1000.0 {
+                        return Some(last);
+                    }
+                } else {
+                    inside_since_ms = None;
+                }
+                None
+            }
+            _ => None,
+        });
+        found.unwrap_or_else(|| {
+            panic!("never held within {tol_m} m of down = {down_m} m for {hold_s} s; last {last:?}")
+        })
+    }
+
     /// Waits until LOCAL_POSITION_NED reports a position within `tol_m` of
     /// `target` for `hold_s` simulated seconds (by the messages' time_boot_ms);
     /// returns the last position. Panics after `timeout`.
