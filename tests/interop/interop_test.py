@@ -10,6 +10,7 @@ non-zero if any check failed. Every wait has a timeout.
 """
 
 import argparse
+import re
 import subprocess
 import sys
 import time
@@ -145,14 +146,20 @@ def flight(port):
 
 
 def tlog(path):
-    out = subprocess.run(["mavlogdump.py", "--no-timestamps", path],
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run(["mavlogdump.py", path], capture_output=True, text=True, timeout=120)
     check("mavlogdump.py exits 0", out.returncode == 0, out.stderr.strip()[-300:])
-    lines = out.stdout.splitlines()
+    # Lines read "YYYY-MM-DD hh:mm:ss.ss: NAME {field : value, ...}".
+    line_re = re.compile(r"^(\d{4})-\d\d-\d\d [\d:.]+: (\w+) \{")
     types = {}
-    for line in lines:
-        name = line.split(" ", 1)[0]
-        types[name] = types.get(name, 0) + 1
+    years = set()
+    for line in out.stdout.splitlines():
+        m = line_re.match(line)
+        if m:
+            years.add(int(m.group(1)))
+            types[m.group(2)] = types.get(m.group(2), 0) + 1
+    this_year = time.gmtime().tm_year
+    check("mavlogdump.py prints this year's dates", years and years <= {this_year - 1, this_year},
+          f"years {sorted(years)}")
     for name in ["HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "SYS_STATUS",
                  "COMMAND_LONG", "COMMAND_ACK", "MISSION_ITEM_INT", "MISSION_ACK"]:
         check(f"tlog lists {name}", types.get(name, 0) > 0, f"{types.get(name, 0)} messages")
