@@ -238,8 +238,7 @@ impl FlightController {
         // Seed the reference from the vehicle so a new mode starts without a jump.
         if self.kind == Kind::Idle || kind == Kind::Idle {
             self.reset();
-            let (_, _, yaw) = nav.att.euler_angles();
-            self.yaw_target_rad = yaw;
+            self.yaw_target_rad = yaw_of(&nav.att);
         }
         if self.kind == Kind::Idle || kind == Kind::Accel || kind == Kind::Level {
             self.ref_pos = nav.pos_ned_m;
@@ -368,7 +367,7 @@ impl FlightController {
         let accel_xy = limit_2d(accel_xy, GRAVITY_MSS * angle_max.tan());
 
         // Heading target.
-        let (_, _, yaw_now) = nav.att.euler_angles();
+        let yaw_now = yaw_of(&nav.att);
         let mut yaw_rate_ff = 0.0;
         match *yaw {
             YawTarget::Hold => {}
@@ -476,6 +475,12 @@ impl FlightController {
         };
         cmd
     }
+}
+
+/// Heading (ZYX yaw) of an attitude, rad: one atan2 instead of all three Euler angles.
+pub fn yaw_of(q: &UnitQuaternion<f64>) -> f64 {
+    let (w, x, y, z) = (q.w, q.i, q.j, q.k);
+    (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
 }
 
 /// Wrap an angle into (−π, π].

@@ -173,3 +173,50 @@ fn step_response_paper_airframe() {
         assert!(r.up.overshoot_pct < 5.0 && r.up.settle_05m_s < 15.0, "{nav}: up {:?}", r.up);
     }
 }
+
+#[test]
+fn yaw_of_matches_euler_yaw() {
+    for &(r, p, y) in &[(0.1, -0.2, 2.5), (0.0, 0.0, -3.0), (0.5, 0.4, 0.3)] {
+        let q = nalgebra::UnitQuaternion::from_euler_angles(r, p, y);
+        assert!((super::controller::yaw_of(&q) - y).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn yaw_rate_target_turns_the_vehicle() {
+    // Hover, then a 30°/s yaw-rate demand for 3 s: heading advances ≈ 90° and the
+    // position holds.
+    let af = airframe("default");
+    let mut f = Flight::new(&af, NavSource::Truth, 1);
+    let hold = Vector3::new(0.0, 0.0, -10.0);
+    f.fly(pos_target(hold), 20.0);
+    let y0 = super::controller::yaw_of(&f.v.truth().att);
+    let rate = 30f64.to_radians();
+    let tgt = ControlTarget::Position {
+        pos_ned_m: hold,
+        vel_ff_ned_mps: Vector3::zeros(),
+        accel_ff_ned_mss: Vector3::zeros(),
+        yaw: YawTarget::Rate { yaw_rate_radps: rate },
+    };
+    f.fly(tgt, 3.0);
+    let turned = super::controller::wrap_pi(super::controller::yaw_of(&f.v.truth().att) - y0);
+    // Within 15° of 90° (the rate loop needs a few tenths of a second to spin up).
+    assert!((turned.to_degrees() - 90.0).abs() < 15.0, "turned {}°", turned.to_degrees());
+    assert!((f.v.truth().pos_ned_m - hold).norm() < 0.3);
+}
+
+#[test]
+fn landing_by_velocity_and_idle_on_the_ground() {
+    let af = airframe("default");
+    let mut f = Flight::new(&af, NavSource::Truth, 1);
+    f.fly(pos_target(Vector3::new(0.0, 0.0, -5.0)), 15.0);
+    let down = ControlTarget::Velocity {
+        vel_ned_mps: Vector3::new(0.0, 0.0, 0.5),
+        accel_ff_ned_mss: Vector3::zeros(),
+        yaw: YawTarget::Hold,
+    };
+    f.fly(down, 15.0);
+    assert!(f.v.truth().landed, "{:?}", f.v.truth());
+    f.fly(ControlTarget::Idle { armed: false }, 1.0);
+    assert!(f.v.truth().landed && f.v.truth().motor_thrust_n.iter().all(|&t| t < 0.01));
+}

@@ -59,7 +59,7 @@ impl Battery {
 
     /// Draw power for `dt_s` with these motor thrusts.
     pub fn step(&mut self, dt_s: f64, motor_thrust_n: &[f64; 4]) {
-        let p_rotor: f64 = motor_thrust_n.iter().map(|t| t.max(0.0).powf(1.5)).sum::<f64>() * self.induced_k;
+        let p_rotor: f64 = motor_thrust_n.iter().map(|t| { let t = t.max(0.0); t * t.sqrt() }).sum::<f64>() * self.induced_k;
         let v_oc = self.open_circuit_v();
         let i = p_rotor / v_oc + self.spec.avionics_current_a;
         self.current_a = i;

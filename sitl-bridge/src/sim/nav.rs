@@ -63,6 +63,9 @@ pub struct NavFilter {
     vel_ned_mps: Vector3<f64>,
     att_err_rad: Vector3<f64>,
     baro_drift_m: f64,
+    att_err_q: UnitQuaternion<f64>,
+    /// Time since the slow error processes were last advanced, s.
+    slow_pending_s: f64,
     /// Estimates saved at GPS measurement instants: (time, pos, vel).
     history: VecDeque<(f64, Vector3<f64>, Vector3<f64>)>,
     aligned: bool,
@@ -79,6 +82,8 @@ impl NavFilter {
             vel_ned_mps: truth.vel_ned_mps,
             att_err_rad: Vector3::zeros(),
             baro_drift_m: 0.0,
+            att_err_q: UnitQuaternion::identity(),
+            slow_pending_s: 0.0,
             history: VecDeque::with_capacity(8),
             aligned: source == NavSource::Truth,
             rng: ChaCha8Rng::seed_from_u64(seed),
@@ -113,18 +118,25 @@ impl NavFilter {
             self.pos_ned_m += self.vel_ned_mps * dt_s + 0.5 * accel * dt_s * dt_s;
             self.vel_ned_mps += accel * dt_s;
         }
-        let a = (-dt_s / ATT_TAU_S).exp();
-        let k = (1.0 - a * a).sqrt();
-        let mut n = || self.rng.sample::<f64, _>(StandardNormal);
-        self.att_err_rad = Vector3::new(
-            a * self.att_err_rad.x + k * ATT_SIGMA_RP_RAD * n(),
-            a * self.att_err_rad.y + k * ATT_SIGMA_RP_RAD * n(),
-            a * self.att_err_rad.z + k * ATT_SIGMA_YAW_RAD * n(),
-        );
+        // The attitude error and the baro drift wander over tens of seconds: advance
+        // them at 10 Hz (exact Gauss–Markov steps over the elapsed time).
+        self.slow_pending_s += dt_s;
+        if self.slow_pending_s >= 0.1 {
+            let dt = std::mem::take(&mut self.slow_pending_s);
+            let a = (-dt / ATT_TAU_S).exp();
+            let k = (1.0 - a * a).sqrt();
+            let mut n = || self.rng.sample::<f64, _>(StandardNormal);
+            self.att_err_rad = Vector3::new(
+                a * self.att_err_rad.x + k * ATT_SIGMA_RP_RAD * n(),
+                a * self.att_err_rad.y + k * ATT_SIGMA_RP_RAD * n(),
+                a * self.att_err_rad.z + k * ATT_SIGMA_YAW_RAD * n(),
+            );
+            self.att_err_q = UnitQuaternion::from_scaled_axis(self.att_err_rad);
+            let b = (-dt / BARO_TAU_S).exp();
+            self.baro_drift_m = b * self.baro_drift_m + (1.0 - b * b).sqrt() * BARO_DRIFT_M * n();
+        }
         // Barometric height (down), fused every step.
-        let b = (-dt_s / BARO_TAU_S).exp();
         let mut n = || self.rng.sample::<f64, _>(StandardNormal);
-        self.baro_drift_m = b * self.baro_drift_m + (1.0 - b * b).sqrt() * BARO_DRIFT_M * n();
         let baro_down_m = truth.pos_ned_m.z + self.baro_drift_m + BARO_WHITE_M * n();
         let dz = baro_down_m - self.pos_ned_m.z;
         self.pos_ned_m.z += K_BARO_POS_PER_S * dt_s * dz;
@@ -187,7 +199,7 @@ impl NavFilter {
         NavState {
             pos_ned_m: self.pos_ned_m,
             vel_ned_mps: self.vel_ned_mps,
-            att: UnitQuaternion::from_scaled_axis(self.att_err_rad) * truth.att,
+            att: self.att_err_q * truth.att,
             rate_frd_radps: truth.rate_frd_radps + gyro,
             accel_ned_mss: truth.accel_ned_mss,
             landed: truth.landed,

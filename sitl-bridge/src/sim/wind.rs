@@ -85,7 +85,16 @@ impl WindField {
 pub struct Turbulence {
     uvw_mps: Vector3<f64>,
     rng: ChaCha8Rng,
+    /// Time not yet integrated, s (the filters run at [`TURBULENCE_HZ`]).
+    pending_s: f64,
+    /// Dryden parameters cached for an altitude rounded to 1 m: (alt, σ_u, σ_w, L_u, L_w).
+    cache: (f64, f64, f64, f64, f64),
 }
+
+/// Update rate of the turbulence filters, Hz. The field's bandwidth is V/L (a
+/// fraction of a hertz to a few hertz near the ground), so 100 Hz with the value
+/// held in between loses nothing and saves three quarters of the work at 400 Hz.
+pub const TURBULENCE_HZ: f64 = 100.0;
 
 /// Dryden intensities (σ_u, σ_w) and scale lengths (L_u, L_w), m, at altitude `alt_m`.
 pub fn dryden_low_altitude(sigma_w_mps: f64, alt_m: f64) -> (f64, f64, f64, f64) {
@@ -104,6 +113,8 @@ impl Turbulence {
         Self {
             uvw_mps: Vector3::zeros(),
             rng: ChaCha8Rng::seed_from_u64(seed),
+            pending_s: 0.0,
+            cache: (f64::NAN, 0.0, 0.0, 1.0, 1.0),
         }
     }
 
@@ -116,10 +127,33 @@ impl Turbulence {
             self.uvw_mps = Vector3::zeros();
             return mean;
         }
-        let (su, sw, lu, lw) = dryden_low_altitude(sigma_w, alt_m);
+        self.pending_s += dt_s;
+        if self.pending_s >= 1.0 / TURBULENCE_HZ - 1e-12 {
+            let dt = std::mem::take(&mut self.pending_s);
+            self.advance(dt, sigma_w, alt_m, &(vel_ned_mps - mean));
+        }
+        let t = &self.uvw_mps;
+        // u along the mean wind (north when calm), v to its right, w down.
+        let horiz = Vector3::new(mean.x, mean.y, 0.0);
+        let (ux, uy) = if horiz.norm() > 0.1 {
+            let h = horiz.normalize();
+            (h.x, h.y)
+        } else {
+            (1.0, 0.0)
+        };
+        mean + Vector3::new(ux * t.x - uy * t.y, uy * t.x + ux * t.y, t.z)
+    }
+
+    fn advance(&mut self, dt_s: f64, sigma_w: f64, alt_m: f64, air_ned_mps: &Vector3<f64>) {
+        let alt_key = alt_m.round();
+        if self.cache.0 != alt_key || self.cache.2 != sigma_w {
+            let (su, sw, lu, lw) = dryden_low_altitude(sigma_w, alt_key);
+            self.cache = (alt_key, su, sw, lu, lw);
+        }
+        let (_, su, sw, lu, lw) = self.cache;
         // The frozen field sweeps past at the airspeed; at least 1 m/s so that a
         // hovering vehicle in calm air still sees the field evolve.
-        let v = (vel_ned_mps - mean).norm().max(1.0);
+        let v = air_ned_mps.norm().max(1.0);
         let au = (-v * dt_s / lu).exp();
         let aw = (-v * dt_s / lw).exp();
         let n: [f64; 3] = [
@@ -131,15 +165,6 @@ impl Turbulence {
         t.x = au * t.x + su * (1.0 - au * au).sqrt() * n[0];
         t.y = au * t.y + su * (1.0 - au * au).sqrt() * n[1];
         t.z = aw * t.z + sw * (1.0 - aw * aw).sqrt() * n[2];
-        // u along the mean wind (north when calm), v to its right, w down.
-        let horiz = Vector3::new(mean.x, mean.y, 0.0);
-        let (ux, uy) = if horiz.norm() > 0.1 {
-            let h = horiz.normalize();
-            (h.x, h.y)
-        } else {
-            (1.0, 0.0)
-        };
-        mean + Vector3::new(ux * t.x - uy * t.y, uy * t.x + ux * t.y, t.z)
     }
 }
 
