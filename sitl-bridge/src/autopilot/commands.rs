@@ -21,7 +21,7 @@ const FORCE_DISARM: f32 = 21196.0;
 
 /// Firmware version reported in AUTOPILOT_VERSION: 4.5.0 official (major,
 /// minor, patch, FIRMWARE_VERSION_TYPE_OFFICIAL = 255), as ArduCopter encodes it.
-pub const FLIGHT_SW_VERSION: u32 = (4 << 24) | (5 << 16) | (0 << 8) | 255;
+pub const FLIGHT_SW_VERSION: u32 = (4 << 24) | (5 << 16) | 255; // patch 0
 /// ArduPilot's SITL board reports vendor/product 0x1209/0x5740 (pid.codes).
 pub const VENDOR_ID: u16 = 0x1209;
 pub const PRODUCT_ID: u16 = 0x5740;

@@ -308,7 +308,7 @@ pub const AUTOPILOT_PARAMS: &[ParamDef] = &[
 pub enum ParamError {
     #[error("unknown parameter {name}")]
     Unknown { name: String },
-    #[error("{name} = {value} is out of range [{min}, {max}] {unit}")]
+    #[error("{name} {value} out of range [{min}, {max}] {unit}")]
     OutOfRange {
         name: &'static str,
         value: f64,
@@ -441,8 +441,8 @@ pub(crate) fn value_or_default(table: &ParamTable, name: &str) -> f64 {
 
 /// How many PARAM_VALUEs a channel gets per pacing slot during a list
 /// download, and how often the slot comes round. ArduPilot paces the list by
-/// link bandwidth; 25 per 20 ms (1250/s) keeps a TCP link far from full.
-const LIST_BURST: usize = 25;
+/// link bandwidth; 10 per 20 ms (500/s) keeps a TCP link far from full.
+const LIST_BURST: usize = 10;
 const LIST_PERIOD_S: f64 = 0.02;
 
 /// Per-channel progress of PARAM_REQUEST_LIST downloads.
@@ -552,10 +552,7 @@ mod tests {
         let mut t = ParamTable::autopilot_only();
         assert_eq!(t.get("RTL_ALT"), Some(1500.0));
         let e = t.set("RTL_ALT", 50.0).unwrap_err();
-        assert_eq!(
-            e.to_string(),
-            "RTL_ALT = 50 is out of range [200, 300000] cm"
-        );
+        assert_eq!(e.to_string(), "RTL_ALT 50 out of range [200, 300000] cm");
         assert_eq!(t.get("RTL_ALT"), Some(1500.0));
         assert_eq!(t.set("RTL_ALT", 2000.4), Ok(2000.0));
         assert_eq!(t.take_changes(), vec![("RTL_ALT", 2000.0)]);
