@@ -1,14 +1,8 @@
-pub fn add(left: u64, right: u64) -> u64 {
-    left + right
-}
+//! `companion`: the flight process of a swarm member.
+//!
+//! - [`df`]: direction finding (covariance, source counting, MUSIC, MVDR/LCMV,
+//!   leader identification, the per-frame pipeline).
+//! - [`offline`]: the pipeline over a SigMF recording (`companion doa`).
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn it_works() {
-        let result = add(2, 2);
-        assert_eq!(result, 4);
-    }
-}
+pub mod df;
+pub mod offline;

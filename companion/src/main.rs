@@ -1,0 +1,180 @@
+//! `companion`: the flight process of a swarm member. This binary parses the command
+//! line and starts the library.
+
+use clap::{Args, Parser, Subcommand};
+use companion::df::{Criterion, DfConfig, MusicConfig, SourceCount};
+use companion::offline::{self, ArraySource, OfflineOptions};
+use rf_model::{load_airframe_array, IfcId};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Companion computer for leader–follower swarm formation by direction finding.
+#[derive(Parser, Debug)]
+#[command(name = "companion", version, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Offline direction finding on a SigMF recording: one result per block of K
+    /// snapshots (sources strongest first, and the leader when --ifc is given).
+    ///
+    /// With --json each block is one line:
+    /// {"sample_start":…, "num_sources":…, "sources":[{"az_deg":…, "el_deg":…,
+    /// "spectrum_db":…, "power_dbm":…}, …], "leader":{…}|null}
+    /// A block the pipeline refuses (NaN samples, a singular covariance, …) is one
+    /// line {"sample_start":…, "error":"…"}; the run goes on and exits with status 2.
+    #[command(verbatim_doc_comment)]
+    Doa(DoaArgs),
+}
+
+#[derive(Args, Debug)]
+struct DoaArgs {
+    /// Airframe file whose [array] section gives the array. A recording with
+    /// spatial:element_geometry overrides it; required when the recording has none.
+    #[arg(long, value_name = "FILE")]
+    airframe: Option<PathBuf>,
+
+    /// The recording: BASE.sigmf-meta (BASE.sigmf-data beside it), cf32_le.
+    #[arg(long, value_name = "REC.sigmf-meta")]
+    sigmf: PathBuf,
+
+    /// Snapshots per block (one estimate per block).
+    #[arg(long, default_value_t = 256, value_name = "K", value_parser = clap::value_parser!(u32).range(2..=1_048_576))]
+    block: u32,
+
+    /// Number of sources: a count, or `auto` (MDL), `mdl` or `aic` to estimate it
+    /// from the covariance eigenvalues.
+    #[arg(long, default_value = "auto", value_name = "N|auto|mdl|aic", value_parser = parse_sources)]
+    sources: SourceCount,
+
+    /// The leader's code T.G (e.g. 1.0 for the swarm leader, 2.1 for group 1's
+    /// leader): the source carrying it is named leader, if any.
+    #[arg(long, value_name = "T.G")]
+    ifc: Option<IfcId>,
+
+    /// IFC chip rate, chips/s [default: the recording's, else one chip per sample].
+    #[arg(long, value_name = "HZ")]
+    chip_rate: Option<f64>,
+
+    /// Lowest elevation searched, degrees.
+    #[arg(long, default_value_t = MusicConfig::default().el_min_deg, value_name = "DEG", allow_hyphen_values = true)]
+    el_min: f64,
+
+    /// Highest elevation searched, degrees.
+    #[arg(long, default_value_t = MusicConfig::default().el_max_deg, value_name = "DEG", allow_hyphen_values = true)]
+    el_max: f64,
+
+    /// Diagonal loading of the beamformer, fraction of the mean element power.
+    #[arg(long, default_value_t = DfConfig::default().loading_rel, value_name = "FRACTION")]
+    loading: f64,
+
+    /// Forward–backward averaging of the covariance (centro-symmetric arrays only).
+    #[arg(long)]
+    forward_backward: bool,
+
+    /// Print one JSON object per line (DESIGN.md's format) instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_sources(s: &str) -> Result<SourceCount, String> {
+    match s {
+        "auto" | "mdl" => Ok(SourceCount::Auto(Criterion::Mdl)),
+        "aic" => Ok(SourceCount::Auto(Criterion::Aic)),
+        n => n
+            .parse::<usize>()
+            .map(SourceCount::Fixed)
+            .map_err(|_| format!("`{n}`: expected a number of sources, `auto`, `mdl` or `aic`")),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Doa(args) => doa(args),
+    }
+}
+
+fn doa(args: DoaArgs) -> ExitCode {
+    if let Some(rate) = args.chip_rate {
+        if !(rate.is_finite() && rate > 0.0) {
+            eprintln!("error: --chip-rate {rate}: expected a positive number of chips/s");
+            return ExitCode::from(64);
+        }
+    }
+    let airframe_array = match &args.airframe {
+        Some(path) => match load_airframe_array(path) {
+            Ok(a) => Some(a),
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::FAILURE;
+            }
+        },
+        None => None,
+    };
+    let (mut reader, array, source) = match offline::open_recording(&args.sigmf, airframe_array) {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    if source == ArraySource::Recording && args.airframe.is_some() {
+        eprintln!(
+            "note: using the recording's element geometry ({} elements at {:.6} GHz) over the airframe's array",
+            array.len(),
+            array.freq_hz / 1e9
+        );
+    }
+    let df = DfConfig {
+        sources: args.sources,
+        music: MusicConfig {
+            el_min_deg: args.el_min,
+            el_max_deg: args.el_max,
+            ..MusicConfig::default()
+        },
+        loading_rel: args.loading,
+        forward_backward: args.forward_backward,
+        expected_ifc: args.ifc,
+        ..DfConfig::default()
+    };
+    let opts = OfflineOptions {
+        block: args.block as usize,
+        df,
+        chip_rate_hz: args.chip_rate,
+        json: args.json,
+    };
+    let started = std::time::Instant::now();
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let stats = match offline::run(&mut reader, &array, &opts, &mut out) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let secs = started.elapsed().as_secs_f64();
+    eprintln!(
+        "{} blocks of {} snapshots in {:.2} s ({:.0} blocks/s); leader named in {}; refused {}{}",
+        stats.blocks,
+        opts.block,
+        secs,
+        stats.blocks as f64 / secs.max(1e-9),
+        stats.leader_blocks,
+        stats.refused,
+        if stats.tail_skipped > 0 {
+            format!("; last {} snapshots (less than a block) skipped", stats.tail_skipped)
+        } else {
+            String::new()
+        }
+    );
+    if stats.refused > 0 {
+        ExitCode::from(2)
+    } else {
+        ExitCode::SUCCESS
+    }
+}
