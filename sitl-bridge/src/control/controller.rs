@@ -42,7 +42,7 @@ const CM: f64 = 0.01;
 const CDEG: f64 = PI / 18000.0;
 
 /// What the controller asked for in its last update (for logs and tests).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControllerOutput {
     /// Reference position, m, NED.
     pub ref_pos_ned_m: Vector3<f64>,
@@ -50,8 +50,8 @@ pub struct ControllerOutput {
     pub ref_vel_ned_mps: Vector3<f64>,
     /// Acceleration demand, m/s², NED.
     pub accel_target_ned_mss: Vector3<f64>,
-    /// Demanded roll, pitch, yaw, rad.
-    pub euler_target_rad: Vector3<f64>,
+    /// Demanded attitude, body FRD → NED (`euler_angles()` gives roll, pitch, yaw).
+    pub att_target: UnitQuaternion<f64>,
     /// Body-rate targets, rad/s, FRD.
     pub rate_target_frd_radps: Vector3<f64>,
     /// Normalised roll, pitch, yaw demands and collective thrust fraction.
@@ -124,7 +124,24 @@ pub struct FlightController {
     accel_z_integ: f64,
     rate_pid: [Pid; 3],
     yaw_err_filt: f64,
+    /// Heading-target quaternion for the last yaw target (rad, quaternion).
+    yaw_q_cache: (f64, UnitQuaternion<f64>),
     last: ControllerOutput,
+}
+
+impl Default for ControllerOutput {
+    fn default() -> Self {
+        Self {
+            ref_pos_ned_m: Vector3::zeros(),
+            ref_vel_ned_mps: Vector3::zeros(),
+            accel_target_ned_mss: Vector3::zeros(),
+            att_target: UnitQuaternion::identity(),
+            rate_target_frd_radps: Vector3::zeros(),
+            rpyt: [0.0; 4],
+            mix_limits: MixLimits::default(),
+            motor_cmd: [0.0; 4],
+        }
+    }
 }
 
 impl FlightController {
@@ -143,6 +160,7 @@ impl FlightController {
             accel_z_integ: 0.0,
             rate_pid: [Pid::default(); 3],
             yaw_err_filt: 0.0,
+            yaw_q_cache: (f64::NAN, UnitQuaternion::identity()),
             last: ControllerOutput::default(),
         }
     }
@@ -367,7 +385,6 @@ impl FlightController {
         let accel_xy = limit_2d(accel_xy, GRAVITY_MSS * angle_max.tan());
 
         // Heading target.
-        let yaw_now = yaw_of(&nav.att);
         let mut yaw_rate_ff = 0.0;
         match *yaw {
             YawTarget::Hold => {}
@@ -375,6 +392,7 @@ impl FlightController {
             YawTarget::Rate { yaw_rate_radps } => {
                 yaw_rate_ff = yaw_rate_radps;
                 self.yaw_target_rad += yaw_rate_radps * dt;
+                let yaw_now = yaw_of(&nav.att);
                 // Do not let the target run away from a vehicle that cannot follow.
                 let lag = wrap_pi(self.yaw_target_rad - yaw_now);
                 let max_lag = 0.5;
@@ -385,18 +403,37 @@ impl FlightController {
         }
         self.yaw_target_rad = wrap_pi(self.yaw_target_rad);
 
-        // accel_to_lean_angles (ArduPilot), in the heading frame of the vehicle.
-        let (roll_t, pitch_t) = if level {
-            (0.0, 0.0)
+        // accel_to_lean_angles (ArduPilot), in the heading frame of the vehicle:
+        // pitch = atan(−fwd/g), roll = atan(right·cos(pitch)/g). Built directly as
+        // half-angle quaternions (cos from the tangent by a square root) because
+        // this runs for every vehicle at 400 Hz; the |accel| limit above keeps both
+        // angles within ANGLE_MAX.
+        let q_tilt = if level {
+            UnitQuaternion::identity()
         } else {
-            let (s, c) = yaw_now.sin_cos();
+            let (c, s) = heading_cos_sin(&nav.att);
             let fwd = accel_xy.x * c + accel_xy.y * s;
             let right = -accel_xy.x * s + accel_xy.y * c;
-            let pitch = (-fwd / GRAVITY_MSS).atan();
-            let roll = (right * pitch.cos() / GRAVITY_MSS).atan();
-            (roll.clamp(-angle_max, angle_max), pitch.clamp(-angle_max, angle_max))
+            let hp = (GRAVITY_MSS * GRAVITY_MSS + fwd * fwd).sqrt();
+            let (cp, sp) = (GRAVITY_MSS / hp, -fwd / hp);
+            let rt = right * cp;
+            let hr = (GRAVITY_MSS * GRAVITY_MSS + rt * rt).sqrt();
+            let (cr, sr) = (GRAVITY_MSS / hr, rt / hr);
+            let half = |c: f64, s: f64| {
+                let ch = (0.5 * (1.0 + c)).sqrt();
+                (ch, 0.5 * s / ch)
+            };
+            let (cph, sph) = half(cp, sp);
+            let (crh, srh) = half(cr, sr);
+            let qp = nalgebra::Quaternion::new(cph, 0.0, sph, 0.0);
+            let qr = nalgebra::Quaternion::new(crh, srh, 0.0, 0.0);
+            UnitQuaternion::new_unchecked(qp * qr)
         };
-        let q_target = UnitQuaternion::from_euler_angles(roll_t, pitch_t, self.yaw_target_rad);
+        if self.yaw_q_cache.0 != self.yaw_target_rad {
+            let (s, c) = (0.5 * self.yaw_target_rad).sin_cos();
+            self.yaw_q_cache = (self.yaw_target_rad, UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(c, 0.0, 0.0, s)));
+        }
+        let q_target = self.yaw_q_cache.1 * q_tilt;
 
         // Throttle: hover + accel PI on the measured vertical acceleration.
         let hover = p.f(P::MOT_THST_HOVER);
@@ -467,7 +504,7 @@ impl FlightController {
             ref_pos_ned_m: self.ref_pos,
             ref_vel_ned_mps: self.ref_vel,
             accel_target_ned_mss: Vector3::new(accel_xy.x, accel_xy.y, accel_z),
-            euler_target_rad: Vector3::new(roll_t, pitch_t, self.yaw_target_rad),
+            att_target: q_target,
             rate_target_frd_radps: rate_t,
             rpyt: [roll, pitch, yaw_out, throttle],
             mix_limits: lim,
@@ -475,6 +512,16 @@ impl FlightController {
         };
         cmd
     }
+}
+
+/// Cosine and sine of the heading of an attitude, from the rotation matrix's first
+/// column projected on the horizontal (no trigonometry).
+fn heading_cos_sin(q: &UnitQuaternion<f64>) -> (f64, f64) {
+    let (w, x, y, z) = (q.w, q.i, q.j, q.k);
+    let r00 = 1.0 - 2.0 * (y * y + z * z);
+    let r10 = 2.0 * (x * y + w * z);
+    let h = (r00 * r00 + r10 * r10).sqrt();
+    if h < 1e-9 { (1.0, 0.0) } else { (r00 / h, r10 / h) }
 }
 
 /// Heading (ZYX yaw) of an attitude, rad: one atan2 instead of all three Euler angles.

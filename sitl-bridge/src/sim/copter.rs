@@ -9,8 +9,9 @@
 //!
 //! Integration: semi-implicit (symplectic) Euler at a fixed step (400 Hz or more):
 //! velocity and body rate are advanced with the current forces, then position with
-//! the new velocity and attitude with the exact rotation `exp(ω·dt)` of the new rate,
-//! and the quaternion is renormalised. Why not RK4: a step costs one force
+//! the new velocity and attitude with the rotation `exp(ω·dt)` of the new rate (its
+//! Taylor series, exact to 1e-12 at these step sizes), and the quaternion is
+//! renormalised. Why not RK4: a step costs one force
 //! evaluation instead of four (100 vehicles must run far faster than real time), the
 //! scheme does not drift in energy for the conservative parts (checked by a test),
 //! and at 400 Hz its local error is far below the model's own uncertainty. The motor
@@ -78,6 +79,19 @@ pub struct Copter {
     lag_cache: (f64, f64),
     ground_down_m: f64,
     state: RigidBodyState,
+}
+
+/// `exp(θ/2)` for a small rotation vector θ, by its Taylor series (no trigonometry):
+/// the error is below 1e-12 for |θ| < 0.05 rad, i.e. body rates up to 20 rad/s at
+/// 400 Hz; larger steps fall back to the exact form.
+fn rotation_increment(theta: &Vector3<f64>) -> UnitQuaternion<f64> {
+    let t2 = theta.norm_squared();
+    if t2 > 0.0025 {
+        return UnitQuaternion::from_scaled_axis(*theta);
+    }
+    let w = 1.0 - t2 / 8.0 + t2 * t2 / 384.0;
+    let k = 0.5 - t2 / 48.0 + t2 * t2 / 3840.0;
+    UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(w, k * theta.x, k * theta.y, k * theta.z))
 }
 
 /// Level attitude with the heading of `q`.
@@ -202,7 +216,7 @@ impl Copter {
         s.vel_ned_mps += accel * dt_s;
         s.pos_ned_m += s.vel_ned_mps * dt_s;
         s.rate_frd_radps += w_dot * dt_s;
-        s.att = s.att * UnitQuaternion::from_scaled_axis(s.rate_frd_radps * dt_s);
+        s.att = s.att * rotation_increment(&(s.rate_frd_radps * dt_s));
         s.att.renormalize_fast();
         s.accel_ned_mss = accel;
 

@@ -50,6 +50,7 @@ pub struct SimEnvironment {
     /// GPS quality.
     pub gps: GpsSetup,
     time_s: f64,
+    mean_wind_ned_mps: Vector3<f64>,
 }
 
 impl SimEnvironment {
@@ -60,6 +61,7 @@ impl SimEnvironment {
             gps_common: GpsCommonMode::new(gps.common, seed),
             gps,
             time_s: 0.0,
+            mean_wind_ned_mps: Vector3::zeros(),
         }
     }
 
@@ -72,6 +74,13 @@ impl SimEnvironment {
     pub fn step(&mut self, dt_s: f64) {
         self.time_s += dt_s;
         self.gps_common.step(dt_s);
+        // Evaluated once per step for all vehicles.
+        self.mean_wind_ned_mps = self.wind.mean_ned_mps(self.time_s);
+    }
+
+    /// Steady wind plus gusts at the current time, m/s, NED.
+    pub fn mean_wind_ned_mps(&self) -> Vector3<f64> {
+        self.mean_wind_ned_mps
     }
 
     /// Simulated time, s.
@@ -169,7 +178,9 @@ impl SimVehicle {
         let s = self.copter.state();
         let alt_m = self.copter.ground_down_m() - s.pos_ned_m.z;
         let vel = s.vel_ned_mps;
-        self.wind_ned_mps = self.turbulence.step(dt_s, &env.wind, env.time_s(), alt_m, &vel);
+        self.wind_ned_mps =
+            self.turbulence
+                .step(dt_s, env.mean_wind_ned_mps, env.wind.config.turbulence_mps, alt_m, &vel);
         self.copter.step(dt_s, motor_cmd, &self.wind_ned_mps);
         let truth = self.copter.state();
         self.battery.step(dt_s, &truth.motor_thrust_n);

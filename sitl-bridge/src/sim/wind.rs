@@ -119,10 +119,18 @@ impl Turbulence {
     }
 
     /// Advance by `dt_s` for a vehicle at `alt_m` above ground moving at
-    /// `vel_ned_mps`; returns the total wind (mean + turbulence) it feels, m/s, NED.
-    pub fn step(&mut self, dt_s: f64, field: &WindField, time_s: f64, alt_m: f64, vel_ned_mps: &Vector3<f64>) -> Vector3<f64> {
-        let mean = field.mean_ned_mps(time_s);
-        let sigma_w = field.config.turbulence_mps;
+    /// `vel_ned_mps` in a mean wind `mean` (from [`WindField::mean_ned_mps`]) with
+    /// vertical intensity `sigma_w_mps`; returns the total wind (mean +
+    /// turbulence) it feels, m/s, NED.
+    pub fn step(
+        &mut self,
+        dt_s: f64,
+        mean: Vector3<f64>,
+        sigma_w_mps: f64,
+        alt_m: f64,
+        vel_ned_mps: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        let sigma_w = sigma_w_mps;
         if sigma_w <= 0.0 {
             self.uvw_mps = Vector3::zeros();
             return mean;
@@ -202,7 +210,7 @@ mod tests {
         let (mut s2, mut sw2) = (0.0, 0.0);
         let mut mean = Vector3::zeros();
         for k in 0..n {
-            let w = t.step(dt, &f, k as f64 * dt, 30.0, &Vector3::zeros());
+            let w = t.step(dt, f.mean_ned_mps(k as f64 * dt), 1.0, 30.0, &Vector3::zeros());
             let d = w - f.steady_ned_mps();
             s2 += d.x * d.x;
             sw2 += d.z * d.z;
@@ -219,7 +227,7 @@ mod tests {
         let mut a = Turbulence::new(3);
         let mut b = Turbulence::new(3);
         for _ in 0..100 {
-            assert_eq!(a.step(dt, &f, 0.0, 30.0, &Vector3::zeros()), b.step(dt, &f, 0.0, 30.0, &Vector3::zeros()));
+            assert_eq!(a.step(dt, f.steady_ned_mps(), 1.0, 30.0, &Vector3::zeros()), b.step(dt, f.steady_ned_mps(), 1.0, 30.0, &Vector3::zeros()));
         }
     }
 }
