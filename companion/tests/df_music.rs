@@ -25,7 +25,7 @@ fn signal_subspace(r: &CMatrix, n: usize) -> CMatrix {
 #[test]
 fn refined_peaks_land_within_a_thousandth_of_a_degree_off_the_grid() {
     let array = default_array();
-    // Off-grid directions (grid 3° × 4°), one near the +60° elevation edge.
+    // Off-grid directions (grid 4° × 6°), one near the +60° elevation edge.
     let truth = [
         (Direction::new(47.37, 1.81), 30.0),
         (Direction::new(163.91, -12.34), 10.0),

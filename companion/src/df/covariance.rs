@@ -1,9 +1,7 @@
 //! Sample covariance of array snapshots, forward–backward averaging and spatial
 //! smoothing.
 //!
-//! `R = X·Xᴴ/K` from `Cf32` samples, computed in `f64`. The product runs as one real
-//! matrix product `[Xr; Xi]·[Xr; Xi]ᵀ` (optimised GEMM) and is reassembled into the
-//! complex Hermitian result: `Re R = XrXrᵀ + XiXiᵀ`, `Im R = XiXrᵀ − XrXiᵀ`.
+//! `R = X·Xᴴ/K` from `Cf32` samples, computed in `f64`.
 
 use super::ula::UlaLayout;
 use super::{validate_snapshots, CMatrix, DfError, Snapshots};
@@ -17,17 +15,37 @@ const POSITION_TOL_WAVELENGTHS: f64 = 1e-6;
 /// length so a frame loop allocates nothing.
 #[derive(Debug, Clone)]
 pub struct CovarianceWorkspace {
-    stacked: DMatrix<f64>,
+    /// The block as real time series, K × 2M: column i is Re x_i(t), column M + i is
+    /// Im x_i(t). Beamformers reuse it (see `identify`).
+    pub series: DMatrix<f64>,
+    series_t: DMatrix<f64>,
     gram: DMatrix<f64>,
 }
 
 impl CovarianceWorkspace {
-    /// Buffers for `elements` channels and blocks of `snapshots` snapshots (they grow
-    /// if a longer block arrives).
+    /// Buffers for `elements` channels and blocks of `snapshots` snapshots (they are
+    /// resized if another block length arrives).
     pub fn new(elements: usize, snapshots: usize) -> Self {
         Self {
-            stacked: DMatrix::zeros(2 * elements, snapshots),
+            series: DMatrix::zeros(snapshots, 2 * elements),
+            series_t: DMatrix::zeros(2 * elements, snapshots),
             gram: DMatrix::zeros(2 * elements, 2 * elements),
+        }
+    }
+
+    /// Fill `series` from a block (no validation).
+    pub fn load(&mut self, x: &Snapshots) {
+        let (m, k) = x.shape();
+        if self.series.shape() != (k, 2 * m) {
+            self.series = DMatrix::zeros(k, 2 * m);
+        }
+        let data = self.series.as_mut_slice();
+        let (re, im) = data.split_at_mut(m * k);
+        for (t, col) in x.column_iter().enumerate() {
+            for (i, s) in col.iter().enumerate() {
+                re[i * k + t] = s.re as f64;
+                im[i * k + t] = s.im as f64;
+            }
         }
     }
 }
@@ -42,6 +60,10 @@ pub fn sample_covariance(x: &Snapshots) -> Result<CMatrix, DfError> {
 
 /// Sample covariance into `out` (M × M), using `ws` for scratch. Validates the block
 /// first: non-finite samples, no snapshots or fewer snapshots than elements are errors.
+///
+/// With `S = [Xrᵀ Xiᵀ]` (K × 2M) the product is one real GEMM, `G = Sᵀ·S` (optimised
+/// matrixmultiply kernels), reassembled
+/// as `Re R = XrXrᵀ + XiXiᵀ`, `Im R = XiXrᵀ − XrXiᵀ`.
 pub fn sample_covariance_into(
     x: &Snapshots,
     ws: &mut CovarianceWorkspace,
@@ -49,24 +71,18 @@ pub fn sample_covariance_into(
 ) -> Result<(), DfError> {
     let (m, k) = x.shape();
     validate_snapshots(x, m)?;
-    if ws.stacked.shape() != (2 * m, k) {
-        ws.stacked = DMatrix::zeros(2 * m, k);
-    }
+    ws.load(x);
     if ws.gram.shape() != (2 * m, 2 * m) {
         ws.gram = DMatrix::zeros(2 * m, 2 * m);
     }
     if out.shape() != (m, m) {
         *out = CMatrix::zeros(m, m);
     }
-    for (t, col) in x.column_iter().enumerate() {
-        for (i, s) in col.iter().enumerate() {
-            ws.stacked[(i, t)] = s.re as f64;
-            ws.stacked[(m + i, t)] = s.im as f64;
-        }
+    if ws.series_t.shape() != (2 * m, k) {
+        ws.series_t = DMatrix::zeros(2 * m, k);
     }
-    let scale = 1.0 / k as f64;
-    ws.gram
-        .gemm(scale, &ws.stacked, &ws.stacked.transpose(), 0.0);
+    ws.series.transpose_to(&mut ws.series_t);
+    ws.gram.gemm(1.0 / k as f64, &ws.series_t, &ws.series, 0.0);
     let g = &ws.gram;
     for c in 0..m {
         for r in 0..m {

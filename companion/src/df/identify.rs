@@ -109,9 +109,12 @@ pub struct CodeMatch {
 pub struct CodeCorrelator {
     config: IdentifyConfig,
     chips: Vec<f64>,
-    output: Vec<C64>,
+    out_re: Vec<f64>,
+    out_im: Vec<f64>,
     folded_re: Vec<f64>,
     folded_im: Vec<f64>,
+    corr_re: Vec<f64>,
+    corr_im: Vec<f64>,
     /// One period of the reference in samples, twice over (for circular indexing).
     reference2: Vec<f64>,
     /// Samples per code period, when an integer (then the data is folded first).
@@ -140,9 +143,12 @@ impl CodeCorrelator {
         Ok(Self {
             config,
             chips,
-            output: Vec::new(),
+            out_re: Vec::new(),
+            out_im: Vec::new(),
             folded_re: Vec::new(),
             folded_im: Vec::new(),
+            corr_re: Vec::new(),
+            corr_im: Vec::new(),
             reference2,
             period,
         })
@@ -169,18 +175,43 @@ impl CodeCorrelator {
 
     /// Peak correlation of `w`'s output over the block `x`.
     pub fn correlate(&mut self, x: &Snapshots, w: &CVector) -> CodeMatch {
-        let (m, k) = x.shape();
-        self.output.clear();
-        let mut energy = 0.0;
-        for col in x.column_iter() {
-            let mut y = C64::default();
-            for i in 0..m {
-                let s = col[i];
-                y += w[i].conj() * C64::new(s.re as f64, s.im as f64);
+        let mut ws = super::covariance::CovarianceWorkspace::new(x.nrows(), x.ncols());
+        ws.load(x);
+        self.correlate_series(&ws.series, w)
+    }
+
+    /// Peak correlation of `w`'s output over a block given as real time series
+    /// (K × 2M, see `CovarianceWorkspace::series`).
+    pub fn correlate_series(&mut self, series: &nalgebra::DMatrix<f64>, w: &CVector) -> CodeMatch {
+        let (k, m2) = series.shape();
+        let m = m2 / 2;
+        // y = wᴴx = Σᵢ (wrᵢ·xrᵢ + wiᵢ·xiᵢ) + j·(wrᵢ·xiᵢ − wiᵢ·xrᵢ), one axpy per element
+        // over contiguous time.
+        self.out_re.clear();
+        self.out_re.resize(k, 0.0);
+        self.out_im.clear();
+        self.out_im.resize(k, 0.0);
+        for i in 0..m {
+            let (wr, wi) = (w[i].re, w[i].im);
+            let xr = series.column(i);
+            let xi = series.column(m + i);
+            for (((yr, yi), &a), &b) in self
+                .out_re
+                .iter_mut()
+                .zip(self.out_im.iter_mut())
+                .zip(xr.as_slice())
+                .zip(xi.as_slice())
+            {
+                *yr += wr * a + wi * b;
+                *yi += wr * b - wi * a;
             }
-            energy += y.norm_sqr();
-            self.output.push(y);
         }
+        let energy: f64 = self
+            .out_re
+            .iter()
+            .zip(&self.out_im)
+            .map(|(a, b)| a * a + b * b)
+            .sum();
         let rho = 1.0 / self.config.samples_per_chip;
         let n_phases = self.num_phases();
         let (mut best, mut best_j) = (0.0f64, 0usize);
@@ -191,18 +222,27 @@ impl CodeCorrelator {
                 self.folded_re.resize(p, 0.0);
                 self.folded_im.clear();
                 self.folded_im.resize(p, 0.0);
-                for (n, y) in self.output.iter().enumerate() {
-                    self.folded_re[n % p] += y.re;
-                    self.folded_im[n % p] += y.im;
+                for (n, (yr, yi)) in self.out_re.iter().zip(&self.out_im).enumerate() {
+                    self.folded_re[n % p] += yr;
+                    self.folded_im[n % p] += yi;
+                }
+                // corr[j] = Σᵢ z[i]·ref[i + j], accumulated as one axpy per i so the
+                // inner loop runs over contiguous j (vectorises; a dot-product
+                // reduction would not).
+                self.corr_re.clear();
+                self.corr_re.resize(p, 0.0);
+                self.corr_im.clear();
+                self.corr_im.resize(p, 0.0);
+                for i in 0..p {
+                    let (zr, zi) = (self.folded_re[i], self.folded_im[i]);
+                    let r = &self.reference2[i..i + p];
+                    for ((cr, ci), &c) in self.corr_re.iter_mut().zip(self.corr_im.iter_mut()).zip(r) {
+                        *cr += zr * c;
+                        *ci += zi * c;
+                    }
                 }
                 for j in 0..p {
-                    let r = &self.reference2[j..j + p];
-                    let (mut re, mut im) = (0.0, 0.0);
-                    for i in 0..p {
-                        re += self.folded_re[i] * r[i];
-                        im += self.folded_im[i] * r[i];
-                    }
-                    let v = re * re + im * im;
+                    let v = self.corr_re[j] * self.corr_re[j] + self.corr_im[j] * self.corr_im[j];
                     if v > best {
                         best = v;
                         best_j = j;
@@ -213,9 +253,9 @@ impl CodeCorrelator {
                 for j in 0..n_phases {
                     let tau = j as f64 * rho;
                     let mut acc = C64::default();
-                    for (n, y) in self.output.iter().enumerate() {
+                    for (n, (yr, yi)) in self.out_re.iter().zip(&self.out_im).enumerate() {
                         let chip = (n as f64 * rho + tau + 1e-9).floor() as usize % CODE_LEN;
-                        acc += y * self.chips[chip];
+                        acc += C64::new(*yr, *yi) * self.chips[chip];
                     }
                     if acc.norm_sqr() > best {
                         best = acc.norm_sqr();
@@ -266,10 +306,11 @@ pub struct Identification {
 }
 
 /// Beamform at each of `dirs` (steering vectors `steering`, nulls on the others) from
-/// covariance `r`, correlate with the expected code and name the leader.
+/// covariance `r`, correlate the block (as real time series, K × 2M: see
+/// `CovarianceWorkspace::series`) with the expected code and name the leader.
 pub fn identify_with(
     correlator: &mut CodeCorrelator,
-    x: &Snapshots,
+    series: &nalgebra::DMatrix<f64>,
     r: &CMatrix,
     dirs: &[Direction],
     steering: &[CVector],
@@ -281,9 +322,9 @@ pub fn identify_with(
         nulls.clear();
         nulls.extend(steering.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, a)| a.clone()));
         let w = lcmv_weights(r, &steering[i], &nulls, loading)?;
-        matches.push(correlator.correlate(x, &w));
+        matches.push(correlator.correlate_series(series, &w));
     }
-    let threshold = correlator.threshold(x.ncols());
+    let threshold = correlator.threshold(series.nrows());
     let mut order: Vec<usize> = (0..matches.len()).collect();
     order.sort_by(|&a, &b| matches[b].correlation.total_cmp(&matches[a].correlation));
     let leader = order.first().and_then(|&best| {
@@ -322,7 +363,9 @@ pub fn identify_leader(
 ) -> Result<Identification, DfError> {
     let mut correlator = CodeCorrelator::new(config)?;
     let steering: Vec<CVector> = dirs.iter().map(|d| geometry.steering(d)).collect();
-    identify_with(&mut correlator, x, r, dirs, &steering)
+    let mut ws = super::covariance::CovarianceWorkspace::new(x.nrows(), x.ncols());
+    ws.load(x);
+    identify_with(&mut correlator, &ws.series, r, dirs, &steering)
 }
 
 #[cfg(test)]

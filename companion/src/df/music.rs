@@ -4,14 +4,17 @@
 //! The pseudo-spectrum `P = 1/(aᴴ·En·Enᴴ·a)` is evaluated as
 //! `‖a‖²/(‖a‖² − ‖Esᴴa‖²)` (normalised so a direction entirely in the noise subspace is
 //! 0 dB), which needs only the few signal eigenvectors. The manifold on the coarse grid
-//! is precomputed once, stored as the real matrix `[Re A; Im A]` so the grid
-//! evaluation is one real GEMM. Each local maximum of the grid is then refined by
+//! is precomputed once, stored as the real matrix `[Re A; Im A]`, so the grid
+//! evaluation is a blocked real matrix product with the few signal eigenvectors. Each local maximum of the grid is then refined by
 //! Newton's method on the true (continuous) spectrum with exact first and second
 //! derivatives of the steering vector, to a step below 1e-5°.
 
 use super::{CMatrix, DfError};
 use nalgebra::{DMatrix, Matrix2, Vector2, Vector3};
 use rf_model::{ArrayGeometry, Direction, C64};
+
+/// Grid points per block of the grid evaluation.
+const CHUNK: usize = 256;
 
 /// Search region and resolution of 2-D MUSIC.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -38,16 +41,17 @@ pub struct MusicConfig {
 
 impl Default for MusicConfig {
     /// Full azimuth circle, elevation ±60° (followers see leaders near the horizon),
-    /// a 3° × 4° coarse grid: fine against the ≈ 60° beamwidth of the default array,
-    /// coarse enough for the frame budget.
+    /// a 4° × 6° coarse grid: fine against the ≈ 68° (azimuth) null-to-null
+    /// beamwidth of the default array and its wider elevation beam, coarse enough for
+    /// the frame budget; the refinement does the rest.
     fn default() -> Self {
         Self {
             az_min_deg: 0.0,
             az_max_deg: 360.0,
             el_min_deg: -60.0,
             el_max_deg: 60.0,
-            az_step_deg: 3.0,
-            el_step_deg: 4.0,
+            az_step_deg: 4.0,
+            el_step_deg: 6.0,
             refine_tol_deg: 1e-5,
             max_refine_iter: 40,
         }
@@ -117,13 +121,14 @@ pub struct Music2d {
     wavenumber: f64,
     az_deg: Vec<f64>,
     el_deg: Vec<f64>,
-    /// `[Re A; Im A]`, 2M × G, grid point g = el_index·n_az + az_index.
-    manifold: DMatrix<f64>,
+    /// `[Re A; Im A]` transposed, G × 2M (column k contiguous over the grid points),
+    /// grid point g = el_index·n_az + az_index.
+    manifold_t: DMatrix<f64>,
     norm2: f64,
     /// Real form of Esᴴ, 2P × 2M (capacity P = M − 1).
     es_real: DMatrix<f64>,
-    /// Real form of Esᴴ·A, 2P × G.
-    proj: DMatrix<f64>,
+    /// Real form of Esᴴ·A for one chunk of grid points, 2P × CHUNK.
+    proj: Vec<f64>,
     /// `‖Esᴴa‖²/‖a‖²` on the grid.
     fit: Vec<f64>,
     candidates: Vec<(usize, f64)>,
@@ -161,15 +166,15 @@ impl Music2d {
             .map(|i| config.el_min_deg + i as f64 * config.el_step_deg)
             .collect();
         let g = n_az * n_el;
-        let mut manifold = DMatrix::zeros(2 * m, g);
+        let mut manifold_t = DMatrix::zeros(g, 2 * m);
         let mut a = vec![C64::new(0.0, 0.0); m];
         for (ie, &el) in el_deg.iter().enumerate() {
             for (ia, &az) in az_deg.iter().enumerate() {
                 geometry.steering_into(&Direction::new(az, el).unit_vector(), &mut a);
                 let col = ie * n_az + ia;
                 for (k, v) in a.iter().enumerate() {
-                    manifold[(k, col)] = v.re;
-                    manifold[(m + k, col)] = v.im;
+                    manifold_t[(col, k)] = v.re;
+                    manifold_t[(col, m + k)] = v.im;
                 }
             }
         }
@@ -183,10 +188,10 @@ impl Music2d {
             wavenumber: geometry.wavenumber(),
             az_deg,
             el_deg,
-            manifold,
+            manifold_t,
             norm2,
             es_real: DMatrix::zeros(2 * p_max, 2 * m),
-            proj: DMatrix::zeros(2 * p_max, g),
+            proj: vec![0.0; 2 * p_max * CHUNK],
             fit: vec![0.0; g],
             candidates: Vec::with_capacity(64),
         })
@@ -244,7 +249,7 @@ impl Music2d {
         self.find_local_maxima();
         // Refine a few more candidates than needed: two grid maxima may climb to the
         // same peak.
-        let take = self.candidates.len().min(n + 3);
+        let take = self.candidates.len().min(n + 2);
         let mut peaks: Vec<MusicPeak> = Vec::with_capacity(take);
         for c in 0..take {
             let g = self.candidates[c].0;
@@ -267,7 +272,7 @@ impl Music2d {
     fn evaluate_grid(&mut self, es: &CMatrix) {
         let (m, p) = (self.elements(), es.ncols());
         // Rows of Esᴴ·a: Re = ErᵀAr + EiᵀAi, Im = ErᵀAi − EiᵀAr.
-        let mut w = self.es_real.rows_mut(0, 2 * p);
+        let w = &mut self.es_real;
         for q in 0..p {
             for k in 0..m {
                 let e = es[(k, q)];
@@ -277,12 +282,36 @@ impl Music2d {
                 w[(p + q, m + k)] = e.re;
             }
         }
-        let w = self.es_real.rows(0, 2 * p);
-        let mut b = self.proj.rows_mut(0, 2 * p);
-        b.gemm(1.0, &w, &self.manifold, 0.0);
+        // Blocked over grid points so the 2P partial rows stay in L1; every inner loop
+        // is an axpy over contiguous grid points (vectorises).
         let inv = 1.0 / self.norm2;
-        for (g, f) in self.fit.iter_mut().enumerate() {
-            *f = b.column(g).norm_squared() * inv;
+        let total = self.fit.len();
+        let mut start = 0;
+        while start < total {
+            let len = CHUNK.min(total - start);
+            let acc = &mut self.proj[..2 * p * CHUNK];
+            acc.fill(0.0);
+            for k in 0..2 * m {
+                let a = &self.manifold_t.as_slice()[k * total + start..k * total + start + len];
+                for r in 0..2 * p {
+                    let wk = self.es_real[(r, k)];
+                    let row = &mut acc[r * CHUNK..r * CHUNK + len];
+                    for (o, &v) in row.iter_mut().zip(a) {
+                        *o += wk * v;
+                    }
+                }
+            }
+            let fit = &mut self.fit[start..start + len];
+            fit.fill(0.0);
+            for r in 0..2 * p {
+                for (f, &v) in fit.iter_mut().zip(&acc[r * CHUNK..r * CHUNK + len]) {
+                    *f += v * v;
+                }
+            }
+            for f in fit.iter_mut() {
+                *f *= inv;
+            }
+            start += len;
         }
     }
 
@@ -346,19 +375,42 @@ impl Music2d {
         let k = self.wavenumber;
         let j = C64::new(0.0, 1.0);
         let (mut h, mut g, mut hess) = (0.0, Vector2::zeros(), Matrix2::zeros());
+        let m = self.positions_m.len();
+        // Per element: a_i, and the phase derivatives k·p·u_x (steering computed once).
+        let mut a = [C64::default(); 64];
+        let mut d = [[0.0f64; 5]; 64];
+        let big = m > 64;
+        let mut a_vec = Vec::new();
+        let mut d_vec = Vec::new();
+        let (a, d): (&mut [C64], &mut [[f64; 5]]) = if big {
+            a_vec.resize(m, C64::default());
+            d_vec.resize(m, [0.0; 5]);
+            (&mut a_vec, &mut d_vec)
+        } else {
+            (&mut a[..m], &mut d[..m])
+        };
+        for (i, p) in self.positions_m.iter().enumerate() {
+            a[i] = C64::from_polar(self.gains[i], k * p.dot(&u) + self.phases_rad[i]);
+            d[i] = [
+                k * p.dot(&u_a),
+                k * p.dot(&u_e),
+                k * p.dot(&u_aa),
+                k * p.dot(&u_ae),
+                k * p.dot(&u_ee),
+            ];
+        }
         for q in 0..es.ncols() {
             let (mut b, mut ba, mut be) = (C64::default(), C64::default(), C64::default());
             let (mut baa, mut bae, mut bee) = (C64::default(), C64::default(), C64::default());
-            for (i, p) in self.positions_m.iter().enumerate() {
-                let a = C64::from_polar(self.gains[i], k * p.dot(&u) + self.phases_rad[i]);
-                let e = es[(i, q)].conj() * a;
-                let (pa, pe) = (k * p.dot(&u_a), k * p.dot(&u_e));
+            for i in 0..m {
+                let e = es[(i, q)].conj() * a[i];
+                let [pa, pe, paa, pae, pee] = d[i];
                 b += e;
                 ba += e * j * pa;
                 be += e * j * pe;
-                baa += e * (j * (k * p.dot(&u_aa)) - pa * pa);
-                bae += e * (j * (k * p.dot(&u_ae)) - pa * pe);
-                bee += e * (j * (k * p.dot(&u_ee)) - pe * pe);
+                baa += e * (j * paa - pa * pa);
+                bae += e * (j * pae - pa * pe);
+                bee += e * (j * pee - pe * pe);
             }
             h += b.norm_sqr();
             g[0] += 2.0 * (b.conj() * ba).re;

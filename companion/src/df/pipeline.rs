@@ -209,7 +209,7 @@ impl DfPipeline {
 
         let (leader, correlations, leader_weights) = match self.correlator.as_mut() {
             Some(corr) if !sources.is_empty() => {
-                let id = identify_with(corr, x, &self.r, &dirs, &steering)?;
+                let id = identify_with(corr, &self.cov_ws.series, &self.r, &dirs, &steering)?;
                 let weights = match &id.leader {
                     Some(l) => {
                         let nulls: Vec<CVector> = steering
