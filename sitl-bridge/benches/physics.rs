@@ -14,7 +14,11 @@ use std::hint::black_box;
 
 const DT: f64 = 1.0 / 400.0;
 const N: usize = 100;
-const HOME: GeoPoint = GeoPoint { lat_deg: -35.363261, lon_deg: 149.165230, alt_m: 584.0 };
+const HOME: GeoPoint = GeoPoint {
+    lat_deg: -35.363261,
+    lon_deg: 149.165230,
+    alt_m: 584.0,
+};
 
 struct World {
     env: SimEnvironment,
@@ -23,7 +27,12 @@ struct World {
 
 fn world(af: &Airframe) -> World {
     // Light turbulence and the default GPS: the realistic, most expensive case.
-    let wind = WindConfig { speed_mps: 4.0, from_deg: 240.0, turbulence_mps: 0.8, gusts: vec![] };
+    let wind = WindConfig {
+        speed_mps: 4.0,
+        from_deg: 240.0,
+        turbulence_mps: 0.8,
+        gusts: vec![],
+    };
     let env = SimEnvironment::new(wind, GpsSetup::default_receivers(), 1);
     let vehicles = (0..N)
         .map(|i| {
@@ -54,7 +63,10 @@ fn step_second(w: &mut World) {
 }
 
 fn bench(c: &mut Criterion) {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/airframes/default.toml");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/airframes/default.toml"
+    );
     let af = match Airframe::from_file(path) {
         Ok(af) => af,
         Err(e) => panic!("{e}"),

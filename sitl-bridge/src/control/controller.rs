@@ -30,8 +30,8 @@
 use super::mixer::{MixLimits, Mixer};
 use super::params::{ControlParams, P};
 use super::shaping::{
-    approach_speed, approach_speed_2d, limit_2d, shape_accel, shape_accel_2d, sqrt_controller, sqrt_controller_2d, sqrt_controller_inverse,
-    ShapeLimits,
+    ShapeLimits, approach_speed, approach_speed_2d, limit_2d, shape_accel, shape_accel_2d,
+    sqrt_controller, sqrt_controller_2d, sqrt_controller_inverse,
 };
 use super::target::{ControlTarget, NavState, YawTarget};
 use crate::sim::airframe::{Airframe, GRAVITY_MSS};
@@ -82,7 +82,17 @@ struct Pid {
 
 impl Pid {
     #[allow(clippy::too_many_arguments)]
-    fn update(&mut self, err: f64, kp: f64, ki: f64, kd: f64, imax: f64, fltd_hz: f64, dt: f64, integrate: bool) -> f64 {
+    fn update(
+        &mut self,
+        err: f64,
+        kp: f64,
+        ki: f64,
+        kd: f64,
+        imax: f64,
+        fltd_hz: f64,
+        dt: f64,
+        integrate: bool,
+    ) -> f64 {
         if integrate {
             self.integ = (self.integ + ki * err * dt).clamp(-imax, imax);
         }
@@ -210,15 +220,25 @@ impl FlightController {
         if kind != self.kind {
             self.enter(kind, nav);
         }
-        let out = match *target {
+        match *target {
             ControlTarget::Idle { armed } => {
-                let u = if armed { self.params.f(P::MOT_SPIN_ARM) } else { 0.0 };
-                self.last = ControllerOutput { motor_cmd: [u; 4], ..ControllerOutput::default() };
+                let u = if armed {
+                    self.params.f(P::MOT_SPIN_ARM)
+                } else {
+                    0.0
+                };
+                self.last = ControllerOutput {
+                    motor_cmd: [u; 4],
+                    ..ControllerOutput::default()
+                };
                 self.last.ref_pos_ned_m = nav.pos_ned_m;
                 self.ref_pos = nav.pos_ned_m;
-                return [u; 4];
+                [u; 4]
             }
-            ControlTarget::Level { climb_rate_mps, yaw } => {
+            ControlTarget::Level {
+                climb_rate_mps,
+                yaw,
+            } => {
                 let up = self.params.f(P::PILOT_SPEED_UP) * CM;
                 let dn = match self.params.f(P::PILOT_SPEED_DN) {
                     x if x > 0.0 => x * CM,
@@ -231,12 +251,21 @@ impl FlightController {
                 let az = self.vel_z_to_accel(nav, vz, 0.0, 0.0);
                 self.attitude_and_rates(dt_s, nav, Vector2::zeros(), az, &yaw, true)
             }
-            ControlTarget::Position { pos_ned_m, vel_ff_ned_mps, accel_ff_ned_mss, yaw } => {
+            ControlTarget::Position {
+                pos_ned_m,
+                vel_ff_ned_mps,
+                accel_ff_ned_mss,
+                yaw,
+            } => {
                 self.shape(dt_s, Some(pos_ned_m), vel_ff_ned_mps, accel_ff_ned_mss);
                 let (axy, az) = self.track(dt_s, nav);
                 self.attitude_and_rates(dt_s, nav, axy, az, &yaw, false)
             }
-            ControlTarget::Velocity { vel_ned_mps, accel_ff_ned_mss, yaw } => {
+            ControlTarget::Velocity {
+                vel_ned_mps,
+                accel_ff_ned_mss,
+                yaw,
+            } => {
                 self.shape(dt_s, None, vel_ned_mps, accel_ff_ned_mss);
                 let (axy, az) = self.track(dt_s, nav);
                 self.attitude_and_rates(dt_s, nav, axy, az, &yaw, false)
@@ -248,8 +277,7 @@ impl FlightController {
                 let axy = Vector2::new(accel_ned_mss.x, accel_ned_mss.y);
                 self.attitude_and_rates(dt_s, nav, axy, accel_ned_mss.z, &yaw, false)
             }
-        };
-        out
+        }
     }
 
     fn enter(&mut self, kind: Kind, nav: &NavState) {
@@ -293,7 +321,13 @@ impl FlightController {
 
     /// Advance the kinematic reference toward `dest` (or at velocity `vel` when
     /// there is no destination).
-    fn shape(&mut self, dt: f64, dest: Option<Vector3<f64>>, vel: Vector3<f64>, accel_ff: Vector3<f64>) {
+    fn shape(
+        &mut self,
+        dt: f64,
+        dest: Option<Vector3<f64>>,
+        vel: Vector3<f64>,
+        accel_ff: Vector3<f64>,
+    ) {
         let (lxy, speed_xy) = self.xy_limits();
         let (lz, up, dn) = self.z_limits();
         let ref_pos_xy = self.ref_pos.xy();
@@ -313,7 +347,14 @@ impl FlightController {
             &lxy,
             dt,
         );
-        let a_z = shape_accel(vcmd_z, self.ref_vel.z, self.ref_accel.z, accel_ff.z, &lz, dt);
+        let a_z = shape_accel(
+            vcmd_z,
+            self.ref_vel.z,
+            self.ref_accel.z,
+            accel_ff.z,
+            &lz,
+            dt,
+        );
         self.ref_accel = Vector3::new(a_xy.x, a_xy.y, a_z);
         self.ref_vel += self.ref_accel * dt;
         self.ref_pos += self.ref_vel * dt;
@@ -338,13 +379,15 @@ impl FlightController {
             self.ref_pos.y = rp.y;
         }
         let mut err_z = self.ref_pos.z - nav.pos_ned_m.z;
-        let leash_z = sqrt_controller_inverse(if err_z < 0.0 { up } else { dn }, kp_z, lz.accel_max);
+        let leash_z =
+            sqrt_controller_inverse(if err_z < 0.0 { up } else { dn }, kp_z, lz.accel_max);
         if err_z.abs() > leash_z {
             err_z = err_z.clamp(-leash_z, leash_z);
             self.ref_pos.z = nav.pos_ned_m.z + err_z;
         }
 
-        let vel_target_xy = self.ref_vel.xy() + sqrt_controller_2d(err_xy, kp_xy, lxy.accel_max, dt);
+        let vel_target_xy =
+            self.ref_vel.xy() + sqrt_controller_2d(err_xy, kp_xy, lxy.accel_max, dt);
         let vel_err = vel_target_xy - nav.vel_ned_mps.xy();
         let pid = &mut self.vel_xy_pid;
         let integrate = !nav.landed;
@@ -352,7 +395,9 @@ impl FlightController {
             let imax = p.f(P::PSC_VELXY_IMAX) * CM;
             pid.integ = limit_2d(pid.integ + vel_err * (p.f(P::PSC_VELXY_I) * dt), imax);
         }
-        let deriv = pid.last_err.map_or(Vector2::zeros(), |e0| (vel_err - e0) / dt);
+        let deriv = pid
+            .last_err
+            .map_or(Vector2::zeros(), |e0| (vel_err - e0) / dt);
         pid.last_err = Some(vel_err);
         pid.d_filt += (deriv - pid.d_filt) * lowpass_alpha(p.f(P::PSC_VELXY_FLTD), dt);
         let accel_xy = self.ref_accel.xy()
@@ -431,7 +476,10 @@ impl FlightController {
         };
         if self.yaw_q_cache.0 != self.yaw_target_rad {
             let (s, c) = (0.5 * self.yaw_target_rad).sin_cos();
-            self.yaw_q_cache = (self.yaw_target_rad, UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(c, 0.0, 0.0, s)));
+            self.yaw_q_cache = (
+                self.yaw_target_rad,
+                UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(c, 0.0, 0.0, s)),
+            );
         }
         let q_target = self.yaw_q_cache.1 * q_tilt;
 
@@ -455,9 +503,19 @@ impl FlightController {
             q_err = UnitQuaternion::new_unchecked(-q_err.into_inner());
         }
         let e = q_err.scaled_axis();
-        let acc = [p.f(P::ATC_ACCEL_R_MAX) * CDEG, p.f(P::ATC_ACCEL_P_MAX) * CDEG, p.f(P::ATC_ACCEL_Y_MAX) * CDEG];
-        let angp = [p.f(P::ATC_ANG_RLL_P), p.f(P::ATC_ANG_PIT_P), p.f(P::ATC_ANG_YAW_P)];
-        let ff_body = nav.att.inverse_transform_vector(&Vector3::new(0.0, 0.0, yaw_rate_ff));
+        let acc = [
+            p.f(P::ATC_ACCEL_R_MAX) * CDEG,
+            p.f(P::ATC_ACCEL_P_MAX) * CDEG,
+            p.f(P::ATC_ACCEL_Y_MAX) * CDEG,
+        ];
+        let angp = [
+            p.f(P::ATC_ANG_RLL_P),
+            p.f(P::ATC_ANG_PIT_P),
+            p.f(P::ATC_ANG_YAW_P),
+        ];
+        let ff_body = nav
+            .att
+            .inverse_transform_vector(&Vector3::new(0.0, 0.0, yaw_rate_ff));
         let mut rate_t = Vector3::zeros();
         for i in 0..3 {
             rate_t[i] = sqrt_controller(e[i], angp[i], acc[i], dt) + ff_body[i];
@@ -487,7 +545,8 @@ impl FlightController {
             integrate,
         );
         // Yaw: the error is filtered (ATC_RAT_YAW_FLTE), as ArduCopter does.
-        self.yaw_err_filt += lowpass_alpha(p.f(P::ATC_RAT_YAW_FLTE), dt) * (err.z - self.yaw_err_filt);
+        self.yaw_err_filt +=
+            lowpass_alpha(p.f(P::ATC_RAT_YAW_FLTE), dt) * (err.z - self.yaw_err_filt);
         let yaw_out = self.rate_pid[2].update(
             self.yaw_err_filt,
             p.f(P::ATC_RAT_YAW_P),
@@ -498,7 +557,11 @@ impl FlightController {
             dt,
             integrate,
         );
-        let (roll, pitch, yaw_out) = (roll.clamp(-1.0, 1.0), pitch.clamp(-1.0, 1.0), yaw_out.clamp(-1.0, 1.0));
+        let (roll, pitch, yaw_out) = (
+            roll.clamp(-1.0, 1.0),
+            pitch.clamp(-1.0, 1.0),
+            yaw_out.clamp(-1.0, 1.0),
+        );
         let (cmd, lim) = self.mixer.mix(p, roll, pitch, yaw_out, throttle);
         self.last = ControllerOutput {
             ref_pos_ned_m: self.ref_pos,
@@ -521,7 +584,11 @@ fn heading_cos_sin(q: &UnitQuaternion<f64>) -> (f64, f64) {
     let r00 = 1.0 - 2.0 * (y * y + z * z);
     let r10 = 2.0 * (x * y + w * z);
     let h = (r00 * r00 + r10 * r10).sqrt();
-    if h < 1e-9 { (1.0, 0.0) } else { (r00 / h, r10 / h) }
+    if h < 1e-9 {
+        (1.0, 0.0)
+    } else {
+        (r00 / h, r10 / h)
+    }
 }
 
 /// Heading (ZYX yaw) of an attitude, rad: one atan2 instead of all three Euler angles.

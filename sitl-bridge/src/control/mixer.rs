@@ -11,7 +11,7 @@
 //! MOT_SPIN_MAX).
 
 use super::params::{ControlParams, P};
-use crate::sim::airframe::{output_for_thrust_fraction, Airframe};
+use crate::sim::airframe::{Airframe, output_for_thrust_fraction};
 
 /// Which limits the last mix ran into.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -44,13 +44,16 @@ impl Mixer {
     }
 
     /// Per-motor thrust fractions (0..1) and the limits that were hit.
-    pub fn mix_thrust(&self, roll: f64, pitch: f64, yaw: f64, throttle: f64) -> ([f64; 4], MixLimits) {
+    pub fn mix_thrust(
+        &self,
+        roll: f64,
+        pitch: f64,
+        yaw: f64,
+        throttle: f64,
+    ) -> ([f64; 4], MixLimits) {
         let mut lim = MixLimits::default();
         let thr_in = throttle.clamp(0.0, 1.0);
-        let mut rp = [0.0; 4];
-        for i in 0..4 {
-            rp[i] = roll * self.rf[i] + pitch * self.pf[i];
-        }
+        let mut rp: [f64; 4] = std::array::from_fn(|i| roll * self.rf[i] + pitch * self.pf[i]);
         let rp_hi = rp.iter().cloned().fold(f64::MIN, f64::max);
         let rp_lo = rp.iter().cloned().fold(f64::MAX, f64::min);
         // Roll/pitch span wider than the motors' range: scale them (last resort).
@@ -65,15 +68,19 @@ impl Mixer {
         }
         // Move the collective only as far as roll and pitch need.
         let (lo, hi) = (-rp_lo, 1.0 - rp_hi);
-        let thr = if lo <= hi { thr_in.clamp(lo, hi) } else { 0.5 * (lo + hi) };
+        let thr = if lo <= hi {
+            thr_in.clamp(lo, hi)
+        } else {
+            0.5 * (lo + hi)
+        };
         if (thr - thr_in).abs() > 1e-12 {
             lim.throttle = true;
         }
         // Yaw gets what headroom is left.
         let mut yaw_scale: f64 = 1.0;
-        for i in 0..4 {
-            let y = yaw * self.yf[i];
-            let base = thr + rp[i];
+        for (r, yf) in rp.iter().zip(&self.yf) {
+            let y = yaw * yf;
+            let base = thr + r;
             if y > 0.0 && base + y > 1.0 {
                 yaw_scale = yaw_scale.min(((1.0 - base) / y).max(0.0));
             } else if y < 0.0 && base + y < 0.0 {
@@ -83,18 +90,30 @@ impl Mixer {
         if yaw_scale < 1.0 {
             lim.yaw = true;
         }
-        let mut out = [0.0; 4];
-        for i in 0..4 {
-            out[i] = (thr + rp[i] + yaw_scale * yaw * self.yf[i]).clamp(0.0, 1.0);
-        }
+        let out: [f64; 4] =
+            std::array::from_fn(|i| (thr + rp[i] + yaw_scale * yaw * self.yf[i]).clamp(0.0, 1.0));
         (out, lim)
     }
 
     /// Motor outputs (0..1) for normalised demands, through the thrust curve of `p`.
-    pub fn mix(&self, p: &ControlParams, roll: f64, pitch: f64, yaw: f64, throttle: f64) -> ([f64; 4], MixLimits) {
+    pub fn mix(
+        &self,
+        p: &ControlParams,
+        roll: f64,
+        pitch: f64,
+        yaw: f64,
+        throttle: f64,
+    ) -> ([f64; 4], MixLimits) {
         let (thrust, lim) = self.mix_thrust(roll, pitch, yaw, throttle);
-        let (e, lo, hi) = (p.f(P::MOT_THST_EXPO), p.f(P::MOT_SPIN_MIN), p.f(P::MOT_SPIN_MAX));
-        (thrust.map(|t| output_for_thrust_fraction(t, e, lo, hi)), lim)
+        let (e, lo, hi) = (
+            p.f(P::MOT_THST_EXPO),
+            p.f(P::MOT_SPIN_MIN),
+            p.f(P::MOT_SPIN_MAX),
+        );
+        (
+            thrust.map(|t| output_for_thrust_fraction(t, e, lo, hi)),
+            lim,
+        )
     }
 }
 
@@ -103,7 +122,11 @@ mod tests {
     use super::*;
 
     fn airframe(name: &str) -> Airframe {
-        Airframe::from_file(format!("{}/../config/airframes/{name}.toml", env!("CARGO_MANIFEST_DIR"))).unwrap()
+        Airframe::from_file(format!(
+            "{}/../config/airframes/{name}.toml",
+            env!("CARGO_MANIFEST_DIR")
+        ))
+        .unwrap()
     }
 
     #[test]
@@ -128,7 +151,10 @@ mod tests {
         let (t, lim) = m.mix_thrust(0.4, 0.0, 1.0, 0.75);
         assert!(lim.yaw && !lim.roll_pitch, "{lim:?}");
         let roll_diff = (t[1] + t[2]) - (t[0] + t[3]);
-        assert!((roll_diff - 0.8).abs() < 1e-9, "roll authority kept: {roll_diff}");
+        assert!(
+            (roll_diff - 0.8).abs() < 1e-9,
+            "roll authority kept: {roll_diff}"
+        );
         assert!(t.iter().all(|&x| (0.0..=1.0).contains(&x)));
     }
 

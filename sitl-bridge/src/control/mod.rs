@@ -16,7 +16,7 @@ pub mod target;
 
 pub use controller::{ControllerOutput, FlightController};
 pub use mixer::{MixLimits, Mixer};
-pub use params::{ControlParams, ParamDef, ParamError, P};
+pub use params::{ControlParams, P, ParamDef, ParamError};
 pub use target::{ControlTarget, NavState, YawTarget};
 
 #[cfg(test)]

@@ -221,7 +221,11 @@ mod tests {
         let defs = ControlParams::param_defs();
         for (i, d) in defs.iter().enumerate() {
             assert!(d.name.len() <= 16, "{} too long for PARAM_VALUE", d.name);
-            assert!(d.min <= d.default && d.default <= d.max, "{} default out of range", d.name);
+            assert!(
+                d.min <= d.default && d.default <= d.max,
+                "{} default out of range",
+                d.name
+            );
             assert_eq!(ControlParams::index_of(d.name), Some(i));
         }
     }

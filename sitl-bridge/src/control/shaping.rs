@@ -85,13 +85,27 @@ pub const BRAKE_ACCEL_FRACTION: f64 = 0.7;
 /// ArduCopter's default limits; with it by less than 2 cm (unit test).
 pub fn approach_speed(error: f64, vel: f64, lim: &ShapeLimits) -> f64 {
     let lead = 0.5 * vel * lim.accel_max / lim.jerk_max;
-    sqrt_controller(error - lead, lim.pos_p, BRAKE_ACCEL_FRACTION * lim.accel_max, 0.0)
+    sqrt_controller(
+        error - lead,
+        lim.pos_p,
+        BRAKE_ACCEL_FRACTION * lim.accel_max,
+        0.0,
+    )
 }
 
 /// The 2-D form of [`approach_speed`].
-pub fn approach_speed_2d(error: Vector2<f64>, vel: Vector2<f64>, lim: &ShapeLimits) -> Vector2<f64> {
+pub fn approach_speed_2d(
+    error: Vector2<f64>,
+    vel: Vector2<f64>,
+    lim: &ShapeLimits,
+) -> Vector2<f64> {
     let lead = vel * (0.5 * lim.accel_max / lim.jerk_max);
-    sqrt_controller_2d(error - lead, lim.pos_p, BRAKE_ACCEL_FRACTION * lim.accel_max, 0.0)
+    sqrt_controller_2d(
+        error - lead,
+        lim.pos_p,
+        BRAKE_ACCEL_FRACTION * lim.accel_max,
+        0.0,
+    )
 }
 
 /// Velocity demand toward a destination, then a jerk-limited acceleration that
@@ -147,13 +161,20 @@ mod tests {
     fn inverse_round_trips() {
         for &e in &[0.1, 1.0, 2.5, 7.0, 30.0] {
             let r = sqrt_controller(e, 1.0, 2.5, 0.0);
-            assert!((sqrt_controller_inverse(r, 1.0, 2.5) - e).abs() < 1e-9, "{e}");
+            assert!(
+                (sqrt_controller_inverse(r, 1.0, 2.5) - e).abs() < 1e-9,
+                "{e}"
+            );
         }
     }
 
     #[test]
     fn shaped_reference_respects_limits_and_arrives() {
-        let lim = ShapeLimits { pos_p: 1.0, accel_max: 2.5, jerk_max: 5.0 };
+        let lim = ShapeLimits {
+            pos_p: 1.0,
+            accel_max: 2.5,
+            jerk_max: 5.0,
+        };
         let dt = 0.0025;
         let (mut p, mut v, mut a) = (0.0f64, 0.0f64, 0.0f64);
         let (mut vmax, mut amax, mut overshoot) = (0.0f64, 0.0f64, 0.0f64);

@@ -8,10 +8,18 @@ use nalgebra::Vector3;
 use rf_model::geo::GeoPoint;
 
 const DT: f64 = 1.0 / 400.0;
-const HOME: GeoPoint = GeoPoint { lat_deg: -35.363261, lon_deg: 149.165230, alt_m: 584.0 };
+const HOME: GeoPoint = GeoPoint {
+    lat_deg: -35.363261,
+    lon_deg: 149.165230,
+    alt_m: 584.0,
+};
 
 fn airframe(name: &str) -> Airframe {
-    Airframe::from_file(format!("{}/../config/airframes/{name}.toml", env!("CARGO_MANIFEST_DIR"))).unwrap()
+    Airframe::from_file(format!(
+        "{}/../config/airframes/{name}.toml",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap()
 }
 
 fn pos_target(p: Vector3<f64>) -> ControlTarget {
@@ -36,11 +44,21 @@ struct Step {
 fn step_metrics(samples: &[(f64, f64, f64)], from: f64, to: f64) -> Step {
     let span = to - from;
     let frac = |x: f64| (x - from) / span;
-    let t10 = samples.iter().find(|s| frac(s.1) >= 0.1).map_or(f64::NAN, |s| s.0);
-    let t90 = samples.iter().find(|s| frac(s.1) >= 0.9).map_or(f64::NAN, |s| s.0);
+    let t10 = samples
+        .iter()
+        .find(|s| frac(s.1) >= 0.1)
+        .map_or(f64::NAN, |s| s.0);
+    let t90 = samples
+        .iter()
+        .find(|s| frac(s.1) >= 0.9)
+        .map_or(f64::NAN, |s| s.0);
     let peak = samples.iter().map(|s| frac(s.1)).fold(f64::MIN, f64::max);
     let settle = |band: f64| {
-        samples.iter().rev().find(|s| (s.1 - to).abs() > band).map_or(0.0, |s| s.0)
+        samples
+            .iter()
+            .rev()
+            .find(|s| (s.1 - to).abs() > band)
+            .map_or(0.0, |s| s.0)
     };
     Step {
         rise_s: t90 - t10,
@@ -50,6 +68,9 @@ fn step_metrics(samples: &[(f64, f64, f64)], from: f64, to: f64) -> Step {
         max_speed_mps: samples.iter().map(|s| s.2.abs()).fold(0.0, f64::max),
     }
 }
+
+/// (time since the start of the leg s, true position, estimated position, true velocity).
+type Sample = (f64, Vector3<f64>, Vector3<f64>, Vector3<f64>);
 
 struct Flight {
     v: SimVehicle,
@@ -61,17 +82,26 @@ impl Flight {
     fn new(af: &Airframe, source: NavSource, seed: u64) -> Self {
         let env = SimEnvironment::calm(seed);
         let v = SimVehicle::new(af, HOME, Vector3::zeros(), 0.0, source, &env, seed);
-        Self { v, fc: FlightController::new(af, ControlParams::for_airframe(af)), env }
+        Self {
+            v,
+            fc: FlightController::new(af, ControlParams::for_airframe(af)),
+            env,
+        }
     }
 
     /// Fly `target` for `secs`; returns (t, truth, estimate) per step.
-    fn fly(&mut self, target: ControlTarget, secs: f64) -> Vec<(f64, Vector3<f64>, Vector3<f64>, Vector3<f64>)> {
+    fn fly(&mut self, target: ControlTarget, secs: f64) -> Vec<Sample> {
         let mut out = Vec::with_capacity((secs / DT) as usize);
         for k in 1..=(secs / DT).round() as usize {
             self.env.step(DT);
             let cmd = self.fc.update(DT, self.v.nav(), &target);
             self.v.step(DT, &cmd, &self.env);
-            out.push((k as f64 * DT, self.v.truth().pos_ned_m, self.v.nav().pos_ned_m, self.v.truth().vel_ned_mps));
+            out.push((
+                k as f64 * DT,
+                self.v.truth().pos_ned_m,
+                self.v.nav().pos_ned_m,
+                self.v.truth().vel_ned_mps,
+            ));
         }
         out
     }
@@ -95,11 +125,17 @@ fn run(name: &str, source: NavSource) -> Report {
     // adds the GPS error; truth vs its own mean is the wander a viewer would see.
     let h = f.fly(pos_target(hover), 20.0);
     let hover_est_m = h.iter().map(|s| (s.2 - hover).norm()).fold(0.0, f64::max);
-    let hxy = h.iter().map(|s| (s.2 - hover).xy().norm()).fold(0.0, f64::max);
+    let hxy = h
+        .iter()
+        .map(|s| (s.2 - hover).xy().norm())
+        .fold(0.0, f64::max);
     let hz = h.iter().map(|s| (s.2 - hover).z.abs()).fold(0.0, f64::max);
     if std::env::var("STEP_DEBUG").is_ok() {
         for s in h.iter().step_by(100) {
-            println!("t {:.2} est {:.3} {:.3} truth {:.3} {:.3}", s.0, s.2.x, s.2.y, s.1.x, s.1.y);
+            println!(
+                "t {:.2} est {:.3} {:.3} truth {:.3} {:.3}",
+                s.0, s.2.x, s.2.y, s.1.x, s.1.y
+            );
         }
     }
     println!("{name} {source:?}: hover estimate error horizontal {hxy:.3} m, vertical {hz:.3} m");
@@ -110,13 +146,29 @@ fn run(name: &str, source: NavSource) -> Report {
     let x0 = f.v.nav().pos_ned_m.x;
     let truth_offset = f.v.truth().pos_ned_m - f.v.nav().pos_ned_m;
     let n = f.fly(pos_target(Vector3::new(20.0, 0.0, -10.0)), 30.0);
-    let north = step_metrics(&n.iter().map(|s| (s.0, s.2.x, s.3.x)).collect::<Vec<_>>(), x0, 20.0);
-    let north_truth_final_m = (n.last().unwrap().1 - truth_offset - Vector3::new(20.0, 0.0, -10.0)).norm();
+    let north = step_metrics(
+        &n.iter().map(|s| (s.0, s.2.x, s.3.x)).collect::<Vec<_>>(),
+        x0,
+        20.0,
+    );
+    let north_truth_final_m =
+        (n.last().unwrap().1 - truth_offset - Vector3::new(20.0, 0.0, -10.0)).norm();
     // 10 m up (altitude as a positive number).
     let z0 = -f.v.nav().pos_ned_m.z;
     let u = f.fly(pos_target(Vector3::new(20.0, 0.0, -20.0)), 30.0);
-    let up = step_metrics(&u.iter().map(|s| (s.0, -s.2.z, s.3.z)).collect::<Vec<_>>(), z0, 20.0);
-    Report { hover_est_m, hover_truth_m, hover_wander_m, north, north_truth_final_m, up }
+    let up = step_metrics(
+        &u.iter().map(|s| (s.0, -s.2.z, s.3.z)).collect::<Vec<_>>(),
+        z0,
+        20.0,
+    );
+    Report {
+        hover_est_m,
+        hover_truth_m,
+        hover_wander_m,
+        north,
+        north_truth_final_m,
+        up,
+    }
 }
 
 fn print(name: &str, nav: &str, r: &Report) {
@@ -154,10 +206,22 @@ fn step_response_default_airframe() {
         }
         // ArduCopter at default gains: little overshoot, cruise limited by
         // WPNAV_SPEED (10 m/s; a 20 m move at 2.5 m/s² peaks lower).
-        assert!(r.north.overshoot_pct < 5.0, "{nav}: overshoot {}", r.north.overshoot_pct);
-        assert!(r.north.settle_05m_s < 12.0, "{nav}: settle {}", r.north.settle_05m_s);
+        assert!(
+            r.north.overshoot_pct < 5.0,
+            "{nav}: overshoot {}",
+            r.north.overshoot_pct
+        );
+        assert!(
+            r.north.settle_05m_s < 12.0,
+            "{nav}: settle {}",
+            r.north.settle_05m_s
+        );
         assert!(r.north.max_speed_mps <= 10.0 + 0.5);
-        assert!(r.up.overshoot_pct < 5.0 && r.up.settle_05m_s < 15.0, "{nav}: up {:?}", r.up);
+        assert!(
+            r.up.overshoot_pct < 5.0 && r.up.settle_05m_s < 15.0,
+            "{nav}: up {:?}",
+            r.up
+        );
     }
 }
 
@@ -168,9 +232,21 @@ fn step_response_paper_airframe() {
         print("paper-table1", nav, &r);
         // Sluggish in attitude (Table 1 inertias), but it holds and arrives.
         assert!(r.hover_est_m < 0.3, "{nav}: hover {}", r.hover_est_m);
-        assert!(r.north.overshoot_pct < 10.0, "{nav}: overshoot {}", r.north.overshoot_pct);
-        assert!(r.north.settle_05m_s < 15.0, "{nav}: settle {}", r.north.settle_05m_s);
-        assert!(r.up.overshoot_pct < 5.0 && r.up.settle_05m_s < 15.0, "{nav}: up {:?}", r.up);
+        assert!(
+            r.north.overshoot_pct < 10.0,
+            "{nav}: overshoot {}",
+            r.north.overshoot_pct
+        );
+        assert!(
+            r.north.settle_05m_s < 15.0,
+            "{nav}: settle {}",
+            r.north.settle_05m_s
+        );
+        assert!(
+            r.up.overshoot_pct < 5.0 && r.up.settle_05m_s < 15.0,
+            "{nav}: up {:?}",
+            r.up
+        );
     }
 }
 
@@ -196,12 +272,18 @@ fn yaw_rate_target_turns_the_vehicle() {
         pos_ned_m: hold,
         vel_ff_ned_mps: Vector3::zeros(),
         accel_ff_ned_mss: Vector3::zeros(),
-        yaw: YawTarget::Rate { yaw_rate_radps: rate },
+        yaw: YawTarget::Rate {
+            yaw_rate_radps: rate,
+        },
     };
     f.fly(tgt, 3.0);
     let turned = super::controller::wrap_pi(super::controller::yaw_of(&f.v.truth().att) - y0);
     // Within 15° of 90° (the rate loop needs a few tenths of a second to spin up).
-    assert!((turned.to_degrees() - 90.0).abs() < 15.0, "turned {}°", turned.to_degrees());
+    assert!(
+        (turned.to_degrees() - 90.0).abs() < 15.0,
+        "turned {}°",
+        turned.to_degrees()
+    );
     assert!((f.v.truth().pos_ned_m - hold).norm() < 0.3);
 }
 

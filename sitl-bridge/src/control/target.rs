@@ -20,10 +20,7 @@ pub enum ControlTarget {
     /// Motors stopped (disarmed) or spinning at idle on the ground (armed, landed).
     Idle { armed: bool },
     /// STABILIZE-like: level attitude, hold the current climb rate demand.
-    Level {
-        climb_rate_mps: f64,
-        yaw: YawTarget,
-    },
+    Level { climb_rate_mps: f64, yaw: YawTarget },
     /// Fly to a local NED position with velocity and acceleration feed-forward.
     Position {
         pos_ned_m: Vector3<f64>,

@@ -462,14 +462,12 @@ impl Airframe {
         let mut probe = crate::control::ControlParams::for_airframe(&af);
         for (name, value) in &v.params {
             let x = *value.get_ref() as f32;
-            probe
-                .set(name, x)
-                .map_err(|e| AirframeError::Param {
-                    file: file.to_string(),
-                    line: line_of(text, value.span().start),
-                    name: name.clone(),
-                    reason: e.to_string(),
-                })?;
+            probe.set(name, x).map_err(|e| AirframeError::Param {
+                file: file.to_string(),
+                line: line_of(text, value.span().start),
+                name: name.clone(),
+                reason: e.to_string(),
+            })?;
             af.params.insert(name.clone(), x);
         }
         Ok(af)
@@ -553,8 +551,13 @@ mod tests {
     #[test]
     fn unknown_key_is_an_error_with_its_line() {
         let text = DEFAULT.replace("mass_kg =", "mass_kgg = 1.0\nmass_kg =");
-        let e = Airframe::from_toml_str(&text, "x.toml").unwrap_err().to_string();
-        assert!(e.contains("x.toml") && e.contains("mass_kgg") && e.contains("line"), "{e}");
+        let e = Airframe::from_toml_str(&text, "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("x.toml") && e.contains("mass_kgg") && e.contains("line"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -564,30 +567,45 @@ mod tests {
             .filter(|l| !l.starts_with("izz_kgm2"))
             .collect::<Vec<_>>()
             .join("\n");
-        let e = Airframe::from_toml_str(&text, "x.toml").unwrap_err().to_string();
+        let e = Airframe::from_toml_str(&text, "x.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("izz_kgm2"), "{e}");
     }
 
     #[test]
     fn out_of_range_names_key_line_and_range() {
         let text = DEFAULT.replace("spin_max = 0.95", "spin_max = 1.7");
-        let line = text.lines().position(|l| l.starts_with("spin_max")).unwrap() + 1;
-        let e = Airframe::from_toml_str(&text, "x.toml").unwrap_err().to_string();
+        let line = text
+            .lines()
+            .position(|l| l.starts_with("spin_max"))
+            .unwrap()
+            + 1;
+        let e = Airframe::from_toml_str(&text, "x.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains(&format!("x.toml:{line}:")), "{e}");
-        assert!(e.contains("vehicle.spin_max") && e.contains("[0.6, 1]"), "{e}");
+        assert!(
+            e.contains("vehicle.spin_max") && e.contains("[0.6, 1]"),
+            "{e}"
+        );
     }
 
     #[test]
     fn bad_param_override_is_refused() {
         let text = DEFAULT.replace("[vehicle.params]", "[vehicle.params]\nATC_RAT_RLL_Q = 1.0");
-        let e = Airframe::from_toml_str(&text, "x.toml").unwrap_err().to_string();
+        let e = Airframe::from_toml_str(&text, "x.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("ATC_RAT_RLL_Q"), "{e}");
     }
 
     #[test]
     fn underpowered_airframe_is_refused() {
         let text = DEFAULT.replace("mass_kg = 1.5", "mass_kg = 5.0");
-        let e = Airframe::from_toml_str(&text, "x.toml").unwrap_err().to_string();
+        let e = Airframe::from_toml_str(&text, "x.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("hovering needs"), "{e}");
     }
 

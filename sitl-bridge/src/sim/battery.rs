@@ -49,7 +49,8 @@ impl Battery {
     /// Open-circuit voltage, V.
     pub fn open_circuit_v(&self) -> f64 {
         let s = &self.spec;
-        s.cells as f64 * (s.cell_empty_v + (s.cell_full_v - s.cell_empty_v) * self.remaining_fraction())
+        s.cells as f64
+            * (s.cell_empty_v + (s.cell_full_v - s.cell_empty_v) * self.remaining_fraction())
     }
 
     /// Cells in series.
@@ -59,7 +60,14 @@ impl Battery {
 
     /// Draw power for `dt_s` with these motor thrusts.
     pub fn step(&mut self, dt_s: f64, motor_thrust_n: &[f64; 4]) {
-        let p_rotor: f64 = motor_thrust_n.iter().map(|t| { let t = t.max(0.0); t * t.sqrt() }).sum::<f64>() * self.induced_k;
+        let p_rotor: f64 = motor_thrust_n
+            .iter()
+            .map(|t| {
+                let t = t.max(0.0);
+                t * t.sqrt()
+            })
+            .sum::<f64>()
+            * self.induced_k;
         let v_oc = self.open_circuit_v();
         let i = p_rotor / v_oc + self.spec.avionics_current_a;
         self.current_a = i;
@@ -75,7 +83,11 @@ mod tests {
 
     #[test]
     fn hover_current_and_endurance_are_plausible() {
-        let af = Airframe::from_file(format!("{}/../config/airframes/default.toml", env!("CARGO_MANIFEST_DIR"))).unwrap();
+        let af = Airframe::from_file(format!(
+            "{}/../config/airframes/default.toml",
+            env!("CARGO_MANIFEST_DIR")
+        ))
+        .unwrap();
         let mut b = Battery::new(&af);
         let t = af.mass_kg * crate::sim::GRAVITY_MSS / 4.0;
         for _ in 0..60 {
@@ -85,7 +97,11 @@ mod tests {
         assert!((8.0..15.0).contains(&b.current_a), "{} A", b.current_a);
         let endurance_min = af.battery.capacity_mah / 1000.0 / b.current_a * 60.0;
         assert!((15.0..40.0).contains(&endurance_min), "{endurance_min} min");
-        assert!(b.voltage_v < 16.8 && b.voltage_v > 14.0, "{} V", b.voltage_v);
+        assert!(
+            b.voltage_v < 16.8 && b.voltage_v > 14.0,
+            "{} V",
+            b.voltage_v
+        );
         assert!(b.remaining_fraction() < 1.0);
     }
 }

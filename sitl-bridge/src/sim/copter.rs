@@ -22,7 +22,7 @@
 //! its heading), and it lifts off when the thrust's upward component exceeds its
 //! weight. Touching down zeroes its velocity (a rigid, high-friction ground).
 
-use super::airframe::{Airframe, Motor, GRAVITY_MSS};
+use super::airframe::{Airframe, GRAVITY_MSS, Motor};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 /// The true state of the body.
@@ -91,7 +91,12 @@ fn rotation_increment(theta: &Vector3<f64>) -> UnitQuaternion<f64> {
     }
     let w = 1.0 - t2 / 8.0 + t2 * t2 / 384.0;
     let k = 0.5 - t2 / 48.0 + t2 * t2 / 3840.0;
-    UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(w, k * theta.x, k * theta.y, k * theta.z))
+    UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+        w,
+        k * theta.x,
+        k * theta.y,
+        k * theta.z,
+    ))
 }
 
 /// Level attitude with the heading of `q`.
@@ -179,19 +184,30 @@ impl Copter {
         let mut thrust_sum = 0.0;
         let mut torque_frd = Vector3::zeros();
         for (i, m) in self.motors.iter().enumerate() {
-            let u = if motor_cmd[i].is_nan() { 0.0 } else { motor_cmd[i] };
+            let u = if motor_cmd[i].is_nan() {
+                0.0
+            } else {
+                motor_cmd[i]
+            };
             let x = ((u - self.spin_min) / self.spin_span).clamp(0.0, 1.0);
-            let t_cmd = self.thrust_max_n * ((1.0 - self.thrust_expo) * x + self.thrust_expo * x * x);
+            let t_cmd =
+                self.thrust_max_n * ((1.0 - self.thrust_expo) * x + self.thrust_expo * x * x);
             let t = s.motor_thrust_n[i] + blend * (t_cmd - s.motor_thrust_n[i]);
             s.motor_thrust_n[i] = t;
             thrust_sum += t;
             // r × (0, 0, −T) = (−y·T, x·T, 0), plus the rotor's reaction torque.
-            torque_frd += Vector3::new(-m.pos_frd_m.y * t, m.pos_frd_m.x * t, m.yaw_dir * self.yaw_k_m * t);
+            torque_frd += Vector3::new(
+                -m.pos_frd_m.y * t,
+                m.pos_frd_m.x * t,
+                m.yaw_dir * self.yaw_k_m * t,
+            );
         }
         let rot = s.att.to_rotation_matrix();
         let air_frd = rot.inverse_transform_vector(&(s.vel_ned_mps - wind_ned_mps));
         let drag_frd = -(self.drag_lin.component_mul(&air_frd)
-            + self.drag_quad.component_mul(&air_frd.abs().component_mul(&air_frd)));
+            + self
+                .drag_quad
+                .component_mul(&air_frd.abs().component_mul(&air_frd)));
         let force_frd = Vector3::new(0.0, 0.0, -thrust_sum) + drag_frd;
         let force_ned = rot * force_frd + Vector3::new(0.0, 0.0, self.mass_kg * GRAVITY_MSS);
         s.time_s += dt_s;
@@ -216,7 +232,7 @@ impl Copter {
         s.vel_ned_mps += accel * dt_s;
         s.pos_ned_m += s.vel_ned_mps * dt_s;
         s.rate_frd_radps += w_dot * dt_s;
-        s.att = s.att * rotation_increment(&(s.rate_frd_radps * dt_s));
+        s.att *= rotation_increment(&(s.rate_frd_radps * dt_s));
         s.att.renormalize_fast();
         s.accel_ned_mss = accel;
 
@@ -279,9 +295,16 @@ mod tests {
             c.step(DT, &[0.0; 4], &Vector3::zeros());
         }
         let s = c.state();
-        assert!((s.vel_ned_mps.z - GRAVITY_MSS).abs() < 1e-9, "{}", s.vel_ned_mps.z);
+        assert!(
+            (s.vel_ned_mps.z - GRAVITY_MSS).abs() < 1e-9,
+            "{}",
+            s.vel_ned_mps.z
+        );
         let drop = s.pos_ned_m.z + 100.0;
-        assert!((drop - 0.5 * GRAVITY_MSS * (1.0 + DT)).abs() < 1e-9, "drop {drop}");
+        assert!(
+            (drop - 0.5 * GRAVITY_MSS * (1.0 + DT)).abs() < 1e-9,
+            "drop {drop}"
+        );
         assert!((s.accel_ned_mss.z - GRAVITY_MSS).abs() < 1e-12);
         // With the airframe's drag the fall is slower.
         let mut d = airborne(&airframe("default"), 100.0);
@@ -295,7 +318,12 @@ mod tests {
     fn hover_thrust_balances_weight() {
         for name in ["default", "paper-table1"] {
             let af = airframe(name);
-            let u = output_for_thrust_fraction(af.hover_thrust_fraction(), af.thrust_expo, af.spin_min, af.spin_max);
+            let u = output_for_thrust_fraction(
+                af.hover_thrust_fraction(),
+                af.thrust_expo,
+                af.spin_min,
+                af.spin_max,
+            );
             let mut c = airborne(&af, 10.0);
             c.state.motor_thrust_n = [af.mass_kg * GRAVITY_MSS / 4.0; 4];
             for _ in 0..4000 {
@@ -303,7 +331,11 @@ mod tests {
             }
             let s = c.state();
             // Ten seconds at the hover output: stays within 1 mm and level.
-            assert!((s.pos_ned_m.z + 10.0).abs() < 1e-3, "{name}: {}", s.pos_ned_m.z);
+            assert!(
+                (s.pos_ned_m.z + 10.0).abs() < 1e-3,
+                "{name}: {}",
+                s.pos_ned_m.z
+            );
             assert!(s.rate_frd_radps.norm() < 1e-9, "{name}");
         }
     }
@@ -311,7 +343,12 @@ mod tests {
     #[test]
     fn yaw_torque_spins_about_z_only() {
         let af = airframe("default");
-        let hover = output_for_thrust_fraction(af.hover_thrust_fraction(), af.thrust_expo, af.spin_min, af.spin_max);
+        let hover = output_for_thrust_fraction(
+            af.hover_thrust_fraction(),
+            af.thrust_expo,
+            af.spin_min,
+            af.spin_max,
+        );
         let mut c = airborne(&af, 50.0);
         // CCW motors (1, 2) up, CW motors (3, 4) down: same total thrust, net +yaw torque.
         let d = 0.05;
@@ -358,7 +395,10 @@ mod tests {
             c.step(DT, &[af.spin_arm; 4], &Vector3::new(5.0, 0.0, 0.0));
         }
         let s = c.state();
-        assert!(s.landed && s.pos_ned_m == Vector3::new(3.0, 4.0, 0.0), "{s:?}");
+        assert!(
+            s.landed && s.pos_ned_m == Vector3::new(3.0, 4.0, 0.0),
+            "{s:?}"
+        );
         assert!((s.euler_rad().2 - 1.0).abs() < 1e-12);
         // Full power: off the ground and climbing.
         for _ in 0..400 {

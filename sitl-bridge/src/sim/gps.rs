@@ -89,7 +89,11 @@ impl GpsPreset {
         Self {
             rate_hz: 5.0,
             lag_s: 0.2,
-            private: MarkovSpec { sigma_h_m: 0.35, sigma_v_m: 0.6, tau_s: 60.0 },
+            private: MarkovSpec {
+                sigma_h_m: 0.35,
+                sigma_v_m: 0.6,
+                tau_s: 60.0,
+            },
             white_h_m: 0.25,
             white_v_m: 0.4,
             vel_white_h_mps: 0.08,
@@ -106,7 +110,11 @@ impl GpsPreset {
         Self {
             rate_hz: 10.0,
             lag_s: 0.1,
-            private: MarkovSpec { sigma_h_m: 0.005, sigma_v_m: 0.01, tau_s: 60.0 },
+            private: MarkovSpec {
+                sigma_h_m: 0.005,
+                sigma_v_m: 0.01,
+                tau_s: 60.0,
+            },
             white_h_m: 0.01,
             white_v_m: 0.02,
             vel_white_h_mps: 0.02,
@@ -121,12 +129,20 @@ impl GpsPreset {
 
 /// Common-mode settings matching [`GpsPreset::default_receiver`].
 pub fn default_common_mode() -> MarkovSpec {
-    MarkovSpec { sigma_h_m: 0.9, sigma_v_m: 1.5, tau_s: 300.0 }
+    MarkovSpec {
+        sigma_h_m: 0.9,
+        sigma_v_m: 1.5,
+        tau_s: 300.0,
+    }
 }
 
 /// Common-mode settings matching [`GpsPreset::rtk`].
 pub fn rtk_common_mode() -> MarkovSpec {
-    MarkovSpec { sigma_h_m: 0.005, sigma_v_m: 0.01, tau_s: 300.0 }
+    MarkovSpec {
+        sigma_h_m: 0.005,
+        sigma_v_m: 0.01,
+        tau_s: 300.0,
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -167,7 +183,10 @@ impl GpsCommonMode {
     /// A common-mode process with its own random stream.
     pub fn new(spec: MarkovSpec, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        Self { bias: Markov3::new(spec, &mut rng), rng }
+        Self {
+            bias: Markov3::new(spec, &mut rng),
+            rng,
+        }
     }
 
     /// Advance by `dt_s`.
@@ -239,7 +258,8 @@ impl GpsReceiver {
         let private = Markov3::new(preset.private, &mut rng);
         let total = |a: f64, b: f64, c: f64| (a * a + b * b + c * c).sqrt();
         Self {
-            eph_m: total(common.sigma_h_m, preset.private.sigma_h_m, preset.white_h_m) * std::f64::consts::SQRT_2,
+            eph_m: total(common.sigma_h_m, preset.private.sigma_h_m, preset.white_h_m)
+                * std::f64::consts::SQRT_2,
             epv_m: total(common.sigma_v_m, preset.private.sigma_v_m, preset.white_v_m),
             preset,
             frame: LocalFrame::new(home),
@@ -278,7 +298,11 @@ impl GpsReceiver {
             let p = &self.preset;
             let mut n = || self.rng.sample::<f64, _>(StandardNormal);
             let white = Vector3::new(p.white_h_m * n(), p.white_h_m * n(), p.white_v_m * n());
-            let vel_noise = Vector3::new(p.vel_white_h_mps * n(), p.vel_white_h_mps * n(), p.vel_white_v_mps * n());
+            let vel_noise = Vector3::new(
+                p.vel_white_h_mps * n(),
+                p.vel_white_h_mps * n(),
+                p.vel_white_v_mps * n(),
+            );
             let pos = truth.pos_ned_m + common.bias_ned_m() + self.private.x + white;
             let geo = self.frame.geo_of(&pos);
             self.pending.push_back(GpsFix {
@@ -316,7 +340,11 @@ mod tests {
     use super::*;
     use nalgebra::UnitQuaternion;
 
-    const HOME: GeoPoint = GeoPoint { lat_deg: -35.363261, lon_deg: 149.165230, alt_m: 584.0 };
+    const HOME: GeoPoint = GeoPoint {
+        lat_deg: -35.363261,
+        lon_deg: 149.165230,
+        alt_m: 584.0,
+    };
 
     fn still(t: f64) -> RigidBodyState {
         RigidBodyState {
@@ -332,7 +360,12 @@ mod tests {
     }
 
     /// Run `secs` of two receivers side by side; returns their fixes.
-    fn run(preset: GpsPreset, common: MarkovSpec, secs: f64, seed: u64) -> (Vec<GpsFix>, Vec<GpsFix>) {
+    fn run(
+        preset: GpsPreset,
+        common: MarkovSpec,
+        secs: f64,
+        seed: u64,
+    ) -> (Vec<GpsFix>, Vec<GpsFix>) {
         let dt = 0.0025;
         let mut cm = GpsCommonMode::new(common, seed);
         let mut a = GpsReceiver::new(preset, &common, HOME, seed + 1);
@@ -349,7 +382,12 @@ mod tests {
 
     #[test]
     fn rate_and_lag() {
-        let (f, _) = run(GpsPreset::default_receiver(), default_common_mode(), 10.0, 1);
+        let (f, _) = run(
+            GpsPreset::default_receiver(),
+            default_common_mode(),
+            10.0,
+            1,
+        );
         // 5 Hz for 10 s, the last 0.2 s still in flight.
         assert!((48..=50).contains(&f.len()), "{}", f.len());
         let d: Vec<f64> = f.windows(2).map(|w| w[1].time_s - w[0].time_s).collect();
@@ -361,26 +399,42 @@ mod tests {
     fn error_is_metre_level_and_mostly_common() {
         // Hour-long run so the 300 s common mode is sampled ~12 times; the
         // tolerances below are ~3 σ of those estimates.
-        let (fa, fb) = run(GpsPreset::default_receiver(), default_common_mode(), 3600.0, 11);
+        let (fa, fb) = run(
+            GpsPreset::default_receiver(),
+            default_common_mode(),
+            3600.0,
+            11,
+        );
         let truth = still(0.0).pos_ned_m;
         let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
         let abs_n: Vec<f64> = fa.iter().map(|f| f.pos_ned_m.x - truth.x).collect();
-        let rel_n: Vec<f64> = fa.iter().zip(&fb).map(|(a, b)| a.pos_ned_m.x - b.pos_ned_m.x).collect();
+        let rel_n: Vec<f64> = fa
+            .iter()
+            .zip(&fb)
+            .map(|(a, b)| a.pos_ned_m.x - b.pos_ned_m.x)
+            .collect();
         let (a, r) = (rms(&abs_n), rms(&rel_n));
         assert!((0.4..2.0).contains(&a), "absolute north error rms {a}");
         // Relative error between two receivers: √2·√(0.35² + 0.25²) ≈ 0.6 m.
         assert!((0.3..0.9).contains(&r), "relative north error rms {r}");
         let f = fa[0];
         assert_eq!((f.fix_type, f.num_sats), (fix_type::FIX_3D, 12));
-        let p = rf_model::geo::LocalFrame::new(HOME).ned_of(&GeoPoint::new(f.lat_deg, f.lon_deg, f.alt_m));
-        assert!((p - f.pos_ned_m).norm() < 1e-3, "lat/lon/alt agree with NED");
+        let p = rf_model::geo::LocalFrame::new(HOME)
+            .ned_of(&GeoPoint::new(f.lat_deg, f.lon_deg, f.alt_m));
+        assert!(
+            (p - f.pos_ned_m).norm() < 1e-3,
+            "lat/lon/alt agree with NED"
+        );
     }
 
     #[test]
     fn rtk_is_centimetre_level() {
         let (fa, _) = run(GpsPreset::rtk(), rtk_common_mode(), 120.0, 5);
         let truth = still(0.0).pos_ned_m;
-        let worst = fa.iter().map(|f| (f.pos_ned_m - truth).norm()).fold(0.0, f64::max);
+        let worst = fa
+            .iter()
+            .map(|f| (f.pos_ned_m - truth).norm())
+            .fold(0.0, f64::max);
         // 5 σ of the combined ~2 cm 3-D error.
         assert!(worst < 0.1, "{worst}");
         assert_eq!(fa[0].fix_type, fix_type::RTK_FIXED);
@@ -391,7 +445,12 @@ mod tests {
         let a = run(GpsPreset::default_receiver(), default_common_mode(), 5.0, 9);
         let b = run(GpsPreset::default_receiver(), default_common_mode(), 5.0, 9);
         assert_eq!(a.0, b.0);
-        let c = run(GpsPreset::default_receiver(), default_common_mode(), 5.0, 10);
+        let c = run(
+            GpsPreset::default_receiver(),
+            default_common_mode(),
+            5.0,
+            10,
+        );
         assert_ne!(a.0, c.0);
     }
 }

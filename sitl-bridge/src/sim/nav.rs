@@ -144,7 +144,8 @@ impl NavFilter {
             self.vel_ned_mps.z += K_BARO_VEL_PER_S2 * dt_s * dz;
         }
         if gps.sampled {
-            self.history.push_back((truth.time_s, self.pos_ned_m, self.vel_ned_mps));
+            self.history
+                .push_back((truth.time_s, self.pos_ned_m, self.vel_ned_mps));
             if self.history.len() > 16 {
                 self.history.pop_front();
             }

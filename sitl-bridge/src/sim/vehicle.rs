@@ -12,7 +12,9 @@
 use super::airframe::Airframe;
 use super::battery::Battery;
 use super::copter::{Copter, RigidBodyState};
-use super::gps::{GpsCommonMode, GpsFix, GpsPreset, GpsReceiver, MarkovSpec, default_common_mode, rtk_common_mode};
+use super::gps::{
+    GpsCommonMode, GpsFix, GpsPreset, GpsReceiver, MarkovSpec, default_common_mode, rtk_common_mode,
+};
 use super::nav::{NavFilter, NavSource};
 use super::wind::{Turbulence, WindConfig, WindField};
 use crate::control::NavState;
@@ -31,12 +33,18 @@ pub struct GpsSetup {
 impl GpsSetup {
     /// Non-RTK receivers.
     pub fn default_receivers() -> Self {
-        Self { receiver: GpsPreset::default_receiver(), common: default_common_mode() }
+        Self {
+            receiver: GpsPreset::default_receiver(),
+            common: default_common_mode(),
+        }
     }
 
     /// RTK-fixed receivers.
     pub fn rtk() -> Self {
-        Self { receiver: GpsPreset::rtk(), common: rtk_common_mode() }
+        Self {
+            receiver: GpsPreset::rtk(),
+            common: rtk_common_mode(),
+        }
     }
 }
 
@@ -178,9 +186,13 @@ impl SimVehicle {
         let s = self.copter.state();
         let alt_m = self.copter.ground_down_m() - s.pos_ned_m.z;
         let vel = s.vel_ned_mps;
-        self.wind_ned_mps =
-            self.turbulence
-                .step(dt_s, env.mean_wind_ned_mps, env.wind.config.turbulence_mps, alt_m, &vel);
+        self.wind_ned_mps = self.turbulence.step(
+            dt_s,
+            env.mean_wind_ned_mps,
+            env.wind.config.turbulence_mps,
+            alt_m,
+            &vel,
+        );
         self.copter.step(dt_s, motor_cmd, &self.wind_ned_mps);
         let truth = self.copter.state();
         self.battery.step(dt_s, &truth.motor_thrust_n);
@@ -196,51 +208,91 @@ impl SimVehicle {
 mod tests {
     use super::*;
 
-    const HOME: GeoPoint = GeoPoint { lat_deg: -35.363261, lon_deg: 149.165230, alt_m: 584.0 };
+    const HOME: GeoPoint = GeoPoint {
+        lat_deg: -35.363261,
+        lon_deg: 149.165230,
+        alt_m: 584.0,
+    };
     const DT: f64 = 0.0025;
 
     fn airframe() -> Airframe {
-        Airframe::from_file(format!("{}/../config/airframes/default.toml", env!("CARGO_MANIFEST_DIR"))).unwrap()
+        Airframe::from_file(format!(
+            "{}/../config/airframes/default.toml",
+            env!("CARGO_MANIFEST_DIR")
+        ))
+        .unwrap()
     }
 
     #[test]
     fn estimate_error_is_the_gps_error() {
         let af = airframe();
         let mut env = SimEnvironment::calm(3);
-        let mut v = SimVehicle::new(&af, HOME, Vector3::new(1.0, 2.0, 0.0), 0.0, NavSource::Gps, &env, 8);
+        let mut v = SimVehicle::new(
+            &af,
+            HOME,
+            Vector3::new(1.0, 2.0, 0.0),
+            0.0,
+            NavSource::Gps,
+            &env,
+            8,
+        );
         let mut fixes = 0;
         for _ in 0..(60.0 / DT) as usize {
             env.step(DT);
             v.step(DT, &[0.0; 4], &env);
             fixes += v.take_new_fix().is_some() as usize;
         }
-        assert!((295..=300).contains(&fixes), "{fixes} fixes in 60 s at 5 Hz");
+        assert!(
+            (295..=300).contains(&fixes),
+            "{fixes} fixes in 60 s at 5 Hz"
+        );
         let err = v.nav().pos_ned_m - v.truth().pos_ned_m;
         let fix = v.gps_fix().unwrap();
         let gps_err = fix.pos_ned_m - v.truth().pos_ned_m;
         // Horizontally the estimate sits on the (smoothed) GPS: within 0.5 m of the
         // last fix's error (white σ 0.25 m on that fix), and metre-level overall.
-        assert!((err.xy() - gps_err.xy()).norm() < 0.5, "est {err} gps {gps_err}");
+        assert!(
+            (err.xy() - gps_err.xy()).norm() < 0.5,
+            "est {err} gps {gps_err}"
+        );
         assert!(err.xy().norm() > 0.01 && err.xy().norm() < 4.0, "{err}");
         // Vertically it follows the barometer (drift σ 0.3 m).
         assert!(err.z.abs() < 1.0, "{err}");
         // Truth navigation is exact.
-        let t = SimVehicle::new(&af, HOME, Vector3::new(1.0, 2.0, 0.0), 0.0, NavSource::Truth, &env, 8);
+        let t = SimVehicle::new(
+            &af,
+            HOME,
+            Vector3::new(1.0, 2.0, 0.0),
+            0.0,
+            NavSource::Truth,
+            &env,
+            8,
+        );
         assert_eq!(t.nav().pos_ned_m, t.truth().pos_ned_m);
     }
 
     #[test]
     fn same_seed_same_run() {
         let af = airframe();
-        let wind = WindConfig { speed_mps: 5.0, from_deg: 30.0, turbulence_mps: 1.0, gusts: vec![] };
+        let wind = WindConfig {
+            speed_mps: 5.0,
+            from_deg: 30.0,
+            turbulence_mps: 1.0,
+            gusts: vec![],
+        };
         let run = |seed: u64| {
             let mut env = SimEnvironment::new(wind.clone(), GpsSetup::default_receivers(), seed);
-            let mut v = SimVehicle::new(&af, HOME, Vector3::zeros(), 0.0, NavSource::Gps, &env, seed);
+            let mut v =
+                SimVehicle::new(&af, HOME, Vector3::zeros(), 0.0, NavSource::Gps, &env, seed);
             for _ in 0..2000 {
                 env.step(DT);
                 v.step(DT, &[0.7; 4], &env);
             }
-            (v.truth().pos_ned_m, v.nav().pos_ned_m, v.battery().consumed_mah)
+            (
+                v.truth().pos_ned_m,
+                v.nav().pos_ned_m,
+                v.battery().consumed_mah,
+            )
         };
         assert_eq!(run(4), run(4));
         assert_ne!(run(4).0, run(5).0);

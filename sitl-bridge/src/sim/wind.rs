@@ -182,7 +182,11 @@ mod tests {
 
     #[test]
     fn steady_wind_blows_from_its_direction() {
-        let f = WindField::new(WindConfig { speed_mps: 5.0, from_deg: 90.0, ..Default::default() });
+        let f = WindField::new(WindConfig {
+            speed_mps: 5.0,
+            from_deg: 90.0,
+            ..Default::default()
+        });
         // From the east: the air moves west.
         let w = f.steady_ned_mps();
         assert!((w - Vector3::new(0.0, -5.0, 0.0)).norm() < 1e-12, "{w}");
@@ -192,7 +196,11 @@ mod tests {
     fn gust_rises_peaks_and_ends() {
         let peak = Vector3::new(0.0, 6.0, 0.0);
         let f = WindField::new(WindConfig {
-            gusts: vec![Gust { start_s: 10.0, duration_s: 4.0, peak_ned_mps: peak }],
+            gusts: vec![Gust {
+                start_s: 10.0,
+                duration_s: 4.0,
+                peak_ned_mps: peak,
+            }],
             ..Default::default()
         });
         assert_eq!(f.mean_ned_mps(9.9), Vector3::zeros());
@@ -204,13 +212,24 @@ mod tests {
     #[test]
     fn dryden_statistics_match_the_specification() {
         // 10 minutes at 400 Hz, 30 m up, σ_w = 1 m/s in a 5 m/s wind.
-        let f = WindField::new(WindConfig { speed_mps: 5.0, from_deg: 0.0, turbulence_mps: 1.0, gusts: vec![] });
+        let f = WindField::new(WindConfig {
+            speed_mps: 5.0,
+            from_deg: 0.0,
+            turbulence_mps: 1.0,
+            gusts: vec![],
+        });
         let mut t = Turbulence::new(7);
         let (n, dt) = (240_000, 0.0025);
         let (mut s2, mut sw2) = (0.0, 0.0);
         let mut mean = Vector3::zeros();
         for k in 0..n {
-            let w = t.step(dt, f.mean_ned_mps(k as f64 * dt), 1.0, 30.0, &Vector3::zeros());
+            let w = t.step(
+                dt,
+                f.mean_ned_mps(k as f64 * dt),
+                1.0,
+                30.0,
+                &Vector3::zeros(),
+            );
             let d = w - f.steady_ned_mps();
             s2 += d.x * d.x;
             sw2 += d.z * d.z;
@@ -227,7 +246,10 @@ mod tests {
         let mut a = Turbulence::new(3);
         let mut b = Turbulence::new(3);
         for _ in 0..100 {
-            assert_eq!(a.step(dt, f.steady_ned_mps(), 1.0, 30.0, &Vector3::zeros()), b.step(dt, f.steady_ned_mps(), 1.0, 30.0, &Vector3::zeros()));
+            assert_eq!(
+                a.step(dt, f.steady_ned_mps(), 1.0, 30.0, &Vector3::zeros()),
+                b.step(dt, f.steady_ned_mps(), 1.0, 30.0, &Vector3::zeros())
+            );
         }
     }
 }
