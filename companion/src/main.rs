@@ -4,7 +4,7 @@
 use clap::{Args, Parser, Subcommand};
 use companion::df::{Criterion, DfConfig, MusicConfig, SourceCount};
 use companion::offline::{self, ArraySource, OfflineOptions};
-use rf_model::{load_airframe_array, IfcId};
+use rf_model::{IfcId, load_airframe_array};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -167,7 +167,10 @@ fn doa(args: DoaArgs) -> ExitCode {
         stats.leader_blocks,
         stats.refused,
         if stats.tail_skipped > 0 {
-            format!("; last {} snapshots (less than a block) skipped", stats.tail_skipped)
+            format!(
+                "; last {} snapshots (less than a block) skipped",
+                stats.tail_skipped
+            )
         } else {
             String::new()
         }

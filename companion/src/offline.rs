@@ -3,8 +3,8 @@
 //! by the disk, not by memory.
 
 use crate::df::{DfConfig, DfError, DfPipeline, FrameResult};
-use rf_model::sigmf::{SigmfError, SigmfReader};
 use rf_model::ArrayGeometry;
+use rf_model::sigmf::{SigmfError, SigmfReader};
 use std::io::Write;
 use std::path::Path;
 
@@ -18,10 +18,14 @@ pub enum OfflineError {
     #[error("direction finding: {0}")]
     Df(#[from] DfError),
     /// The recording has no element geometry and no airframe array was given.
-    #[error("{file}: the recording has no spatial:element_geometry; give --airframe FILE with an [array] section")]
+    #[error(
+        "{file}: the recording has no spatial:element_geometry; give --airframe FILE with an [array] section"
+    )]
     NoArray { file: String },
     /// The recording's channel count does not match the airframe's array.
-    #[error("{file}: core:num_channels is {channels} but the airframe's array has {elements} elements")]
+    #[error(
+        "{file}: core:num_channels is {channels} but the airframe's array has {elements} elements"
+    )]
     ChannelMismatch {
         file: String,
         channels: usize,

@@ -63,10 +63,22 @@ fn doa_json_finds_case1_and_names_the_leader() {
         .arg(airframe())
         .arg("--sigmf")
         .arg(base.with_extension("sigmf-meta"))
-        .args(["--block", "256", "--sources", "auto", "--ifc", "2.1", "--json"])
+        .args([
+            "--block",
+            "256",
+            "--sources",
+            "auto",
+            "--ifc",
+            "2.1",
+            "--json",
+        ])
         .output()
         .expect("run companion");
-    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8(out.stdout).expect("utf-8");
     let lines: Vec<serde_json::Value> = text
         .lines()
@@ -89,7 +101,10 @@ fn doa_json_finds_case1_and_names_the_leader() {
                     d.angle_to_deg(&Direction::new(az, 0.0))
                 })
                 .fold(f64::INFINITY, f64::min);
-            assert!(best < 0.5, "block {i}: no source within 0.5° of {az}° ({best:.3}°)");
+            assert!(
+                best < 0.5,
+                "block {i}: no source within 0.5° of {az}° ({best:.3}°)"
+            );
             assert!(sources.iter().all(|s| s["spectrum_db"].is_number()));
         }
         let leader = &line["leader"];
@@ -97,7 +112,10 @@ fn doa_json_finds_case1_and_names_the_leader() {
             leader["az_deg"].as_f64().expect("leader az"),
             leader["el_deg"].as_f64().expect("leader el"),
         );
-        assert!(leader_dir.angle_to_deg(&Direction::new(45.0, 0.0)) < 0.5, "block {i}: {leader}");
+        assert!(
+            leader_dir.angle_to_deg(&Direction::new(45.0, 0.0)) < 0.5,
+            "block {i}: {leader}"
+        );
         assert_eq!(leader["ifc"], serde_json::json!("2.1"));
     }
 }
@@ -133,7 +151,11 @@ fn a_block_with_nan_samples_is_reported_and_the_rest_is_processed() {
         .arg("--json")
         .output()
         .expect("run companion");
-    assert_eq!(out.status.code(), Some(2), "refused blocks give exit status 2");
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "refused blocks give exit status 2"
+    );
     let lines: Vec<serde_json::Value> = String::from_utf8(out.stdout)
         .expect("utf-8")
         .lines()
@@ -196,8 +218,17 @@ fn help_explains_every_option() {
     assert!(out.status.success());
     let help = String::from_utf8_lossy(&out.stdout);
     for opt in [
-        "--airframe", "--sigmf", "--block", "--sources", "--ifc", "--chip-rate", "--el-min",
-        "--el-max", "--loading", "--forward-backward", "--json",
+        "--airframe",
+        "--sigmf",
+        "--block",
+        "--sources",
+        "--ifc",
+        "--chip-rate",
+        "--el-min",
+        "--el-max",
+        "--loading",
+        "--forward-backward",
+        "--json",
     ] {
         assert!(help.contains(opt), "--help lists {opt}");
     }
