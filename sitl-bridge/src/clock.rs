@@ -110,11 +110,12 @@ impl StepGate {
     fn wait_until_allowed(&self, step: u64, stop: &AtomicBool) -> bool {
         let mut s = self.lock();
         loop {
-            if Self::may_run(&s, step) {
-                return true;
-            }
+            // Stop first: a free-running world must still notice it.
             if stop.load(Ordering::Relaxed) {
                 return false;
+            }
+            if Self::may_run(&s, step) {
+                return true;
             }
             s = self
                 .changed
@@ -290,6 +291,9 @@ mod tests {
             c.finish_step(step);
         }
         assert_eq!(c.gate().steps_done(), 1000);
+        // A free-running world still stops when asked.
+        stop.store(true, Ordering::Relaxed);
+        assert!(!c.wait_for_step(1001, &stop));
     }
 
     #[test]

@@ -224,8 +224,10 @@ impl Runner {
     }
 
     fn run_loop(&mut self) -> Result<(), BridgeError> {
-        // Autopilots announce themselves before the first step.
         loop {
+            if self.stop.load(Ordering::Relaxed) {
+                return Ok(());
+            }
             if let Some(d) = self.duration_s
                 && self.world.time_s() >= d - 0.5 * self.world.dt_s()
             {
