@@ -1,11 +1,17 @@
 //! The whole per-frame direction-finding pipeline on the default array (16
 //! elements), 256 snapshots, 3 IFC beacons (the paper's case 1), leader expected —
 //! and its stages, to see where the time goes.
+//!
+//! Two clocks: criterion's wall clock, and the calling thread's CPU time
+//! (`CLOCK_THREAD_CPUTIME_ID`, group `cpu/…`), which is the time on one core and does
+//! not count the time the thread waits for the CPU when other processes share the
+//! machine.
 
-use companion::df::covariance::{sample_covariance_into, CovarianceWorkspace};
+use companion::df::covariance::{CovarianceWorkspace, sample_covariance_into};
 use companion::df::{CMatrix, DfConfig, DfPipeline, HermitianEigen, Music2d, MusicConfig};
-use criterion::{criterion_group, criterion_main, Criterion};
-use rf_model::{synthesize, ArrayGeometry, Direction, IfcId, Noise, Source, SynthConfig, Waveform};
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+use criterion::{Criterion, criterion_group, criterion_main};
+use rf_model::{ArrayGeometry, Direction, IfcId, Noise, Source, SynthConfig, Waveform, synthesize};
 use std::hint::black_box;
 
 fn frame() -> (ArrayGeometry, rf_model::Snapshots) {
@@ -21,6 +27,58 @@ fn frame() -> (ArrayGeometry, rf_model::Snapshots) {
     let cfg = SynthConfig::new(1.0e6, 1.0e6, Noise::PowerDbm(0.0));
     let x = synthesize(&array, &sources, &cfg, 256, 1).expect("valid synthesis");
     (array, x)
+}
+
+/// The calling thread's CPU time, nanoseconds.
+struct ThreadCpuTime;
+
+static WALL: WallTime = WallTime;
+
+fn thread_cpu_ns() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; the clock id is a constant.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID) failed");
+    ts.tv_sec as f64 * 1e9 + ts.tv_nsec as f64
+}
+
+impl Measurement for ThreadCpuTime {
+    type Intermediate = f64;
+    type Value = f64;
+    fn start(&self) -> f64 {
+        thread_cpu_ns()
+    }
+    fn end(&self, start: f64) -> f64 {
+        thread_cpu_ns() - start
+    }
+    fn add(&self, a: &f64, b: &f64) -> f64 {
+        a + b
+    }
+    fn zero(&self) -> f64 {
+        0.0
+    }
+    fn to_f64(&self, v: &f64) -> f64 {
+        *v
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        // Values are nanoseconds, as the wall clock's.
+        WALL.formatter()
+    }
+}
+
+fn bench_cpu(c: &mut Criterion<ThreadCpuTime>) {
+    let (array, x) = frame();
+    let config = DfConfig {
+        expected_ifc: Some(IfcId::new(2, 1).expect("IFC 2.1 exists")),
+        ..DfConfig::default()
+    };
+    let mut pipeline = DfPipeline::new(&array, config).expect("valid pipeline");
+    c.bench_function("cpu/pipeline 16 el, 256 snap, 3 src", |b| {
+        b.iter(|| black_box(pipeline.process(black_box(&x)).expect("frame")))
+    });
 }
 
 fn bench(c: &mut Criterion) {
@@ -51,4 +109,9 @@ fn bench(c: &mut Criterion) {
 }
 
 criterion_group!(benches, bench);
-criterion_main!(benches);
+criterion_group! {
+    name = cpu;
+    config = Criterion::default().with_measurement(ThreadCpuTime);
+    targets = bench_cpu
+}
+criterion_main!(benches, cpu);

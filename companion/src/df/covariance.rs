@@ -4,7 +4,7 @@
 //! `R = X·Xᴴ/K` from `Cf32` samples, computed in `f64`.
 
 use super::ula::UlaLayout;
-use super::{validate_snapshots, CMatrix, DfError, Snapshots};
+use super::{CMatrix, DfError, Snapshots, validate_snapshots};
 use nalgebra::DMatrix;
 use rf_model::{ArrayGeometry, C64};
 
@@ -39,12 +39,16 @@ impl CovarianceWorkspace {
         if self.series.shape() != (k, 2 * m) {
             self.series = DMatrix::zeros(k, 2 * m);
         }
+        let src = x.as_slice();
         let data = self.series.as_mut_slice();
         let (re, im) = data.split_at_mut(m * k);
-        for (t, col) in x.column_iter().enumerate() {
-            for (i, s) in col.iter().enumerate() {
-                re[i * k + t] = s.re as f64;
-                im[i * k + t] = s.im as f64;
+        // Contiguous writes, strided reads (element i of snapshot t is src[t·M + i]).
+        for i in 0..m {
+            let (re_i, im_i) = (&mut re[i * k..(i + 1) * k], &mut im[i * k..(i + 1) * k]);
+            for (t, (r, j)) in re_i.iter_mut().zip(im_i.iter_mut()).enumerate() {
+                let s = src[t * m + i];
+                *r = s.re as f64;
+                *j = s.im as f64;
             }
         }
     }
@@ -121,7 +125,7 @@ pub fn centro_symmetric_exchange(geometry: &ArrayGeometry) -> Result<Vec<usize>,
                 return Err(DfError::NotCentroSymmetric {
                     element: k,
                     pos_m: [e.pos_m.x, e.pos_m.y, e.pos_m.z],
-                })
+                });
             }
         }
     }

@@ -4,4 +4,6 @@
 //! `rf-model` owns the implementation; it is re-exported here so direction-finding
 //! users find it next to the estimators it bounds.
 
-pub use rf_model::crb::{null_to_null_beamwidth_deg, stochastic_crb, Beamwidth, CrbEntry, CrbError};
+pub use rf_model::crb::{
+    Beamwidth, CrbEntry, CrbError, null_to_null_beamwidth_deg, stochastic_crb,
+};

@@ -24,7 +24,7 @@
 use super::mvdr::lcmv_weights;
 use super::{CMatrix, CVector, DfError, Snapshots};
 use rf_model::ifc::{CODE_LEN, CROSS_CORRELATION_BOUND};
-use rf_model::{Direction, IfcId, C64};
+use rf_model::{C64, Direction, IfcId};
 
 /// What the identifier looks for and how sure it must be.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -132,7 +132,8 @@ impl CodeCorrelator {
         })?;
         let chips: Vec<f64> = code.chips.iter().map(|&c| f64::from(c)).collect();
         let period_f = CODE_LEN as f64 * config.samples_per_chip;
-        let period = ((period_f - period_f.round()).abs() < 1e-9).then(|| period_f.round() as usize);
+        let period =
+            ((period_f - period_f.round()).abs() < 1e-9).then(|| period_f.round() as usize);
         let mut reference2 = Vec::new();
         if let Some(p) = period {
             let rho = 1.0 / config.samples_per_chip;
@@ -236,7 +237,9 @@ impl CodeCorrelator {
                 for i in 0..p {
                     let (zr, zi) = (self.folded_re[i], self.folded_im[i]);
                     let r = &self.reference2[i..i + p];
-                    for ((cr, ci), &c) in self.corr_re.iter_mut().zip(self.corr_im.iter_mut()).zip(r) {
+                    for ((cr, ci), &c) in
+                        self.corr_re.iter_mut().zip(self.corr_im.iter_mut()).zip(r)
+                    {
                         *cr += zr * c;
                         *ci += zi * c;
                     }
@@ -320,7 +323,13 @@ pub fn identify_with(
     let mut nulls: Vec<CVector> = Vec::with_capacity(dirs.len());
     for i in 0..dirs.len() {
         nulls.clear();
-        nulls.extend(steering.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, a)| a.clone()));
+        nulls.extend(
+            steering
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .map(|(_, a)| a.clone()),
+        );
         let w = lcmv_weights(r, &steering[i], &nulls, loading)?;
         matches.push(correlator.correlate_series(series, &w));
     }

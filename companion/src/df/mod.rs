@@ -26,16 +26,16 @@ pub mod mvdr;
 pub mod pipeline;
 pub mod ula;
 
-pub use covariance::{forward_backward, sample_covariance, sample_covariance_into, Smoothing};
-pub use detect::{count_sources, SourceCount};
+pub use covariance::{Smoothing, forward_backward, sample_covariance, sample_covariance_into};
 pub use detect::Criterion;
+pub use detect::{SourceCount, count_sources};
 pub use eig::HermitianEigen;
-pub use identify::{identify_leader, IdentifyConfig, Identification, LeaderEstimate};
+pub use identify::{Identification, IdentifyConfig, LeaderEstimate, identify_leader};
 pub use music::{Music2d, MusicConfig, MusicPeak};
-pub use mvdr::{lcmv_weights, mvdr_weights, BeamPattern};
+pub use mvdr::{BeamPattern, lcmv_weights, mvdr_weights};
 pub use pipeline::{DfConfig, DfPipeline, FrameResult, SourceEstimate};
 
-use rf_model::{Cf32, C64};
+use rf_model::{C64, Cf32};
 
 /// Array snapshots: M elements (rows) × K snapshots (columns), as received.
 pub type Snapshots = nalgebra::DMatrix<Cf32>;
@@ -48,7 +48,9 @@ pub type CVector = nalgebra::DVector<C64>;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DfError {
     /// A sample is NaN or infinite.
-    #[error("sample at element {element}, snapshot {snapshot} is not finite ({value}); expected finite complex samples")]
+    #[error(
+        "sample at element {element}, snapshot {snapshot} is not finite ({value}); expected finite complex samples"
+    )]
     NonFiniteSample {
         element: usize,
         snapshot: usize,
@@ -68,17 +70,23 @@ pub enum DfError {
     #[error("snapshots have {got} channels but the array has {expected} elements")]
     ChannelMismatch { got: usize, expected: usize },
     /// More sources requested or detected than the array can resolve.
-    #[error("{requested} sources is more than the array can resolve: {elements} elements resolve at most {max}")]
+    #[error(
+        "{requested} sources is more than the array can resolve: {elements} elements resolve at most {max}"
+    )]
     TooManySources {
         requested: usize,
         elements: usize,
         max: usize,
     },
     /// The covariance has no noise floor (all zeros, dead or duplicated channels).
-    #[error("covariance is singular (smallest eigenvalue {min_eig:.3e}, largest {max_eig:.3e}): expected receiver noise on every channel; check for all-zero, dead or duplicated channels")]
+    #[error(
+        "covariance is singular (smallest eigenvalue {min_eig:.3e}, largest {max_eig:.3e}): expected receiver noise on every channel; check for all-zero, dead or duplicated channels"
+    )]
     SingularCovariance { min_eig: f64, max_eig: f64 },
     /// Forward–backward averaging needs a centro-symmetric array.
-    #[error("forward-backward averaging needs a centro-symmetric array: element {element} at {pos_m:?} m has no mirror image through the array centre")]
+    #[error(
+        "forward-backward averaging needs a centro-symmetric array: element {element} at {pos_m:?} m has no mirror image through the array centre"
+    )]
     NotCentroSymmetric { element: usize, pos_m: [f64; 3] },
     /// The geometry does not allow the requested operation (e.g. ULA-only methods).
     #[error("{operation} needs {needed}: {reason}")]
@@ -116,6 +124,10 @@ pub fn validate_snapshots(x: &Snapshots, elements: usize) -> Result<(), DfError>
             needed: elements,
             elements,
         });
+    }
+    // Fast path: one vectorisable pass; the slow loop only locates a bad sample.
+    if x.iter().all(|s| s.re.is_finite() && s.im.is_finite()) {
+        return Ok(());
     }
     for (snapshot, col) in x.column_iter().enumerate() {
         for (element, s) in col.iter().enumerate() {

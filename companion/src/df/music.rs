@@ -11,10 +11,7 @@
 
 use super::{CMatrix, DfError};
 use nalgebra::{DMatrix, Matrix2, Vector2, Vector3};
-use rf_model::{ArrayGeometry, Direction, C64};
-
-/// Grid points per block of the grid evaluation.
-const CHUNK: usize = 256;
+use rf_model::{ArrayGeometry, C64, Direction};
 
 /// Search region and resolution of 2-D MUSIC.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -89,7 +86,11 @@ impl MusicConfig {
             return bad("el_step_deg", self.el_step_deg, "0 < step <= 30 degrees");
         }
         if !(self.refine_tol_deg > 0.0 && self.refine_tol_deg <= 0.01) {
-            return bad("refine_tol_deg", self.refine_tol_deg, "0 < tol <= 0.01 degrees");
+            return bad(
+                "refine_tol_deg",
+                self.refine_tol_deg,
+                "0 < tol <= 0.01 degrees",
+            );
         }
         Ok(())
     }
@@ -127,8 +128,8 @@ pub struct Music2d {
     norm2: f64,
     /// Real form of Esᴴ, 2P × 2M (capacity P = M − 1).
     es_real: DMatrix<f64>,
-    /// Real form of Esᴴ·A for one chunk of grid points, 2P × CHUNK.
-    proj: Vec<f64>,
+    /// Real form of Esᴴ, row-major 2P × 2M.
+    w_rows: Vec<f64>,
     /// `‖Esᴴa‖²/‖a‖²` on the grid.
     fit: Vec<f64>,
     candidates: Vec<(usize, f64)>,
@@ -191,7 +192,7 @@ impl Music2d {
             manifold_t,
             norm2,
             es_real: DMatrix::zeros(2 * p_max, 2 * m),
-            proj: vec![0.0; 2 * p_max * CHUNK],
+            w_rows: Vec::with_capacity(4 * p_max * m),
             fit: vec![0.0; g],
             candidates: Vec::with_capacity(64),
         })
@@ -257,9 +258,10 @@ impl Music2d {
             let start = Direction::new(self.az_deg[g % n_az], self.el_deg[g / n_az]);
             let dir = self.refine(es, start);
             let spectrum_db = self.spectrum_db_at(es, &dir);
-            let duplicate = peaks
-                .iter()
-                .any(|p| p.dir.angle_to_deg(&dir) < 0.5 * self.config.az_step_deg.min(self.config.el_step_deg));
+            let duplicate = peaks.iter().any(|p| {
+                p.dir.angle_to_deg(&dir)
+                    < 0.5 * self.config.az_step_deg.min(self.config.el_step_deg)
+            });
             if !duplicate {
                 peaks.push(MusicPeak { dir, spectrum_db });
             }
@@ -282,36 +284,34 @@ impl Music2d {
                 w[(p + q, m + k)] = e.re;
             }
         }
-        // Blocked over grid points so the 2P partial rows stay in L1; every inner loop
-        // is an axpy over contiguous grid points (vectorises).
+        // Register-blocked: 8 grid points × up to 8 rows of Esᴴ·a in registers, one load
+        // of the manifold per 8 row updates. Rows go in groups of 8, then the rest.
         let inv = 1.0 / self.norm2;
         let total = self.fit.len();
-        let mut start = 0;
-        while start < total {
-            let len = CHUNK.min(total - start);
-            let acc = &mut self.proj[..2 * p * CHUNK];
-            acc.fill(0.0);
-            for k in 0..2 * m {
-                let a = &self.manifold_t.as_slice()[k * total + start..k * total + start + len];
-                for r in 0..2 * p {
-                    let wk = self.es_real[(r, k)];
-                    let row = &mut acc[r * CHUNK..r * CHUNK + len];
-                    for (o, &v) in row.iter_mut().zip(a) {
-                        *o += wk * v;
-                    }
-                }
+        let m2 = 2 * m;
+        let w = &mut self.w_rows;
+        w.clear();
+        for r in 0..2 * p {
+            for k in 0..m2 {
+                w.push(self.es_real[(r, k)]);
             }
-            let fit = &mut self.fit[start..start + len];
-            fit.fill(0.0);
-            for r in 0..2 * p {
-                for (f, &v) in fit.iter_mut().zip(&acc[r * CHUNK..r * CHUNK + len]) {
-                    *f += v * v;
-                }
+        }
+        self.fit.fill(0.0);
+        let man = self.manifold_t.as_slice();
+        let mut r0 = 0;
+        while r0 < 2 * p {
+            let rows = (2 * p - r0).min(8);
+            let wr = &w[r0 * m2..(r0 + rows) * m2];
+            match rows {
+                8 => fit_rows::<8>(wr, m2, man, total, &mut self.fit),
+                6 => fit_rows::<6>(wr, m2, man, total, &mut self.fit),
+                4 => fit_rows::<4>(wr, m2, man, total, &mut self.fit),
+                _ => fit_rows::<2>(wr, m2, man, total, &mut self.fit),
             }
-            for f in fit.iter_mut() {
-                *f *= inv;
-            }
-            start += len;
+            r0 += rows;
+        }
+        for f in self.fit.iter_mut() {
+            *f *= inv;
         }
     }
 
@@ -434,7 +434,11 @@ impl Music2d {
         let tol = self.config.refine_tol_deg.to_radians();
         let mut x = Vector2::new(start.az_deg.to_radians(), start.el_deg.to_radians());
         let (mut h, mut g, mut hess) = self.fit_derivatives(es, x[0], x[1]);
-        let max_step = self.config.az_step_deg.max(self.config.el_step_deg).to_radians();
+        let max_step = self
+            .config
+            .az_step_deg
+            .max(self.config.el_step_deg)
+            .to_radians();
         for _ in 0..self.config.max_refine_iter {
             let neg = -hess;
             let mut step = match neg.cholesky() {
@@ -469,6 +473,36 @@ impl Music2d {
             }
         }
         to_direction(x)
+    }
+}
+
+/// Adds `Σ_r (w_r·a_g)²` over the `R` rows of `w` (row-major R × m2) to `fit[g]` for
+/// every grid point g of `man` (column-major total × m2).
+fn fit_rows<const R: usize>(w: &[f64], m2: usize, man: &[f64], total: usize, fit: &mut [f64]) {
+    const L: usize = 8;
+    let mut g = 0;
+    while g < total {
+        let lanes = L.min(total - g);
+        let mut acc = [[0.0f64; L]; R];
+        for k in 0..m2 {
+            let col = &man[k * total + g..k * total + g + lanes];
+            let mut a = [0.0f64; L];
+            a[..lanes].copy_from_slice(col);
+            for (r, acc_r) in acc.iter_mut().enumerate() {
+                let wk = w[r * m2 + k];
+                for l in 0..L {
+                    acc_r[l] += wk * a[l];
+                }
+            }
+        }
+        for l in 0..lanes {
+            let mut s = 0.0;
+            for acc_r in &acc {
+                s += acc_r[l] * acc_r[l];
+            }
+            fit[g + l] += s;
+        }
+        g += lanes;
     }
 }
 

@@ -7,7 +7,7 @@
 //! `R` (Carlson 1988) at the price of slightly shallower nulls on weak interferers.
 
 use super::{CMatrix, CVector, DfError};
-use rf_model::{ArrayGeometry, Direction, C64};
+use rf_model::{ArrayGeometry, C64, Direction};
 
 /// `R + δ·I` with `δ = loading_rel · tr(R)/M`.
 pub fn loaded(r: &CMatrix, loading_rel: f64) -> Result<CMatrix, DfError> {
@@ -162,9 +162,16 @@ impl BeamPattern {
     }
 
     /// Elevation cut at `az_deg`: elevations −90..=90 in steps of `step_deg`.
-    pub fn elevation_cut(geometry: &ArrayGeometry, w: &CVector, az_deg: f64, step_deg: f64) -> Self {
+    pub fn elevation_cut(
+        geometry: &ArrayGeometry,
+        w: &CVector,
+        az_deg: f64,
+        step_deg: f64,
+    ) -> Self {
         let n = (180.0 / step_deg).round().max(1.0) as usize;
-        let el = (0..=n).map(|i| -90.0 + i as f64 * 180.0 / n as f64).collect();
+        let el = (0..=n)
+            .map(|i| -90.0 + i as f64 * 180.0 / n as f64)
+            .collect();
         Self::new(geometry, w, vec![az_deg], el)
     }
 }
@@ -188,7 +195,8 @@ mod tests {
         let a_s = g.steering(&Direction::new(10.0, 0.0));
         let a_i = g.steering(&Direction::new(50.0, 0.0));
         // Exact covariance: signal 0 dB, interferer 30 dB, noise 0 dB per element.
-        let r = &a_s * a_s.adjoint() + &a_i * a_i.adjoint() * C64::new(1000.0, 0.0)
+        let r = &a_s * a_s.adjoint()
+            + &a_i * a_i.adjoint() * C64::new(1000.0, 0.0)
             + CMatrix::identity(8, 8);
         let w = mvdr_weights(&r, &a_s, 0.0).unwrap();
         assert!((gain_db(&w, &a_s)).abs() < 1e-9);

@@ -2,14 +2,14 @@
 //! covariance → source count → 2-D MUSIC with refinement → source powers →
 //! LCMV beam on each source → leader identification by code.
 
-use super::covariance::{centro_symmetric_exchange, forward_backward, CovarianceWorkspace};
-use super::detect::{count_sources, max_resolvable, SourceCount};
+use super::covariance::{CovarianceWorkspace, centro_symmetric_exchange, forward_backward};
+use super::detect::{SourceCount, count_sources, max_resolvable};
 use super::eig::HermitianEigen;
-use super::identify::{identify_with, CodeCorrelator, IdentifyConfig, LeaderEstimate};
+use super::identify::{CodeCorrelator, IdentifyConfig, LeaderEstimate, identify_with};
 use super::music::{Music2d, MusicConfig};
 use super::mvdr::lcmv_weights;
-use super::{sample_covariance_into, CMatrix, CVector, DfError, Snapshots};
-use rf_model::{ArrayGeometry, Direction, IfcId, C64};
+use super::{CMatrix, CVector, DfError, Snapshots, sample_covariance_into};
+use rf_model::{ArrayGeometry, C64, Direction, IfcId};
 
 /// Settings of the per-frame pipeline.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -192,7 +192,10 @@ impl DfPipeline {
         let es = eig.vectors.columns(0, count).into_owned();
         let peaks = self.music.search(&es, count)?;
 
-        let steering: Vec<CVector> = peaks.iter().map(|p| self.geometry.steering(&p.dir)).collect();
+        let steering: Vec<CVector> = peaks
+            .iter()
+            .map(|p| self.geometry.steering(&p.dir))
+            .collect();
         let powers = ls_powers(&self.r, &steering, noise_power);
         let mut order: Vec<usize> = (0..peaks.len()).collect();
         order.sort_by(|&a, &b| powers[b].total_cmp(&powers[a]));

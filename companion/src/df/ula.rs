@@ -9,7 +9,7 @@
 
 use super::{CMatrix, DfError};
 use nalgebra::{DMatrix, Vector3};
-use rf_model::{ArrayGeometry, Direction, C64};
+use rf_model::{ArrayGeometry, C64, Direction};
 
 /// The elements of a ULA in order along its axis.
 #[derive(Debug, Clone, PartialEq)]
@@ -64,7 +64,10 @@ impl UlaLayout {
         for (i, e) in geometry.elements.iter().enumerate() {
             let off = (e.pos_m - p0) - axis0 * (e.pos_m - p0).dot(&axis0);
             if off.norm() > tol {
-                return Err(not_ula(format!("element {i} is {:.3e} m off the axis", off.norm())));
+                return Err(not_ula(format!(
+                    "element {i} is {:.3e} m off the axis",
+                    off.norm()
+                )));
             }
         }
         proj.sort_by(|a, b| a.1.total_cmp(&b.1));
@@ -141,7 +144,11 @@ impl ConeEstimate {
         if ce.abs() < 1e-12 || rho < 1e-12 {
             // Looking straight up/down, or a vertical axis: every azimuth or none.
             let on_cone = ((-d.z * se) - self.cone_deg.to_radians().cos()).abs() < 1e-9;
-            return if on_cone { vec![Direction::new(0.0, el_deg)] } else { Vec::new() };
+            return if on_cone {
+                vec![Direction::new(0.0, el_deg)]
+            } else {
+                Vec::new()
+            };
         }
         let c = (self.cone_deg.to_radians().cos() + d.z * se) / (ce * rho);
         if c.abs() > 1.0 {
@@ -196,14 +203,27 @@ pub fn music_1d(
         h / m as f64
     };
     let n_grid = (180.0 / step_deg).round() as usize + 1;
-    let grid: Vec<f64> = (0..n_grid).map(|i| (i as f64 * step_deg).min(180.0)).collect();
+    let grid: Vec<f64> = (0..n_grid)
+        .map(|i| (i as f64 * step_deg).min(180.0))
+        .collect();
     let vals: Vec<f64> = grid.iter().map(|&c| fit(c)).collect();
     let mut peaks = Vec::new();
     for i in 0..n_grid {
-        let left = if i > 0 { vals[i - 1] } else { f64::NEG_INFINITY };
-        let right = if i + 1 < n_grid { vals[i + 1] } else { f64::NEG_INFINITY };
+        let left = if i > 0 {
+            vals[i - 1]
+        } else {
+            f64::NEG_INFINITY
+        };
+        let right = if i + 1 < n_grid {
+            vals[i + 1]
+        } else {
+            f64::NEG_INFINITY
+        };
         if vals[i] > left && vals[i] >= right {
-            let (lo, hi) = ((grid[i] - step_deg).max(0.0), (grid[i] + step_deg).min(180.0));
+            let (lo, hi) = (
+                (grid[i] - step_deg).max(0.0),
+                (grid[i] + step_deg).min(180.0),
+            );
             let cone = golden_max(&fit, lo, hi, 1e-6);
             peaks.push(ConeEstimate {
                 cone_deg: cone,
@@ -238,7 +258,10 @@ pub fn root_music(layout: &UlaLayout, es: &CMatrix) -> Result<Vec<ConeEstimate>,
         }
     }
     let roots = polynomial_roots(&coef)?;
-    let mut inside: Vec<C64> = roots.into_iter().filter(|z| z.norm() <= 1.0 + 1e-9).collect();
+    let mut inside: Vec<C64> = roots
+        .into_iter()
+        .filter(|z| z.norm() <= 1.0 + 1e-9)
+        .collect();
     inside.sort_by(|a, b| (1.0 - a.norm()).abs().total_cmp(&(1.0 - b.norm()).abs()));
     let mut out: Vec<ConeEstimate> = inside
         .iter()
@@ -268,10 +291,9 @@ pub fn esprit(layout: &UlaLayout, es: &CMatrix) -> Result<Vec<ConeEstimate>, DfE
     let e2 = es.rows(1, m - 1).into_owned();
     let normal = e1.adjoint() * &e1;
     let rhs = e1.adjoint() * &e2;
-    let phi = normal
-        .lu()
-        .solve(&rhs)
-        .ok_or(DfError::NoConvergence { method: "ESPRIT least squares" })?;
+    let phi = normal.lu().solve(&rhs).ok_or(DfError::NoConvergence {
+        method: "ESPRIT least squares",
+    })?;
     let eig = eigenvalues_general(phi)?;
     let mut out: Vec<ConeEstimate> = eig
         .iter()
@@ -321,8 +343,9 @@ fn polynomial_roots(coef: &[C64]) -> Result<Vec<C64>, DfError> {
 }
 
 fn eigenvalues_general(m: DMatrix<C64>) -> Result<Vec<C64>, DfError> {
-    let schur = nalgebra::Schur::try_new(m, 1e-14, 100_000)
-        .ok_or(DfError::NoConvergence { method: "complex Schur decomposition" })?;
+    let schur = nalgebra::Schur::try_new(m, 1e-14, 100_000).ok_or(DfError::NoConvergence {
+        method: "complex Schur decomposition",
+    })?;
     let (_, t) = schur.unpack();
     Ok((0..t.nrows()).map(|i| t[(i, i)]).collect())
 }
@@ -387,6 +410,9 @@ mod tests {
         let dirs = c.directions_at_elevation(0.0);
         let mut az: Vec<f64> = dirs.iter().map(|d| d.az_deg).collect();
         az.sort_by(f64::total_cmp);
-        assert!((az[0] - 30.0).abs() < 1e-9 && (az[1] - 150.0).abs() < 1e-9, "{az:?}");
+        assert!(
+            (az[0] - 30.0).abs() < 1e-9 && (az[1] - 150.0).abs() < 1e-9,
+            "{az:?}"
+        );
     }
 }
