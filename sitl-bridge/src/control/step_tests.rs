@@ -302,3 +302,45 @@ fn landing_by_velocity_and_idle_on_the_ground() {
     f.fly(ControlTarget::Idle { armed: false }, 1.0);
     assert!(f.v.truth().landed && f.v.truth().motor_thrust_n.iter().all(|&t| t < 0.01));
 }
+
+#[test]
+fn holds_position_in_wind_turbulence_and_a_gust() {
+    use crate::sim::{GpsSetup, Gust, WindConfig};
+    // 8 m/s steady wind from the west, moderate turbulence (σ_w 1.5 m/s), and a 6 m/s
+    // gust from the south lasting 3 s at t = 30 s. Truth navigation, default airframe.
+    let af = airframe("default");
+    let wind = WindConfig {
+        speed_mps: 8.0,
+        from_deg: 270.0,
+        turbulence_mps: 1.5,
+        gusts: vec![Gust {
+            start_s: 30.0,
+            duration_s: 3.0,
+            peak_ned_mps: Vector3::new(6.0, 0.0, 0.0),
+        }],
+    };
+    let env = SimEnvironment::new(wind, GpsSetup::default_receivers(), 7);
+    let v = SimVehicle::new(&af, HOME, Vector3::zeros(), 0.0, NavSource::Truth, &env, 7);
+    let mut f = Flight {
+        v,
+        fc: FlightController::new(&af, ControlParams::for_airframe(&af)),
+        env,
+    };
+    let hold = Vector3::new(0.0, 0.0, -10.0);
+    f.fly(pos_target(hold), 25.0);
+    let before = f.fly(pos_target(hold), 5.0);
+    let gust = f.fly(pos_target(hold), 10.0);
+    let err = |s: &[Sample]| s.iter().map(|s| (s.1 - hold).norm()).fold(0.0, f64::max);
+    let (e_turb, e_gust) = (err(&before), err(&gust));
+    println!("wind hold: turbulence max error {e_turb:.2} m, with gust {e_gust:.2} m");
+    // Measured 0.29 m and 0.62 m (seed 7); the bounds leave room for other seeds
+    // while still failing on a controller that lets the wind push it off station.
+    assert!(e_turb < 0.6, "turbulence {e_turb}");
+    assert!(e_gust < 1.5, "gust {e_gust}");
+    assert!(
+        (gust.last().unwrap().1 - hold).norm() < 1.0,
+        "recovers after the gust"
+    );
+    // The wind really blows: it leans into it (pitch/roll non-zero).
+    assert!(f.v.truth().att.angle() > 0.05);
+}
