@@ -2,6 +2,7 @@
 //! and no sockets: how many vehicle-steps per second one core runs, and the
 //! real-time factor that gives at 400 Hz.
 //!
+//! Measured with the autopilot at its default 100 Hz and at the full 400 Hz.
 //! Every vehicle is airborne in GUIDED, holding a hover at 10 m, so the whole
 //! cascade (autopilot modes and streams, position → rate control, mixer,
 //! rigid body) runs each step.
@@ -16,7 +17,7 @@ use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, MavCmd, MavMessage};
 use sitl_bridge::autopilot::Outbox;
 use sitl_bridge::sim::Airframe;
-use sitl_bridge::world::{Home, World, WorldConfig};
+use sitl_bridge::world::{AUTOPILOT_DIVISOR, Home, World, WorldConfig};
 
 const VEHICLES: usize = 100;
 
@@ -41,11 +42,14 @@ fn run(world: &mut World, outs: &mut [Outbox], steps: usize) {
     }
 }
 
-/// 100 vehicles hovering at 10 m in GUIDED.
-fn hovering_world() -> (World, Vec<Outbox>) {
+/// 100 vehicles hovering at 10 m in GUIDED, the autopilot running every
+/// `divisor` physics steps.
+fn hovering_world(divisor: u32) -> (World, Vec<Outbox>) {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/airframes/default.toml");
     let af = Airframe::from_file(path).expect("default airframe");
-    let mut world = World::new(&WorldConfig::new(VEHICLES, Home::default(), af)).expect("world");
+    let mut cfg = WorldConfig::new(VEHICLES, Home::default(), af);
+    cfg.autopilot_divisor = divisor;
+    let mut world = World::new(&cfg).expect("world");
     let mut outs = vec![Outbox::new(); VEHICLES];
     // GPS fixes first, as arming checks want them.
     run(&mut world, &mut outs, 400);
@@ -76,27 +80,32 @@ fn hovering_world() -> (World, Vec<Outbox>) {
 }
 
 fn bench_world(c: &mut Criterion) {
-    let (mut world, mut outs) = hovering_world();
     let steps_per_iter = 40; // 0.1 s simulated
     let mut g = c.benchmark_group("world");
     g.throughput(Throughput::Elements((VEHICLES * steps_per_iter) as u64));
     g.measurement_time(Duration::from_secs(10));
-    g.bench_function("100 vehicles, 0.1 s simulated (vehicle-steps)", |b| {
-        b.iter(|| run(black_box(&mut world), &mut outs, steps_per_iter))
-    });
-    g.finish();
+    for (divisor, label) in [
+        (AUTOPILOT_DIVISOR, "100 vehicles, autopilot 100 Hz (default), 0.1 s"),
+        (1, "100 vehicles, autopilot 400 Hz, 0.1 s"),
+    ] {
+        let (mut world, mut outs) = hovering_world(divisor);
+        g.bench_function(label, |b| {
+            b.iter(|| run(black_box(&mut world), &mut outs, steps_per_iter))
+        });
 
-    // The same work timed as a run: the real-time factor a user sees.
-    let sim_s = 5.0;
-    let steps = (sim_s / world.dt_s()) as usize;
-    let t0 = Instant::now();
-    run(&mut world, &mut outs, steps);
-    let wall = t0.elapsed().as_secs_f64();
-    println!(
-        "world: {VEHICLES} vehicles, {sim_s} s simulated in {wall:.3} s wall: real-time factor {:.1}x, {:.0} vehicle-steps/s",
-        sim_s / wall,
-        (VEHICLES * steps) as f64 / wall
-    );
+        // The same work timed as a run: the real-time factor a user sees.
+        let sim_s = 5.0;
+        let steps = (sim_s / world.dt_s()) as usize;
+        let t0 = Instant::now();
+        run(&mut world, &mut outs, steps);
+        let wall = t0.elapsed().as_secs_f64();
+        println!(
+            "world ({label}): {sim_s} s simulated in {wall:.3} s wall: real-time factor {:.1}x, {:.0} vehicle-steps/s",
+            sim_s / wall,
+            (VEHICLES * steps) as f64 / wall
+        );
+    }
+    g.finish();
 }
 
 criterion_group!(benches, bench_world);

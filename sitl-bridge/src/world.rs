@@ -37,6 +37,11 @@ use crate::sim::{
 
 /// Default physics rate, Hz (ArduCopter's main loop rate).
 pub const PHYSICS_HZ: f64 = 400.0;
+/// Default autopilot divisor: mode logic, missions and streams at 100 Hz, the
+/// flight controller at the full 400 Hz (ArduCopter runs its rate loop fastest
+/// too). The autopilot's logic is most of a step's cost, so this is what lets
+/// a hundred vehicles run well ahead of real time.
+pub const AUTOPILOT_DIVISOR: u32 = 4;
 
 /// ArduPilot SITL's default home, "CMAC" (Canberra Model Aircraft Club).
 pub const CMAC_HOME: Home = Home {
@@ -166,8 +171,8 @@ pub const MAX_VEHICLES: usize = 254;
 const SPAWN_ROW: usize = 10;
 
 impl WorldConfig {
-    /// `vehicles` of `airframe` at `home`: 400 Hz physics, autopilot at the
-    /// physics rate, 5 m apart, GPS-aided navigation with default receivers,
+    /// `vehicles` of `airframe` at `home`: 400 Hz physics, autopilot at
+    /// 100 Hz, 5 m apart, GPS-aided navigation with default receivers,
     /// calm air, seed 1, starting now.
     pub fn new(vehicles: usize, home: Home, airframe: Airframe) -> Self {
         Self {
@@ -175,7 +180,7 @@ impl WorldConfig {
             home,
             airframe,
             physics_hz: PHYSICS_HZ,
-            autopilot_divisor: 1,
+            autopilot_divisor: AUTOPILOT_DIVISOR,
             spacing_m: 5.0,
             nav_source: NavSource::Gps,
             gps: GpsSetup::default_receivers(),

@@ -11,7 +11,8 @@ use mavlink::dialects::ardupilotmega::{
     PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA, PositionTargetTypemask,
     SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
-use sitl_bridge::net::frame::encode_v2;
+use mavlink::MavlinkVersion;
+use sitl_bridge::net::frame::{encode_v1, encode_v2};
 
 const TIMEOUT: Duration = Duration::from_secs(10);
 
@@ -133,6 +134,22 @@ fn garbage_between_frames_is_skipped() {
 }
 
 #[test]
+fn mavlink1_in_is_understood_and_answered_in_mavlink2() {
+    let world = TestWorld::start(1);
+    let mut gcs = Client::connect(world.gcs(0));
+    gcs.heartbeat(1);
+    let h = gcs.header();
+    gcs.send_raw(&encode_v1(h, &param_read("WPNAV_SPEED")));
+    let version = gcs.wait_for(TIMEOUT, |f| match &f.message {
+        MavMessage::PARAM_VALUE(v) if v.param_id.to_str().ok() == Some("WPNAV_SPEED") => {
+            Some(f.version)
+        }
+        _ => None,
+    });
+    assert_eq!(version, Some(MavlinkVersion::V2));
+}
+
+#[test]
 fn a_client_that_reconnects_is_served_again() {
     let world = TestWorld::start(1);
     for round in 0..3 {
@@ -143,6 +160,22 @@ fn a_client_that_reconnects_is_served_again() {
         assert!(param_value(&mut gcs, "WPNAV_SPEED").is_some(), "round {round}");
         drop(gcs);
     }
+}
+
+#[test]
+fn one_client_at_a_time_the_next_is_served_when_the_first_leaves() {
+    let world = TestWorld::start(1);
+    let mut first = Client::connect(world.gcs(0));
+    first.heartbeat(1);
+    // The second connection waits in the backlog: nothing for it meanwhile
+    // (heartbeats come 10 times a wall second at this speed-up).
+    let mut second = Client::connect(world.gcs(0));
+    let early = second.wait_for(Duration::from_millis(1000), |_| Some(()));
+    assert!(early.is_none(), "a second client was served while the first was connected");
+    first.heartbeat(1);
+    drop(first);
+    let hb = second.heartbeat(1);
+    assert_eq!(hb.mavtype, MavType::MAV_TYPE_QUADROTOR);
 }
 
 #[test]
