@@ -10,8 +10,9 @@
 //! Note on "down": in a true tangent plane, a point at the home's altitude 1 km away
 //! lies 7.8 cm *below* the plane (d²/2R): its NED down is +0.078 m. ArduPilot's
 //! flat-earth `Location` arithmetic instead takes down = −(alt − home alt) and so
-//! differs from this by that amount at 1 km (0.3 m at 2 km); horizontally the two
-//! agree to a few millimetres at 1 km.
+//! differs from this by that amount at 1 km (0.3 m at 2 km). Horizontally ArduPilot
+//! scales degrees on a sphere (111 319 m per degree), 0.2 % (45° latitude) to 0.7 %
+//! (equator) off the ellipsoid used here.
 
 use nalgebra::{Matrix3, Vector3};
 
