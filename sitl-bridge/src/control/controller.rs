@@ -11,8 +11,12 @@
 //!   feed-forward (PSC_VELXY_*, PSC_VELZ_P) → acceleration. Horizontally the
 //!   acceleration becomes lean angles (`accel_to_lean_angles`, limited by ANGLE_MAX);
 //!   vertically an acceleration PI (PSC_ACCZ_*) on the measured acceleration adds to
-//!   the hover throttle (MOT_THST_HOVER), divided by the cosine of the tilt (angle
-//!   boost).
+//!   the hover throttle (MOT_THST_HOVER) scaled by the demanded acceleration (a
+//!   feed-forward ArduPilot leaves to the PI; with the linearised thrust curve it is
+//!   exact), divided by the cosine of the tilt (angle boost).
+//! - The braking point is planned with 70 % of the acceleration limit and the lag of
+//!   the jerk-limited stage (see [`super::shaping::approach_speed`]), so the reference
+//!   arrives without overshoot, as ArduPilot's S-curves do.
 //! - Attitude: the error quaternion between the measured and the demanded attitude,
 //!   as a rotation vector in the body frame, goes through a square-root controller per
 //!   axis (ATC_ANG_*_P with ATC_ACCEL_*_MAX) to body-rate targets, plus the target's
@@ -248,7 +252,7 @@ impl FlightController {
                 self.ref_pos = nav.pos_ned_m;
                 self.ref_vel = Vector3::new(0.0, 0.0, vz);
                 self.ref_accel = Vector3::zeros();
-                let az = self.vel_z_to_accel(nav, vz, 0.0, 0.0);
+                let az = self.vel_z_to_accel(nav, vz, 0.0);
                 self.attitude_and_rates(dt_s, nav, Vector2::zeros(), az, &yaw, true)
             }
             ControlTarget::Position {
@@ -406,11 +410,11 @@ impl FlightController {
             + pid.d_filt * p.f(P::PSC_VELXY_D);
 
         let vel_target_z = self.ref_vel.z + sqrt_controller(err_z, kp_z, lz.accel_max, dt);
-        let az = self.vel_z_to_accel(nav, vel_target_z, self.ref_accel.z, 0.0);
+        let az = self.vel_z_to_accel(nav, vel_target_z, self.ref_accel.z);
         (accel_xy, az)
     }
 
-    fn vel_z_to_accel(&self, nav: &NavState, vel_target_z: f64, accel_ff_z: f64, _dt: f64) -> f64 {
+    fn vel_z_to_accel(&self, nav: &NavState, vel_target_z: f64, accel_ff_z: f64) -> f64 {
         accel_ff_z + self.params.f(P::PSC_VELZ_P) * (vel_target_z - nav.vel_ned_mps.z)
     }
 
