@@ -25,19 +25,29 @@ struct World {
     vehicles: Vec<(SimVehicle, FlightController, ControlTarget)>,
 }
 
-fn world(af: &Airframe) -> World {
-    // Light turbulence and the default GPS: the realistic, most expensive case.
-    let wind = WindConfig {
-        speed_mps: 4.0,
-        from_deg: 240.0,
-        turbulence_mps: 0.8,
-        gusts: vec![],
+fn world(af: &Airframe, realistic: bool) -> World {
+    // Realistic: light turbulence and the default GPS, the most expensive case.
+    // Otherwise calm air and truth navigation: the rigid body and controller alone.
+    let wind = if realistic {
+        WindConfig {
+            speed_mps: 4.0,
+            from_deg: 240.0,
+            turbulence_mps: 0.8,
+            gusts: vec![],
+        }
+    } else {
+        WindConfig::default()
+    };
+    let source = if realistic {
+        NavSource::Gps
+    } else {
+        NavSource::Truth
     };
     let env = SimEnvironment::new(wind, GpsSetup::default_receivers(), 1);
     let vehicles = (0..N)
         .map(|i| {
             let start = Vector3::new((i / 10) as f64 * 5.0, (i % 10) as f64 * 5.0, 0.0);
-            let v = SimVehicle::new(af, HOME, start, 0.0, NavSource::Gps, &env, i as u64);
+            let v = SimVehicle::new(af, HOME, start, 0.0, source, &env, i as u64);
             let fc = FlightController::new(af, ControlParams::for_airframe(af));
             // A waypoint 50 m away: they climb and cruise during the measurement.
             let target = ControlTarget::Position {
@@ -71,18 +81,23 @@ fn bench(c: &mut Criterion) {
         Ok(af) => af,
         Err(e) => panic!("{e}"),
     };
-    let mut w = world(&af);
-    // Lift off first so the measurement is of flying vehicles.
-    step_second(&mut w);
     let mut g = c.benchmark_group("physics");
     g.throughput(Throughput::Elements((N * 400) as u64));
     g.sample_size(20);
-    g.bench_function("100 vehicles x 1 s at 400 Hz", |b| {
-        b.iter(|| {
-            step_second(&mut w);
-            black_box(w.vehicles[0].0.truth().pos_ned_m)
-        })
-    });
+    for (name, realistic) in [
+        ("100 vehicles x 1 s at 400 Hz, GPS nav, turbulence", true),
+        ("100 vehicles x 1 s at 400 Hz, truth nav, calm", false),
+    ] {
+        let mut w = world(&af, realistic);
+        // Lift off first so the measurement is of flying vehicles.
+        step_second(&mut w);
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                step_second(&mut w);
+                black_box(w.vehicles[0].0.truth().pos_ned_m)
+            })
+        });
+    }
     g.finish();
 }
 
