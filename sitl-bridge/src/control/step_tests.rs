@@ -344,3 +344,25 @@ fn holds_position_in_wind_turbulence_and_a_gust() {
     // The wind really blows: it leans into it (pitch/roll non-zero).
     assert!(f.v.truth().att.angle() > 0.05);
 }
+
+#[test]
+fn step_response_heavy_airframe() {
+    let r = run("heavy-3kg", NavSource::Truth);
+    print("heavy-3kg", "truth", &r);
+    assert!(r.hover_est_m < 0.3, "hover {}", r.hover_est_m);
+    assert!(
+        r.north.overshoot_pct < 5.0,
+        "overshoot {}",
+        r.north.overshoot_pct
+    );
+    assert!(
+        r.north.settle_05m_s < 12.0,
+        "settle {}",
+        r.north.settle_05m_s
+    );
+    assert!(
+        r.up.overshoot_pct < 5.0 && r.up.settle_05m_s < 15.0,
+        "up {:?}",
+        r.up
+    );
+}
