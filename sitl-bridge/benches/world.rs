@@ -45,7 +45,10 @@ fn run(world: &mut World, outs: &mut [Outbox], steps: usize) {
 /// 100 vehicles hovering at 10 m in GUIDED, the autopilot running every
 /// `divisor` physics steps.
 fn hovering_world(divisor: u32) -> (World, Vec<Outbox>) {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/airframes/default.toml");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/airframes/default.toml"
+    );
     let af = Airframe::from_file(path).expect("default airframe");
     let mut cfg = WorldConfig::new(VEHICLES, Home::default(), af);
     cfg.autopilot_divisor = divisor;
@@ -58,14 +61,14 @@ fn hovering_world(divisor: u32) -> (World, Vec<Outbox>) {
         component_id: 190,
         sequence: 0,
     };
-    for i in 0..VEHICLES {
+    for (i, out) in outs.iter_mut().enumerate() {
         let sys = world.sysid(i);
         for msg in [
             command(sys, MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0, 0.0),
             command(sys, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0, 0.0),
             command(sys, MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 10.0),
         ] {
-            world.handle_msg(i, 0, &gcs, &msg, &mut outs[i]);
+            world.handle_msg(i, 0, &gcs, &msg, out);
         }
     }
     // Climb and settle.
@@ -85,7 +88,10 @@ fn bench_world(c: &mut Criterion) {
     g.throughput(Throughput::Elements((VEHICLES * steps_per_iter) as u64));
     g.measurement_time(Duration::from_secs(10));
     for (divisor, label) in [
-        (AUTOPILOT_DIVISOR, "100 vehicles, autopilot 100 Hz (default), 0.1 s"),
+        (
+            AUTOPILOT_DIVISOR,
+            "100 vehicles, autopilot 100 Hz (default), 0.1 s",
+        ),
         (1, "100 vehicles, autopilot 400 Hz, 0.1 s"),
     ] {
         let (mut world, mut outs) = hovering_world(divisor);

@@ -33,7 +33,9 @@ pub enum ClockError {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ClockMode {
     /// Simulated seconds per wall-clock second.
-    RealTime { speedup: f64 },
+    RealTime {
+        speedup: f64,
+    },
     Lockstep,
 }
 

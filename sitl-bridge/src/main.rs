@@ -81,7 +81,9 @@ fn parse_vehicles(s: &str) -> Result<usize, String> {
     if (1..=MAX_VEHICLES).contains(&n) {
         Ok(n)
     } else {
-        Err(format!("{n} is out of range; expected 1 ..= {MAX_VEHICLES}"))
+        Err(format!(
+            "{n} is out of range; expected 1 ..= {MAX_VEHICLES}"
+        ))
     }
 }
 
@@ -94,7 +96,9 @@ fn parse_duration(s: &str) -> Result<f64, String> {
     if d.is_finite() && d > 0.0 {
         Ok(d)
     } else {
-        Err(format!("{d} is out of range; expected a positive number of seconds"))
+        Err(format!(
+            "{d} is out of range; expected a positive number of seconds"
+        ))
     }
 }
 
@@ -148,7 +152,10 @@ fn serve(args: ServeArgs) -> Result<(), String> {
             p.companion
         );
     }
-    println!("serving; telemetry logs in {}; Ctrl-C to stop", args.logs.display());
+    println!(
+        "serving; telemetry logs in {}; Ctrl-C to stop",
+        args.logs.display()
+    );
     use std::io::Write;
     let _ = std::io::stdout().flush();
 

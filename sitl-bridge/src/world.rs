@@ -26,14 +26,12 @@ use nalgebra::Vector3;
 use rf_model::geo::{self, LocalFrame};
 
 use crate::autopilot::{
-    Autopilot, BatteryReading, Chan, GeoPoint, GpsFixKind, GpsReport, Outbox, ParamDef,
-    ParamKind, ParamTable, SensorInput, TruthState,
+    Autopilot, BatteryReading, Chan, GeoPoint, GpsFixKind, GpsReport, Outbox, ParamDef, ParamKind,
+    ParamTable, SensorInput, TruthState,
 };
 use crate::control::{ControlParams, ControlTarget, FlightController};
 use crate::net::endpoint::NUM_CHANS;
-use crate::sim::{
-    Airframe, GpsFix, GpsSetup, NavSource, SimEnvironment, SimVehicle, WindConfig,
-};
+use crate::sim::{Airframe, GpsFix, GpsSetup, NavSource, SimEnvironment, SimVehicle, WindConfig};
 
 /// Default physics rate, Hz (ArduCopter's main loop rate).
 pub const PHYSICS_HZ: f64 = 400.0;
@@ -566,7 +564,9 @@ mod tests {
     fn home_parses_like_arducopter_sitl() {
         let h: Home = "-35.363261,149.165230,584,353".parse().expect("CMAC");
         assert_eq!(h, CMAC_HOME);
-        let h: Home = " 51.5, -0.12 , 20, -90".parse().expect("spaces and negative yaw");
+        let h: Home = " 51.5, -0.12 , 20, -90"
+            .parse()
+            .expect("spaces and negative yaw");
         assert_eq!(h.yaw_deg, 270.0);
     }
 
@@ -575,10 +575,14 @@ mod tests {
         let e = "1,2,3".parse::<Home>().unwrap_err();
         assert!(e.to_string().contains("expected LAT,LON,ALT,YAW"), "{e}");
         let e = "1,x,3,4".parse::<Home>().unwrap_err();
-        assert!(e.to_string().contains("longitude `x` is not a number"), "{e}");
+        assert!(
+            e.to_string().contains("longitude `x` is not a number"),
+            "{e}"
+        );
         let e = "95,2,3,4".parse::<Home>().unwrap_err();
         assert!(
-            e.to_string().contains("latitude 95 is out of range; expected -90 ..= 90"),
+            e.to_string()
+                .contains("latitude 95 is out of range; expected -90 ..= 90"),
             "{e}"
         );
     }

@@ -35,8 +35,14 @@ fn guided_takeoff_move_and_land() {
     assert_eq!(hb.mavtype, MavType::MAV_TYPE_QUADROTOR);
     assert_eq!(hb.autopilot, MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA);
     assert_eq!(hb.custom_mode, STABILIZE);
-    assert!(hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED));
-    assert!(!hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED));
+    assert!(
+        hb.base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    );
+    assert!(
+        !hb.base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+    );
     assert_eq!(hb.system_status, MavState::MAV_STATE_STANDBY);
     assert_eq!(hb.mavlink_version, 3);
 
@@ -60,7 +66,10 @@ fn guided_takeoff_move_and_land() {
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
     let hover = gcs.wait_down(1, -10.0, 0.3, 3.0, Duration::from_secs(60));
     eprintln!("hovering at {hover:?}");
-    assert!(hover[0].hypot(hover[1]) < 3.0, "took off from home: {hover:?}");
+    assert!(
+        hover[0].hypot(hover[1]) < 3.0,
+        "took off from home: {hover:?}"
+    );
 
     // 20 m north in LOCAL_NED; arrived means 2 s within 0.5 m of the target.
     let target = [hover[0] + 20.0, hover[1], -10.0];
@@ -99,7 +108,11 @@ fn guided_takeoff_move_and_land() {
     });
     assert!(landed.is_some(), "EXTENDED_SYS_STATE never said ON_GROUND");
     let disarmed = gcs.wait_msg(1, Duration::from_secs(30), |m| match m {
-        MavMessage::HEARTBEAT(h) if !h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED) => {
+        MavMessage::HEARTBEAT(h)
+            if !h
+                .base_mode
+                .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED) =>
+        {
             Some(())
         }
         _ => None,
@@ -111,5 +124,8 @@ fn guided_takeoff_move_and_land() {
     });
     let pos = pos.expect("position after landing");
     assert!(pos[2].abs() < 0.2, "on the ground: {pos:?}");
-    assert!((pos[0] - target[0]).hypot(pos[1] - target[1]) < 1.5, "landed where it was: {pos:?}");
+    assert!(
+        (pos[0] - target[0]).hypot(pos[1] - target[1]) < 1.5,
+        "landed where it was: {pos:?}"
+    );
 }

@@ -20,13 +20,19 @@ fn a_participant_gates_every_step_of_a_running_bridge() {
     assert_eq!(p.steps_done(), held, "steps ran without being allowed");
 
     p.allow_through(held + 400);
-    assert!(gate.wait_done(held + 400, Duration::from_secs(20)), "allowed steps did not run");
+    assert!(
+        gate.wait_done(held + 400, Duration::from_secs(20)),
+        "allowed steps did not run"
+    );
     std::thread::sleep(Duration::from_millis(200));
     assert_eq!(p.steps_done(), held + 400, "ran past the allowed step");
 
     // Leaving the gate lets it free-run.
     drop(p);
-    assert!(gate.wait_done(held + 4000, Duration::from_secs(30)), "no free-run after leaving");
+    assert!(
+        gate.wait_done(held + 4000, Duration::from_secs(30)),
+        "no free-run after leaving"
+    );
 }
 
 #[test]

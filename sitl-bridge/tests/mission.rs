@@ -7,8 +7,7 @@ use std::time::Duration;
 use common::{AUTO, Client, GUIDED, TestWorld};
 use mavlink::dialects::ardupilotmega::{
     MISSION_ACK_DATA, MISSION_COUNT_DATA, MISSION_ITEM_INT_DATA, MISSION_REQUEST_INT_DATA,
-    MISSION_REQUEST_LIST_DATA, MavCmd, MavFrame, MavMessage, MavMissionResult, MavMissionType,
-    MavResult, MavType,
+    MISSION_REQUEST_LIST_DATA, MavCmd, MavFrame, MavMessage, MavMissionResult, MavResult, MavType,
 };
 use sitl_bridge::autopilot::GeoPoint;
 use sitl_bridge::world::CMAC_HOME;
@@ -48,10 +47,25 @@ fn offset(north_m: f64, east_m: f64, alt_m: f64) -> GeoPoint {
 fn mission() -> Vec<MISSION_ITEM_INT_DATA> {
     let rel = MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT;
     vec![
-        item(0, MavCmd::MAV_CMD_NAV_WAYPOINT, MavFrame::MAV_FRAME_GLOBAL, offset(0.0, 0.0, 584.0)),
+        item(
+            0,
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            MavFrame::MAV_FRAME_GLOBAL,
+            offset(0.0, 0.0, 584.0),
+        ),
         item(1, MavCmd::MAV_CMD_NAV_TAKEOFF, rel, offset(0.0, 0.0, 10.0)),
-        item(2, MavCmd::MAV_CMD_NAV_WAYPOINT, rel, offset(15.0, 0.0, 10.0)),
-        item(3, MavCmd::MAV_CMD_NAV_WAYPOINT, rel, offset(15.0, 15.0, 12.0)),
+        item(
+            2,
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            rel,
+            offset(15.0, 0.0, 10.0),
+        ),
+        item(
+            3,
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            rel,
+            offset(15.0, 15.0, 12.0),
+        ),
     ]
 }
 
@@ -60,7 +74,6 @@ fn upload(gcs: &mut Client, items: &[MISSION_ITEM_INT_DATA]) {
         count: items.len() as u16,
         target_system: 1,
         target_component: 1,
-        ..MISSION_COUNT_DATA::DEFAULT
     }));
     let mut sent = vec![false; items.len()];
     loop {
@@ -83,15 +96,19 @@ fn upload(gcs: &mut Client, items: &[MISSION_ITEM_INT_DATA]) {
             }
         }
     }
-    assert!(sent.iter().all(|&s| s), "every item was requested: {sent:?}");
+    assert!(
+        sent.iter().all(|&s| s),
+        "every item was requested: {sent:?}"
+    );
 }
 
 fn download(gcs: &mut Client) -> Vec<MISSION_ITEM_INT_DATA> {
-    gcs.send(&MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
-        target_system: 1,
-        target_component: 1,
-        ..MISSION_REQUEST_LIST_DATA::DEFAULT
-    }));
+    gcs.send(&MavMessage::MISSION_REQUEST_LIST(
+        MISSION_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+        },
+    ));
     let count = gcs
         .wait_msg(1, TIMEOUT, |m| match m {
             MavMessage::MISSION_COUNT(c) => Some(c.count),
@@ -104,7 +121,6 @@ fn download(gcs: &mut Client) -> Vec<MISSION_ITEM_INT_DATA> {
             seq,
             target_system: 1,
             target_component: 1,
-            ..MISSION_REQUEST_INT_DATA::DEFAULT
         }));
         let it = gcs
             .wait_msg(1, TIMEOUT, |m| match m {
@@ -118,7 +134,6 @@ fn download(gcs: &mut Client) -> Vec<MISSION_ITEM_INT_DATA> {
         target_system: 1,
         target_component: 1,
         mavtype: MavMissionResult::MAV_MISSION_ACCEPTED,
-        ..MISSION_ACK_DATA::DEFAULT
     }));
     items
 }
@@ -139,11 +154,18 @@ fn mission_round_trip_then_auto_flies_it() {
     for (s, g) in sent.iter().zip(&got).skip(1) {
         assert_eq!(g.command, s.command, "item {}", s.seq);
         assert_eq!(g.frame, s.frame, "item {}", s.seq);
-        assert!((g.x - s.x).abs() <= 1 && (g.y - s.y).abs() <= 1, "item {}: {g:?}", s.seq);
+        assert!(
+            (g.x - s.x).abs() <= 1 && (g.y - s.y).abs() <= 1,
+            "item {}: {g:?}",
+            s.seq
+        );
         assert!((g.z - s.z).abs() < 0.01, "item {}", s.seq);
     }
-    assert!((got[0].x - sent[0].x).abs() <= 2, "home latitude: {:?}", got[0]);
-    let _ = MavMissionType::MAV_MISSION_TYPE_MISSION;
+    assert!(
+        (got[0].x - sent[0].x).abs() <= 2,
+        "home latitude: {:?}",
+        got[0]
+    );
 
     gcs.set_mode(1, GUIDED);
     gcs.arm(1);
@@ -159,8 +181,14 @@ fn mission_round_trip_then_auto_flies_it() {
         }
         _ => None,
     });
-    assert!(done.is_some(), "last waypoint never reached; reached {reached:?}");
-    assert!(reached.contains(&2), "waypoint 2 reached before 3: {reached:?}");
+    assert!(
+        done.is_some(),
+        "last waypoint never reached; reached {reached:?}"
+    );
+    assert!(
+        reached.contains(&2),
+        "waypoint 2 reached before 3: {reached:?}"
+    );
     // It holds at the last waypoint: 15 m N, 15 m E, 12 m up (1 m: the test's
     // flat-earth offsets and the waypoint radius).
     gcs.wait_position(1, [15.0, 15.0, -12.0], 1.0, 1.0, Duration::from_secs(30));

@@ -6,12 +6,12 @@ mod common;
 use std::time::Duration;
 
 use common::{BRAKE, Client, GUIDED, TestWorld};
+use mavlink::MavlinkVersion;
 use mavlink::dialects::ardupilotmega::{
     COMMAND_LONG_DATA, MavCmd, MavFrame, MavMessage, MavParamType, MavResult, MavType,
     PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA, PositionTargetTypemask,
     SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
-use mavlink::MavlinkVersion;
 use sitl_bridge::net::frame::{encode_v1, encode_v2};
 
 const TIMEOUT: Duration = Duration::from_secs(10);
@@ -27,9 +27,7 @@ fn param_read(name: &str) -> MavMessage {
 
 fn param_value(gcs: &mut Client, name: &str) -> Option<f32> {
     gcs.wait_msg(1, TIMEOUT, |m| match m {
-        MavMessage::PARAM_VALUE(v) if v.param_id.to_str().ok() == Some(name) => {
-            Some(v.param_value)
-        }
+        MavMessage::PARAM_VALUE(v) if v.param_id.to_str().ok() == Some(name) => Some(v.param_value),
         _ => None,
     })
 }
@@ -55,8 +53,15 @@ fn parameter_list_is_complete_and_a_set_value_sticks() {
         _ => None,
     });
     let count = count.expect("no PARAM_VALUE at all");
-    assert!(complete.is_some(), "got {} of {count} parameters", seen.len());
-    assert_eq!(seen.iter().copied().collect::<Vec<_>>(), (0..count).collect::<Vec<_>>());
+    assert!(
+        complete.is_some(),
+        "got {} of {count} parameters",
+        seen.len()
+    );
+    assert_eq!(
+        seen.iter().copied().collect::<Vec<_>>(),
+        (0..count).collect::<Vec<_>>()
+    );
     assert!(count > 50, "an ArduCopter-like table: {count}");
 
     gcs.send(&MavMessage::PARAM_SET(PARAM_SET_DATA {
@@ -66,9 +71,17 @@ fn parameter_list_is_complete_and_a_set_value_sticks() {
         param_id: "WPNAV_SPEED".into(),
         param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
     }));
-    assert_eq!(param_value(&mut gcs, "WPNAV_SPEED"), Some(750.0), "PARAM_SET echo");
+    assert_eq!(
+        param_value(&mut gcs, "WPNAV_SPEED"),
+        Some(750.0),
+        "PARAM_SET echo"
+    );
     gcs.send(&param_read("WPNAV_SPEED"));
-    assert_eq!(param_value(&mut gcs, "WPNAV_SPEED"), Some(750.0), "read back");
+    assert_eq!(
+        param_value(&mut gcs, "WPNAV_SPEED"),
+        Some(750.0),
+        "read back"
+    );
 }
 
 #[test]
@@ -79,7 +92,11 @@ fn a_setpoint_outside_guided_is_ignored() {
     gcs.request_streams(1, 10);
     gcs.set_mode(1, GUIDED);
     gcs.arm(1);
-    let r = gcs.command(1, MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 5.0]);
+    let r = gcs.command(
+        1,
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [0., 0., 0., 0., 0., 0., 5.0],
+    );
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
     gcs.wait_down(1, -5.0, 0.5, 1.0, Duration::from_secs(60));
     gcs.set_mode(1, BRAKE);
@@ -108,7 +125,10 @@ fn a_setpoint_outside_guided_is_ignored() {
         _ => None,
     });
     assert!(done.is_some(), "no position stream");
-    assert!(max_north < 1.0, "moved {max_north} m north on a setpoint in BRAKE");
+    assert!(
+        max_north < 1.0,
+        "moved {max_north} m north on a setpoint in BRAKE"
+    );
 }
 
 #[test]
@@ -129,8 +149,14 @@ fn garbage_between_frames_is_skipped() {
     let h = gcs.header();
     junk.extend(encode_v2(h, &param_read("WPNAV_ACCEL")));
     gcs.send_raw(&junk);
-    assert!(param_value(&mut gcs, "WPNAV_SPEED").is_some(), "frame after junk");
-    assert!(param_value(&mut gcs, "WPNAV_ACCEL").is_some(), "frame after a bad frame");
+    assert!(
+        param_value(&mut gcs, "WPNAV_SPEED").is_some(),
+        "frame after junk"
+    );
+    assert!(
+        param_value(&mut gcs, "WPNAV_ACCEL").is_some(),
+        "frame after a bad frame"
+    );
 }
 
 #[test]
@@ -157,7 +183,10 @@ fn a_client_that_reconnects_is_served_again() {
         let hb = gcs.heartbeat(1);
         assert_eq!(hb.mavtype, MavType::MAV_TYPE_QUADROTOR, "round {round}");
         gcs.send(&param_read("WPNAV_SPEED"));
-        assert!(param_value(&mut gcs, "WPNAV_SPEED").is_some(), "round {round}");
+        assert!(
+            param_value(&mut gcs, "WPNAV_SPEED").is_some(),
+            "round {round}"
+        );
         drop(gcs);
     }
 }
@@ -171,7 +200,10 @@ fn one_client_at_a_time_the_next_is_served_when_the_first_leaves() {
     // (heartbeats come 10 times a wall second at this speed-up).
     let mut second = Client::connect(world.gcs(0));
     let early = second.wait_for(Duration::from_millis(1000), |_| Some(()));
-    assert!(early.is_none(), "a second client was served while the first was connected");
+    assert!(
+        early.is_none(),
+        "a second client was served while the first was connected"
+    );
     first.heartbeat(1);
     drop(first);
     let hb = second.heartbeat(1);
@@ -188,9 +220,7 @@ fn the_gcs_sees_and_talks_to_a_companion_on_the_other_port() {
 
     // The GCS hears the companion's heartbeat through the autopilot.
     let seen = gcs.wait_for(TIMEOUT, |f| match &f.message {
-        MavMessage::HEARTBEAT(h)
-            if f.header.system_id == 1 && f.header.component_id == 191 =>
-        {
+        MavMessage::HEARTBEAT(h) if f.header.system_id == 1 && f.header.component_id == 191 => {
             Some(h.mavtype)
         }
         _ => None,
@@ -223,5 +253,8 @@ fn the_gcs_sees_and_talks_to_a_companion_on_the_other_port() {
         MavMessage::COMMAND_ACK(a) if a.command == MavCmd::MAV_CMD_REQUEST_MESSAGE => Some(()),
         _ => None,
     });
-    assert!(ack.is_none(), "the autopilot answered a command for the companion");
+    assert!(
+        ack.is_none(),
+        "the autopilot answered a command for the companion"
+    );
 }

@@ -26,7 +26,9 @@ fn read_tlog(path: &Path) -> Vec<(u64, u32)> {
         let mut d = FrameDecoder::new();
         let end = (at + 8 + 300).min(bytes.len());
         d.push(&bytes[at + 8..end]);
-        let f = d.next_frame().unwrap_or_else(|| panic!("no frame at offset {}", at + 8));
+        let f = d
+            .next_frame()
+            .unwrap_or_else(|| panic!("no frame at offset {}", at + 8));
         // The record's frame starts right after its timestamp.
         assert_eq!(&bytes[at + 8..at + 8 + f.bytes.len()], f.bytes.as_slice());
         at += 8 + f.bytes.len();
@@ -40,19 +42,34 @@ fn read_tlog(path: &Path) -> Vec<(u64, u32)> {
 fn serve_prints_its_ports_runs_for_the_duration_and_writes_a_log_per_vehicle() {
     let logs = temp_dir("duration");
     let out = Command::new(BIN)
-        .args(["serve", "--vehicles", "2", "--base-port", "0", "--speedup", "20"])
+        .args([
+            "serve",
+            "--vehicles",
+            "2",
+            "--base-port",
+            "0",
+            "--speedup",
+            "20",
+        ])
         .args(["--duration", "3", "--logs"])
         .arg(&logs)
         .output()
         .expect("run sitl-bridge");
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     for (i, line) in stdout.lines().take(2).enumerate() {
         let want = format!("vehicle {i} sysid {} gcs tcp:127.0.0.1:", i + 1);
         assert!(line.starts_with(&want), "{line}");
         assert!(line.contains(" companion tcp:127.0.0.1:"), "{line}");
     }
-    assert!(stdout.contains("stopped at t = 3.00 s simulated"), "{stdout}");
+    assert!(
+        stdout.contains("stopped at t = 3.00 s simulated"),
+        "{stdout}"
+    );
     let now_us = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .expect("clock")
@@ -61,12 +78,21 @@ fn serve_prints_its_ports_runs_for_the_duration_and_writes_a_log_per_vehicle() {
         let recs = read_tlog(&logs.join(format!("vehicle{sysid}.tlog")));
         assert!(recs.len() > 20, "vehicle {sysid}: {} records", recs.len());
         assert!(recs.iter().all(|&(_, s)| s == sysid), "only its own frames");
-        assert!(recs.windows(2).all(|w| w[0].0 <= w[1].0), "timestamps in order");
+        assert!(
+            recs.windows(2).all(|w| w[0].0 <= w[1].0),
+            "timestamps in order"
+        );
         // Simulated 3 s from the start: within the last minute.
         let first = recs[0].0;
-        assert!(now_us.abs_diff(first) < 60_000_000, "first stamp {first} vs now {now_us}");
+        assert!(
+            now_us.abs_diff(first) < 60_000_000,
+            "first stamp {first} vs now {now_us}"
+        );
         let span_s = (recs[recs.len() - 1].0 - first) as f64 / 1e6;
-        assert!((2.0..=3.01).contains(&span_s), "stamps span {span_s} s of 3 s simulated");
+        assert!(
+            (2.0..=3.01).contains(&span_s),
+            "stamps span {span_s} s of 3 s simulated"
+        );
     }
     let _ = std::fs::remove_dir_all(&logs);
 }
@@ -103,7 +129,10 @@ fn ctrl_c_stops_the_bridge_cleanly_and_flushes_the_log() {
     };
     assert!(exit.success(), "{exit:?}");
     let rest: Vec<String> = lines.map_while(Result::ok).collect();
-    assert!(rest.iter().any(|l| l.starts_with("stopped at t = ")), "{rest:?}");
+    assert!(
+        rest.iter().any(|l| l.starts_with("stopped at t = ")),
+        "{rest:?}"
+    );
     // About 1.5 s at 1× real time: a HEARTBEAT per second at least.
     let recs = read_tlog(&logs.join("vehicle1.tlog"));
     assert!(recs.len() > 10, "{} records", recs.len());
@@ -111,7 +140,10 @@ fn ctrl_c_stops_the_bridge_cleanly_and_flushes_the_log() {
 }
 
 fn refused(args: &[&str]) -> String {
-    let out = Command::new(BIN).args(args).output().expect("run sitl-bridge");
+    let out = Command::new(BIN)
+        .args(args)
+        .output()
+        .expect("run sitl-bridge");
     assert!(!out.status.success(), "{args:?} was accepted");
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
@@ -119,7 +151,10 @@ fn refused(args: &[&str]) -> String {
 #[test]
 fn bad_options_are_refused_with_the_accepted_range() {
     let e = refused(&["serve", "--home", "95,2,3,4"]);
-    assert!(e.contains("latitude 95 is out of range; expected -90 ..= 90 degrees"), "{e}");
+    assert!(
+        e.contains("latitude 95 is out of range; expected -90 ..= 90 degrees"),
+        "{e}"
+    );
     let e = refused(&["serve", "--home", "1,2,3"]);
     assert!(e.contains("expected LAT,LON,ALT,YAW"), "{e}");
     let e = refused(&["serve", "--vehicles", "0"]);
@@ -128,7 +163,13 @@ fn bad_options_are_refused_with_the_accepted_range() {
     assert!(e.contains("(0, 1000]"), "{e}");
     let e = refused(&["serve", "--lockstep", "--speedup", "2"]);
     assert!(e.contains("cannot be used with"), "{e}");
-    let e = refused(&["serve", "--airframe", "/nonexistent/frame.toml", "--duration", "1"]);
+    let e = refused(&[
+        "serve",
+        "--airframe",
+        "/nonexistent/frame.toml",
+        "--duration",
+        "1",
+    ]);
     assert!(e.contains("/nonexistent/frame.toml"), "{e}");
     let e = refused(&["serve", "--base-port", "65530", "--vehicles", "2"]);
     assert!(e.contains("ports up to 65542 are needed"), "{e}");
@@ -140,7 +181,9 @@ fn a_port_in_use_is_named() {
     let port = taken.local_addr().expect("addr").port();
     let e = refused(&["serve", "--base-port", &port.to_string(), "--duration", "1"]);
     assert!(
-        e.contains(&format!("cannot listen on 127.0.0.1:{port} (vehicle 0, GCS port)")),
+        e.contains(&format!(
+            "cannot listen on 127.0.0.1:{port} (vehicle 0, GCS port)"
+        )),
         "{e}"
     );
 }

@@ -18,7 +18,9 @@ use std::thread::JoinHandle;
 
 use mavlink::MavHeader;
 
-use super::endpoint::{EndpointConfig, EndpointError, Endpoints, NUM_CHANS, PortEvent, VehiclePorts};
+use super::endpoint::{
+    EndpointConfig, EndpointError, Endpoints, NUM_CHANS, PortEvent, VehiclePorts,
+};
 use super::frame::encode_v2;
 use super::routing::Router;
 use super::tlog::{TlogError, TlogWriter};

@@ -75,7 +75,7 @@ pub enum PortEvent {
     Frame {
         vehicle: usize,
         chan: Chan,
-        frame: Frame,
+        frame: Box<Frame>,
     },
     /// The client left; `stats` covers its whole connection.
     Disconnected {
@@ -193,14 +193,13 @@ impl Endpoints {
                     shutdown: shutdown_rx.clone(),
                 };
                 let _guard = runtime.enter();
-                let listener = TcpListener::from_std(std_listener).map_err(|source| {
-                    EndpointError::Bind {
+                let listener =
+                    TcpListener::from_std(std_listener).map_err(|source| EndpointError::Bind {
                         addr,
                         vehicle,
                         side: side_name(chan),
                         source,
-                    }
-                })?;
+                    })?;
                 runtime.spawn(port.run(listener, rx));
             }
             let [gcs, companion]: [mpsc::Sender<Arc<[u8]>>; NUM_CHANS] = txs
@@ -325,7 +324,7 @@ impl Port {
                     Ok(n) => {
                         decoder.push(&buf[..n]);
                         while let Some(frame) = decoder.next_frame() {
-                            let ev = PortEvent::Frame { vehicle: self.vehicle, chan: self.chan, frame };
+                            let ev = PortEvent::Frame { vehicle: self.vehicle, chan: self.chan, frame: Box::new(frame) };
                             if self.events.send(ev).is_err() {
                                 break;
                             }

@@ -75,7 +75,7 @@ enum Candidate {
     Incomplete,
     /// The candidate at `start` is not a frame: skip its marker byte.
     Reject,
-    Frame(Frame, usize),
+    Frame(Box<Frame>, usize),
 }
 
 impl FrameDecoder {
@@ -101,7 +101,9 @@ impl FrameDecoder {
     pub fn next_frame(&mut self) -> Option<Frame> {
         loop {
             let pending = &self.buf[self.start..];
-            let Some(offset) = pending.iter().position(|&b| b == MAV_STX || b == MAV_STX_V2)
+            let Some(offset) = pending
+                .iter()
+                .position(|&b| b == MAV_STX || b == MAV_STX_V2)
             else {
                 self.stats.skipped_bytes += pending.len() as u64;
                 self.buf.clear();
@@ -119,7 +121,7 @@ impl FrameDecoder {
                 Candidate::Frame(frame, len) => {
                     self.start += len;
                     self.stats.frames += 1;
-                    return Some(frame);
+                    return Some(*frame);
                 }
             }
         }
@@ -192,7 +194,7 @@ impl FrameDecoder {
             bytes: c[..frame_len].to_vec(),
             message,
         };
-        Candidate::Frame(frame, frame_len)
+        Candidate::Frame(Box::new(frame), frame_len)
     }
 }
 
@@ -331,7 +333,11 @@ mod tests {
             // Make markers common so the candidate checks get exercised.
             for b in junk.iter_mut() {
                 if rng.random_bool(0.05) {
-                    *b = if rng.random_bool(0.5) { MAV_STX } else { MAV_STX_V2 };
+                    *b = if rng.random_bool(0.5) {
+                        MAV_STX
+                    } else {
+                        MAV_STX_V2
+                    };
                 }
             }
             d.push(&junk);
@@ -343,7 +349,11 @@ mod tests {
                 sent += 1;
             }
             got += decode_all(&mut d).len() as u64;
-            assert!(d.buf.len() <= MAX_FRAME_LEN + 600, "buffer grows: {}", d.buf.len());
+            assert!(
+                d.buf.len() <= MAX_FRAME_LEN + 600,
+                "buffer grows: {}",
+                d.buf.len()
+            );
         }
         // Random junk rarely forms a valid frame (16-bit CRC), and a frame is
         // lost only when a junk marker's declared length reaches into it.

@@ -241,7 +241,10 @@ mod tests {
                 forward: vec![GCS]
             }
         );
-        assert_eq!(r.routes()[0].mav_type, Some(MavType::MAV_TYPE_ONBOARD_CONTROLLER as u8));
+        assert_eq!(
+            r.routes()[0].mav_type,
+            Some(MavType::MAV_TYPE_ONBOARD_CONTROLLER as u8)
+        );
     }
 
     #[test]

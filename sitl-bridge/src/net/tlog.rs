@@ -108,7 +108,10 @@ mod tests {
         assert_eq!(bytes.len(), 2 * (8 + frame.len()));
         assert_eq!(&bytes[..8], &[1, 2, 3, 4, 5, 6, 7, 8]);
         let second = 8 + frame.len();
-        assert_eq!(u64::from_be_bytes(bytes[second..second + 8].try_into().unwrap()), 42);
+        assert_eq!(
+            u64::from_be_bytes(bytes[second..second + 8].try_into().unwrap()),
+            42
+        );
         let mut d = FrameDecoder::new();
         d.push(&bytes[8..8 + frame.len()]);
         assert_eq!(d.next_frame().map(|f| f.message), Some(msg));

@@ -36,7 +36,10 @@ pub const LAND: u32 = 9;
 pub const BRAKE: u32 = 17;
 
 pub fn airframe() -> Airframe {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/airframes/default.toml");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/airframes/default.toml"
+    );
     Airframe::from_file(path).expect("the default airframe loads")
 }
 
