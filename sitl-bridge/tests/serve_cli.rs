@@ -110,7 +110,16 @@ fn ctrl_c_stops_the_bridge_cleanly_and_flushes_the_log() {
     let mut lines = BufReader::new(child.stdout.take().expect("stdout")).lines();
     let first = lines.next().and_then(Result::ok).unwrap_or_default();
     assert!(first.starts_with("vehicle 0 sysid 1 gcs"), "{first}");
-    std::thread::sleep(Duration::from_millis(1500));
+    // The log is flushed while running: it grows before the bridge stops.
+    let log = logs.join("vehicle1.tlog");
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while std::fs::metadata(&log).map_or(0, |m| m.len()) == 0 {
+        assert!(
+            Instant::now() < deadline,
+            "nothing flushed to the log within 10 s"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
     let status = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()
@@ -133,8 +142,8 @@ fn ctrl_c_stops_the_bridge_cleanly_and_flushes_the_log() {
         rest.iter().any(|l| l.starts_with("stopped at t = ")),
         "{rest:?}"
     );
-    // About 1.5 s at 1× real time: a HEARTBEAT per second at least.
-    let recs = read_tlog(&logs.join("vehicle1.tlog"));
+    // Over a second at 1× real time: the streams' first second at least.
+    let recs = read_tlog(&log);
     assert!(recs.len() > 10, "{} records", recs.len());
     let _ = std::fs::remove_dir_all(&logs);
 }

@@ -15,6 +15,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 use mavlink::MavHeader;
 
@@ -30,6 +31,8 @@ use crate::world::World;
 
 /// The autopilot's component id (MAV_COMP_ID_AUTOPILOT1).
 pub const AUTOPILOT_COMPID: u8 = 1;
+/// How often the telemetry logs are flushed while running (wall clock).
+const TLOG_FLUSH_INTERVAL: Duration = Duration::from_secs(1);
 
 /// How to run the bridge.
 #[derive(Debug, Clone, PartialEq)]
@@ -226,7 +229,16 @@ impl Runner {
     }
 
     fn run_loop(&mut self) -> Result<(), BridgeError> {
+        let mut last_flush = Instant::now();
         loop {
+            // Flushed about once a wall second, so a live reader sees the log
+            // grow and a killed process loses at most a second of it.
+            if last_flush.elapsed() >= TLOG_FLUSH_INTERVAL {
+                for t in &mut self.tlogs {
+                    t.flush()?;
+                }
+                last_flush = Instant::now();
+            }
             if self.stop.load(Ordering::Relaxed) {
                 return Ok(());
             }
