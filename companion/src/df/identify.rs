@@ -21,7 +21,7 @@
 //! sample per chip and P_fa = 1e-6 it is 0.30, while the leader at 0 dB output SINR
 //! already correlates at 0.71.
 
-use super::mvdr::lcmv_weights;
+use super::mvdr::{lcmv_weights_with, loaded_cholesky};
 use super::{CMatrix, CVector, DfError, Snapshots};
 use rf_model::ifc::{CODE_LEN, CROSS_CORRELATION_BOUND};
 use rf_model::{C64, Direction, IfcId};
@@ -184,6 +184,25 @@ impl CodeCorrelator {
     /// Peak correlation of `w`'s output over a block given as real time series
     /// (K × 2M, see `CovarianceWorkspace::series`).
     pub fn correlate_series(&mut self, series: &nalgebra::DMatrix<f64>, w: &CVector) -> CodeMatch {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2 (checked just above).
+                return unsafe { self.correlate_series_avx2(series, w) };
+            }
+        }
+        self.correlate_series_impl(series, w)
+    }
+
+    /// The same loops compiled for AVX2 (4 lanes instead of SSE2's 2).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn correlate_series_avx2(&mut self, series: &nalgebra::DMatrix<f64>, w: &CVector) -> CodeMatch {
+        self.correlate_series_impl(series, w)
+    }
+
+    #[inline(always)]
+    fn correlate_series_impl(&mut self, series: &nalgebra::DMatrix<f64>, w: &CVector) -> CodeMatch {
         let (k, m2) = series.shape();
         let m = m2 / 2;
         // y = wᴴx = Σᵢ (wrᵢ·xrᵢ + wiᵢ·xiᵢ) + j·(wrᵢ·xiᵢ − wiᵢ·xrᵢ), one axpy per element
@@ -302,6 +321,8 @@ pub fn detection_threshold(snapshots: usize, samples_per_chip: f64, pfa: f64) ->
 pub struct Identification {
     /// Correlation of each source with the expected code, in source order.
     pub matches: Vec<CodeMatch>,
+    /// The LCMV weights on each source (unit gain on it, nulls on the others).
+    pub weights: Vec<CVector>,
     /// Detection threshold used.
     pub threshold: f64,
     /// The leader, if a source's peak correlation passes the threshold.
@@ -319,19 +340,16 @@ pub fn identify_with(
     steering: &[CVector],
 ) -> Result<Identification, DfError> {
     let loading = correlator.config.loading_rel;
+    let chol = loaded_cholesky(r, loading)?;
     let mut matches = Vec::with_capacity(dirs.len());
+    let mut weights = Vec::with_capacity(dirs.len());
     let mut nulls: Vec<CVector> = Vec::with_capacity(dirs.len());
     for i in 0..dirs.len() {
         nulls.clear();
-        nulls.extend(
-            steering
-                .iter()
-                .enumerate()
-                .filter(|(j, _)| *j != i)
-                .map(|(_, a)| a.clone()),
-        );
-        let w = lcmv_weights(r, &steering[i], &nulls, loading)?;
+        nulls.extend(steering.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, a)| a.clone()));
+        let w = lcmv_weights_with(&chol, &steering[i], &nulls)?;
         matches.push(correlator.correlate_series(series, &w));
+        weights.push(w);
     }
     let threshold = correlator.threshold(series.nrows());
     let mut order: Vec<usize> = (0..matches.len()).collect();
@@ -357,6 +375,7 @@ pub fn identify_with(
     });
     Ok(Identification {
         matches,
+        weights,
         threshold,
         leader,
     })

@@ -302,12 +302,7 @@ impl Music2d {
         while r0 < 2 * p {
             let rows = (2 * p - r0).min(8);
             let wr = &w[r0 * m2..(r0 + rows) * m2];
-            match rows {
-                8 => fit_rows::<8>(wr, m2, man, total, &mut self.fit),
-                6 => fit_rows::<6>(wr, m2, man, total, &mut self.fit),
-                4 => fit_rows::<4>(wr, m2, man, total, &mut self.fit),
-                _ => fit_rows::<2>(wr, m2, man, total, &mut self.fit),
-            }
+            fit_rows_dispatch(rows, wr, m2, man, total, &mut self.fit);
             r0 += rows;
         }
         for f in self.fit.iter_mut() {
@@ -476,9 +471,48 @@ impl Music2d {
     }
 }
 
+/// Runs [`fit_rows`] for `rows` ∈ {2, 4, 6, 8}, with AVX2 + FMA when the CPU has them
+/// (checked at run time, so the binary still runs on any x86-64 or other target).
+fn fit_rows_dispatch(rows: usize, w: &[f64], m2: usize, man: &[f64], total: usize, fit: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+            unsafe { fit_rows_avx2(rows, w, m2, man, total, fit) };
+            return;
+        }
+    }
+    match rows {
+        8 => fit_rows::<8, false>(w, m2, man, total, fit),
+        6 => fit_rows::<6, false>(w, m2, man, total, fit),
+        4 => fit_rows::<4, false>(w, m2, man, total, fit),
+        _ => fit_rows::<2, false>(w, m2, man, total, fit),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn fit_rows_avx2(rows: usize, w: &[f64], m2: usize, man: &[f64], total: usize, fit: &mut [f64]) {
+    match rows {
+        8 => fit_rows::<8, true>(w, m2, man, total, fit),
+        6 => fit_rows::<6, true>(w, m2, man, total, fit),
+        4 => fit_rows::<4, true>(w, m2, man, total, fit),
+        _ => fit_rows::<2, true>(w, m2, man, total, fit),
+    }
+}
+
 /// Adds `Σ_r (w_r·a_g)²` over the `R` rows of `w` (row-major R × m2) to `fit[g]` for
-/// every grid point g of `man` (column-major total × m2).
-fn fit_rows<const R: usize>(w: &[f64], m2: usize, man: &[f64], total: usize, fit: &mut [f64]) {
+/// every grid point g of `man` (column-major total × m2). Register-blocked: 8 grid
+/// points × R rows of accumulators. `FMA` uses fused multiply-adds (only where the
+/// CPU has them: without, `mul_add` is a slow library call).
+#[inline(always)]
+fn fit_rows<const R: usize, const FMA: bool>(
+    w: &[f64],
+    m2: usize,
+    man: &[f64],
+    total: usize,
+    fit: &mut [f64],
+) {
     const L: usize = 8;
     let mut g = 0;
     while g < total {
@@ -491,7 +525,11 @@ fn fit_rows<const R: usize>(w: &[f64], m2: usize, man: &[f64], total: usize, fit
             for (r, acc_r) in acc.iter_mut().enumerate() {
                 let wk = w[r * m2 + k];
                 for l in 0..L {
-                    acc_r[l] += wk * a[l];
+                    acc_r[l] = if FMA {
+                        wk.mul_add(a[l], acc_r[l])
+                    } else {
+                        acc_r[l] + wk * a[l]
+                    };
                 }
             }
         }

@@ -54,7 +54,26 @@ pub fn lcmv_weights(
     nulls: &[CVector],
     loading_rel: f64,
 ) -> Result<CVector, DfError> {
-    let m = r.nrows();
+    lcmv_weights_with(&loaded_cholesky(r, loading_rel)?, leader, nulls)
+}
+
+/// Cholesky factor of the loaded covariance `R + δ·I`, to share between several
+/// beamformers of one frame.
+pub fn loaded_cholesky(r: &CMatrix, loading_rel: f64) -> Result<LoadedCholesky, DfError> {
+    Ok(LoadedCholesky(cholesky(&loaded(r, loading_rel)?)?))
+}
+
+/// The Cholesky factor of a loaded covariance (see [`loaded_cholesky`]).
+#[derive(Debug, Clone)]
+pub struct LoadedCholesky(nalgebra::Cholesky<C64, nalgebra::Dyn>);
+
+/// [`lcmv_weights`] from a precomputed [`loaded_cholesky`].
+pub fn lcmv_weights_with(
+    chol: &LoadedCholesky,
+    leader: &CVector,
+    nulls: &[CVector],
+) -> Result<CVector, DfError> {
+    let m = leader.len();
     let n = 1 + nulls.len();
     if n > m {
         return Err(DfError::TooManySources {
@@ -68,8 +87,7 @@ pub fn lcmv_weights(
     for (i, v) in nulls.iter().enumerate() {
         c.set_column(i + 1, v);
     }
-    let chol = cholesky(&loaded(r, loading_rel)?)?;
-    let ri_c = chol.solve(&c);
+    let ri_c = chol.0.solve(&c);
     let gram = c.adjoint() * &ri_c;
     let mut f = CVector::zeros(n);
     f[0] = C64::new(1.0, 0.0);

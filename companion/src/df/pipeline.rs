@@ -7,7 +7,6 @@ use super::detect::{SourceCount, count_sources, max_resolvable};
 use super::eig::HermitianEigen;
 use super::identify::{CodeCorrelator, IdentifyConfig, LeaderEstimate, identify_with};
 use super::music::{Music2d, MusicConfig};
-use super::mvdr::lcmv_weights;
 use super::{CMatrix, CVector, DfError, Snapshots, sample_covariance_into};
 use rf_model::{ArrayGeometry, C64, Direction, IfcId};
 
@@ -213,23 +212,7 @@ impl DfPipeline {
         let (leader, correlations, leader_weights) = match self.correlator.as_mut() {
             Some(corr) if !sources.is_empty() => {
                 let id = identify_with(corr, &self.cov_ws.series, &self.r, &dirs, &steering)?;
-                let weights = match &id.leader {
-                    Some(l) => {
-                        let nulls: Vec<CVector> = steering
-                            .iter()
-                            .enumerate()
-                            .filter(|(j, _)| *j != l.source_index)
-                            .map(|(_, a)| a.clone())
-                            .collect();
-                        Some(lcmv_weights(
-                            &self.r,
-                            &steering[l.source_index],
-                            &nulls,
-                            self.config.loading_rel,
-                        )?)
-                    }
-                    None => None,
-                };
+                let weights = id.leader.map(|l| id.weights[l.source_index].clone());
                 let c = id.matches.iter().map(|m| m.correlation).collect();
                 (id.leader, c, weights)
             }
