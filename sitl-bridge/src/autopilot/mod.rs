@@ -252,7 +252,10 @@ pub struct Autopilot {
     origin: GeoPoint,
     home: GeoPoint,
     num_chans: usize,
+    /// Latest time seen (updates and messages), s since boot.
     now_s: f64,
+    /// Time of the last `update`, for the control step length.
+    last_update_s: Option<f64>,
     armed: bool,
     sensed: Sensed,
     params: ParamTable,
@@ -282,6 +285,7 @@ impl Autopilot {
             home,
             num_chans,
             now_s: 0.0,
+            last_update_s: None,
             armed: false,
             sensed: Sensed::initial(),
             params,
@@ -390,7 +394,11 @@ impl Autopilot {
     /// Called at the control rate: advances modes, missions and timeouts, emits
     /// the stream messages due, and returns what the flight controller should do.
     pub fn update(&mut self, input: &SensorInput, out: &mut Outbox) -> ControlTarget {
-        let dt = (input.time_s - self.now_s).clamp(0.0, 1.0);
+        // Messages handled since the last update do not shorten the step.
+        let dt = self
+            .last_update_s
+            .map_or(0.0, |t| (input.time_s - t).clamp(0.0, 1.0));
+        self.last_update_s = Some(input.time_s);
         self.now_s = self.now_s.max(input.time_s);
         self.absorb(input);
         self.update_mission_protocol(out);

@@ -1133,3 +1133,21 @@ fn telemetry_reports_position_heading_and_truth() {
     };
     assert!((pt.z + 10.0).abs() < 0.1);
 }
+
+#[test]
+fn messages_between_updates_do_not_stall_the_control_step() {
+    let mut s = Sim::new();
+    s.run(1.0);
+    s.set_mode(4);
+    s.arm();
+    s.command(
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0],
+    );
+    // A GCS heartbeat before every step, stamped with the step's own time.
+    for _ in 0..(10.0 / DT) as usize {
+        s.send(1, MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+        s.step();
+    }
+    assert!((s.pos.z + 10.0).abs() < 0.3, "altitude {}", -s.pos.z);
+}
