@@ -82,6 +82,7 @@ struct Pid {
     integ: f64,
     d_filt: f64,
     last_err: Option<f64>,
+    alpha: Memo,
 }
 
 impl Pid {
@@ -105,7 +106,9 @@ impl Pid {
             None => 0.0,
         };
         self.last_err = Some(err);
-        let alpha = lowpass_alpha(fltd_hz, dt);
+        let alpha = self
+            .alpha
+            .get([fltd_hz, dt, 0.0], || lowpass_alpha(fltd_hz, dt));
         self.d_filt += alpha * (deriv - self.d_filt);
         kp * err + self.integ + kd * self.d_filt
     }
@@ -116,6 +119,33 @@ struct Pid2 {
     integ: Vector2<f64>,
     d_filt: Vector2<f64>,
     last_err: Option<Vector2<f64>>,
+}
+
+/// A value recomputed only when its inputs change (parameters and dt change rarely;
+/// this runs for every vehicle at 400 Hz).
+#[derive(Debug, Clone, Copy)]
+struct Memo {
+    key: [f64; 3],
+    val: f64,
+}
+
+impl Default for Memo {
+    fn default() -> Self {
+        Self {
+            key: [f64::NAN; 3],
+            val: 0.0,
+        }
+    }
+}
+
+impl Memo {
+    fn get(&mut self, key: [f64; 3], f: impl FnOnce() -> f64) -> f64 {
+        if self.key != key {
+            self.key = key;
+            self.val = f();
+        }
+        self.val
+    }
 }
 
 fn lowpass_alpha(hz: f64, dt: f64) -> f64 {
@@ -138,6 +168,11 @@ pub struct FlightController {
     accel_z_integ: f64,
     rate_pid: [Pid; 3],
     yaw_err_filt: f64,
+    memo_leash_xy: Memo,
+    memo_leash_z: Memo,
+    memo_velxy_alpha: Memo,
+    memo_yaw_alpha: Memo,
+    memo_accel_xy_max: Memo,
     /// Heading-target quaternion for the last yaw target (rad, quaternion).
     yaw_q_cache: (f64, UnitQuaternion<f64>),
     last: ControllerOutput,
@@ -174,6 +209,11 @@ impl FlightController {
             accel_z_integ: 0.0,
             rate_pid: [Pid::default(); 3],
             yaw_err_filt: 0.0,
+            memo_leash_xy: Memo::default(),
+            memo_leash_z: Memo::default(),
+            memo_velxy_alpha: Memo::default(),
+            memo_yaw_alpha: Memo::default(),
+            memo_accel_xy_max: Memo::default(),
             yaw_q_cache: (f64::NAN, UnitQuaternion::identity()),
             last: ControllerOutput::default(),
         }
@@ -374,7 +414,11 @@ impl FlightController {
         let kp_z = p.f(P::PSC_POSZ_P);
         // Leash: the vehicle may lag its reference by at most the distance at which
         // the position loop would ask for full speed; beyond it the reference waits.
-        let leash_xy = sqrt_controller_inverse(speed_xy, kp_xy, lxy.accel_max);
+        let leash_xy = self
+            .memo_leash_xy
+            .get([speed_xy, kp_xy, lxy.accel_max], || {
+                sqrt_controller_inverse(speed_xy, kp_xy, lxy.accel_max)
+            });
         let mut err_xy = self.ref_pos.xy() - nav.pos_ned_m.xy();
         if err_xy.norm() > leash_xy {
             err_xy = limit_2d(err_xy, leash_xy);
@@ -383,8 +427,10 @@ impl FlightController {
             self.ref_pos.y = rp.y;
         }
         let mut err_z = self.ref_pos.z - nav.pos_ned_m.z;
-        let leash_z =
-            sqrt_controller_inverse(if err_z < 0.0 { up } else { dn }, kp_z, lz.accel_max);
+        let speed_z = if err_z < 0.0 { up } else { dn };
+        let leash_z = self.memo_leash_z.get([speed_z, kp_z, lz.accel_max], || {
+            sqrt_controller_inverse(speed_z, kp_z, lz.accel_max)
+        });
         if err_z.abs() > leash_z {
             err_z = err_z.clamp(-leash_z, leash_z);
             self.ref_pos.z = nav.pos_ned_m.z + err_z;
@@ -403,7 +449,11 @@ impl FlightController {
             .last_err
             .map_or(Vector2::zeros(), |e0| (vel_err - e0) / dt);
         pid.last_err = Some(vel_err);
-        pid.d_filt += (deriv - pid.d_filt) * lowpass_alpha(p.f(P::PSC_VELXY_FLTD), dt);
+        let fltd = p.f(P::PSC_VELXY_FLTD);
+        let alpha = self
+            .memo_velxy_alpha
+            .get([fltd, dt, 0.0], || lowpass_alpha(fltd, dt));
+        pid.d_filt += (deriv - pid.d_filt) * alpha;
         let accel_xy = self.ref_accel.xy()
             + vel_err * p.f(P::PSC_VELXY_P)
             + pid.integ
@@ -431,7 +481,10 @@ impl FlightController {
     ) -> [f64; 4] {
         let p = &self.params;
         let angle_max = p.f(P::ANGLE_MAX) * CDEG;
-        let accel_xy = limit_2d(accel_xy, GRAVITY_MSS * angle_max.tan());
+        let accel_xy_max = self
+            .memo_accel_xy_max
+            .get([angle_max, 0.0, 0.0], || GRAVITY_MSS * angle_max.tan());
+        let accel_xy = limit_2d(accel_xy, accel_xy_max);
 
         // Heading target.
         let mut yaw_rate_ff = 0.0;
@@ -549,8 +602,11 @@ impl FlightController {
             integrate,
         );
         // Yaw: the error is filtered (ATC_RAT_YAW_FLTE), as ArduCopter does.
-        self.yaw_err_filt +=
-            lowpass_alpha(p.f(P::ATC_RAT_YAW_FLTE), dt) * (err.z - self.yaw_err_filt);
+        let flte = p.f(P::ATC_RAT_YAW_FLTE);
+        let alpha = self
+            .memo_yaw_alpha
+            .get([flte, dt, 0.0], || lowpass_alpha(flte, dt));
+        self.yaw_err_filt += alpha * (err.z - self.yaw_err_filt);
         let yaw_out = self.rate_pid[2].update(
             self.yaw_err_filt,
             p.f(P::ATC_RAT_YAW_P),
