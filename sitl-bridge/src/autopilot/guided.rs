@@ -341,7 +341,7 @@ impl Autopilot {
                 lon_deg: f64::from(m.lon_int) * 1e-7,
                 alt_m: if relative { self.home.alt_m + alt } else { alt },
             };
-            Some(ned_from_geo(&self.home, &p))
+            Some(ned_from_geo(&self.origin, &p))
         } else {
             None
         };
