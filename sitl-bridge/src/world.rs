@@ -559,6 +559,147 @@ impl World {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use mavlink::dialects::ardupilotmega::{
+        COMMAND_LONG_DATA, MavCmd, MavParamType, PARAM_SET_DATA,
+    };
+
+    fn airframe() -> Airframe {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../config/airframes/default.toml"
+        );
+        Airframe::from_file(path).expect("default airframe")
+    }
+
+    const GCS: MavHeader = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+
+    fn command(sysid: u8, command: MavCmd, p: [f32; 7]) -> MavMessage {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param7: p[6],
+            command,
+            target_system: sysid,
+            target_component: 1,
+            ..COMMAND_LONG_DATA::DEFAULT
+        })
+    }
+
+    /// Every vehicle in GUIDED, armed and taking off to 5 m.
+    fn take_off(world: &mut World) {
+        let mut outs = vec![Outbox::new(); world.num_vehicles()];
+        for _ in 0..400 {
+            world.step(&mut outs);
+        }
+        for i in 0..world.num_vehicles() {
+            let sys = world.sysid(i);
+            let mut out = Outbox::new();
+            for msg in [
+                command(
+                    sys,
+                    MavCmd::MAV_CMD_DO_SET_MODE,
+                    [1.0, 4.0, 0., 0., 0., 0., 0.],
+                ),
+                command(
+                    sys,
+                    MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                    [1.0, 0., 0., 0., 0., 0., 0.],
+                ),
+                command(
+                    sys,
+                    MavCmd::MAV_CMD_NAV_TAKEOFF,
+                    [0., 0., 0., 0., 0., 0., 5.0],
+                ),
+            ] {
+                world.handle_msg(i, 0, &GCS, &msg, &mut out);
+            }
+        }
+    }
+
+    #[test]
+    fn vehicles_spawn_on_a_grid_around_home_with_their_own_ids() {
+        let world = World::new(&WorldConfig::new(12, CMAC_HOME, airframe())).expect("world");
+        let ids: Vec<u8> = (0..12).map(|i| world.sysid(i)).collect();
+        assert_eq!(ids, (1..=12).collect::<Vec<u8>>());
+        let v = world.vehicles();
+        let home0 = v[0].home();
+        assert!((home0.lat_deg - CMAC_HOME.lat_deg).abs() < 1e-9);
+        assert!((home0.lon_deg - CMAC_HOME.lon_deg).abs() < 1e-9);
+        assert_eq!(v[1].spawn_ned_m(), Vector3::new(0.0, 5.0, 0.0));
+        assert_eq!(v[10].spawn_ned_m(), Vector3::new(-5.0, 0.0, 0.0));
+        // The homes really are 5 m apart on the ellipsoid (1 mm).
+        let d = geo::ned_from_geo(&home0, &v[1].home());
+        assert!((d - Vector3::new(0.0, 5.0, 0.0)).norm() < 1e-3, "{d:?}");
+        let d = geo::ned_from_geo(&home0, &v[11].home());
+        assert!((d - Vector3::new(-5.0, 5.0, 0.0)).norm() < 1e-3, "{d:?}");
+        // Each vehicle starts at the origin of its own frame, on the ground.
+        assert!(v.iter().all(|v| v.pos_ned_m() == Vector3::zeros()));
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_flight() {
+        let run = |seed: u64| {
+            let mut cfg = WorldConfig::new(2, CMAC_HOME, airframe());
+            cfg.seed = seed;
+            let mut world = World::new(&cfg).expect("world");
+            take_off(&mut world);
+            let mut outs = vec![Outbox::new(); 2];
+            for _ in 0..1600 {
+                world.step(&mut outs);
+            }
+            let v = &world.vehicles()[1];
+            (v.pos_ned_m(), v.sim().nav().pos_ned_m)
+        };
+        let (a_true, a_nav) = run(7);
+        let (b_true, b_nav) = run(7);
+        assert_eq!(a_true, b_true, "same seed, same true path");
+        assert_eq!(a_nav, b_nav, "same seed, same estimate");
+        assert!(a_true.z < -2.0, "it took off: {a_true:?}");
+        let (_, c_nav) = run(8);
+        assert_ne!(a_nav, c_nav, "another seed, other GPS errors");
+    }
+
+    #[test]
+    fn sim_wind_parameters_set_the_shared_wind() {
+        let mut world = World::new(&WorldConfig::new(2, CMAC_HOME, airframe())).expect("world");
+        assert_eq!(world.env().wind.steady_ned_mps(), Vector3::zeros());
+        let mut out = Outbox::new();
+        for (name, value) in [("SIM_WIND_SPD", 5.0), ("SIM_WIND_DIR", 90.0)] {
+            let msg = MavMessage::PARAM_SET(PARAM_SET_DATA {
+                param_value: value,
+                target_system: 2,
+                target_component: 1,
+                param_id: name.into(),
+                param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+            });
+            world.handle_msg(1, 0, &GCS, &msg, &mut out);
+        }
+        // From the east: the air moves west, for every vehicle.
+        let w = world.env().wind.steady_ned_mps();
+        assert!((w - Vector3::new(0.0, -5.0, 0.0)).norm() < 1e-9, "{w:?}");
+    }
+
+    #[test]
+    fn bad_world_settings_are_refused() {
+        let mut cfg = WorldConfig::new(0, CMAC_HOME, airframe());
+        let e = World::new(&cfg).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "vehicles = 0 is out of range; expected 1 ..= 254"
+        );
+        cfg.vehicles = 1;
+        cfg.autopilot_divisor = 0;
+        assert!(
+            World::new(&cfg)
+                .unwrap_err()
+                .to_string()
+                .contains("1 ..= 100")
+        );
+    }
 
     #[test]
     fn home_parses_like_arducopter_sitl() {
