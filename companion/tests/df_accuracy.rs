@@ -5,7 +5,7 @@
 mod df_common;
 
 use companion::df::crb::{null_to_null_beamwidth_deg, stochastic_crb};
-use companion::df::detect::{count_sources, Criterion, SourceCount};
+use companion::df::detect::{Criterion, SourceCount, count_sources};
 use companion::df::{DfConfig, DfPipeline};
 use df_common::*;
 use rand::{RngExt, SeedableRng};
@@ -49,7 +49,10 @@ impl BeamwidthTable {
                     .fold(0.0, f64::max)
             })
             .collect();
-        Self { el_deg, az_width_deg }
+        Self {
+            el_deg,
+            az_width_deg,
+        }
     }
 
     /// The wider of the two tabulated widths around `el` (conservative).
@@ -92,7 +95,15 @@ fn run_case(n: usize, seed: u64) -> CaseResult {
     )
     .unwrap();
     let table = BeamwidthTable::new();
-    println!("null-to-null azimuth beamwidth by elevation: {:?}", table.el_deg.iter().zip(&table.az_width_deg).map(|(e, w)| format!("{e}:{w:.1}")).collect::<Vec<_>>());
+    println!(
+        "null-to-null azimuth beamwidth by elevation: {:?}",
+        table
+            .el_deg
+            .iter()
+            .zip(&table.az_width_deg)
+            .map(|(e, w)| format!("{e}:{w:.1}"))
+            .collect::<Vec<_>>()
+    );
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut se_az, mut se_el) = (vec![0.0; n], vec![0.0; n]);
     let (mut var_az, mut var_el) = (vec![0.0; n], vec![0.0; n]);
@@ -110,7 +121,10 @@ fn run_case(n: usize, seed: u64) -> CaseResult {
             .unwrap_or_else(|| panic!("trial {trial}: {} peaks for {n} sources", est.len()));
         let crb = stochastic_crb(
             &array,
-            &dirs.iter().map(|&d| (d, 10f64.powf(SNR_DB / 10.0))).collect::<Vec<_>>(),
+            &dirs
+                .iter()
+                .map(|&d| (d, 10f64.powf(SNR_DB / 10.0)))
+                .collect::<Vec<_>>(),
             1.0,
             SNAPSHOTS,
         )
@@ -155,11 +169,25 @@ fn check(n: usize, seed: u64) {
     );
     for i in 0..n {
         // The bound: RMSE within 1.5 × sqrt(mean CRB variance), per source.
-        assert!(r.rmse_az[i] <= 1.5 * r.crb_az[i], "az source {i}: {} > 1.5 × {}", r.rmse_az[i], r.crb_az[i]);
-        assert!(r.rmse_el[i] <= 1.5 * r.crb_el[i], "el source {i}: {} > 1.5 × {}", r.rmse_el[i], r.crb_el[i]);
+        assert!(
+            r.rmse_az[i] <= 1.5 * r.crb_az[i],
+            "az source {i}: {} > 1.5 × {}",
+            r.rmse_az[i],
+            r.crb_az[i]
+        );
+        assert!(
+            r.rmse_el[i] <= 1.5 * r.crb_el[i],
+            "el source {i}: {} > 1.5 × {}",
+            r.rmse_el[i],
+            r.crb_el[i]
+        );
     }
     // MDL is the pipeline's default criterion: right in at least 95 % of trials.
-    assert!(r.mdl_right * 100 >= 95 * TRIALS, "MDL right {}/{TRIALS}", r.mdl_right);
+    assert!(
+        r.mdl_right * 100 >= 95 * TRIALS,
+        "MDL right {}/{TRIALS}",
+        r.mdl_right
+    );
 }
 
 #[test]

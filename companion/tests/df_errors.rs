@@ -3,7 +3,7 @@
 mod df_common;
 
 use companion::df::detect::SourceCount;
-use companion::df::{sample_covariance, DfConfig, DfError, DfPipeline, Snapshots};
+use companion::df::{DfConfig, DfError, DfPipeline, Snapshots, sample_covariance};
 use df_common::*;
 use rf_model::{Cf32, Direction, Source, Waveform};
 
@@ -22,7 +22,14 @@ fn nan_and_infinite_samples_are_named_by_position() {
     x[(3, 17)] = Cf32::new(f32::NAN, 0.0);
     let e = pipeline().process(&x).unwrap_err();
     assert!(
-        matches!(e, DfError::NonFiniteSample { element: 3, snapshot: 17, .. }),
+        matches!(
+            e,
+            DfError::NonFiniteSample {
+                element: 3,
+                snapshot: 17,
+                ..
+            }
+        ),
         "{e:?}"
     );
     assert!(e.to_string().contains("element 3, snapshot 17"), "{e}");
@@ -30,7 +37,11 @@ fn nan_and_infinite_samples_are_named_by_position() {
     x[(0, 0)] = Cf32::new(0.0, f32::INFINITY);
     assert!(matches!(
         sample_covariance(&x),
-        Err(DfError::NonFiniteSample { element: 0, snapshot: 0, .. })
+        Err(DfError::NonFiniteSample {
+            element: 0,
+            snapshot: 0,
+            ..
+        })
     ));
 }
 
@@ -41,7 +52,14 @@ fn zero_snapshots_and_too_few_snapshots_are_refused() {
     assert!(e.to_string().contains("no snapshots"), "{e}");
     let x = good_block().columns(0, 10).into_owned();
     let e = pipeline().process(&x).unwrap_err();
-    assert_eq!(e, DfError::TooFewSnapshots { got: 10, needed: 16, elements: 16 });
+    assert_eq!(
+        e,
+        DfError::TooFewSnapshots {
+            got: 10,
+            needed: 16,
+            elements: 16
+        }
+    );
 }
 
 #[test]
@@ -54,8 +72,18 @@ fn more_sources_than_the_array_resolves_is_refused() {
         },
     )
     .unwrap_err();
-    assert_eq!(e, DfError::TooManySources { requested: 16, elements: 16, max: 15 });
-    assert!(e.to_string().contains("more than the array can resolve"), "{e}");
+    assert_eq!(
+        e,
+        DfError::TooManySources {
+            requested: 16,
+            elements: 16,
+            max: 15
+        }
+    );
+    assert!(
+        e.to_string().contains("more than the array can resolve"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -76,7 +104,13 @@ fn a_singular_covariance_is_refused() {
 fn a_block_for_another_array_is_refused() {
     let x = Snapshots::from_element(8, 256, Cf32::new(1.0, 0.0));
     let e = pipeline().process(&x).unwrap_err();
-    assert_eq!(e, DfError::ChannelMismatch { got: 8, expected: 16 });
+    assert_eq!(
+        e,
+        DfError::ChannelMismatch {
+            got: 8,
+            expected: 16
+        }
+    );
 }
 
 #[test]

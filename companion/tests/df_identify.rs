@@ -33,9 +33,8 @@ fn random_dirs(rng: &mut ChaCha8Rng, n: usize) -> Vec<Direction> {
         let d: Vec<Direction> = (0..n)
             .map(|_| Direction::new(rng.random_range(0.0..360.0), rng.random_range(-30.0..30.0)))
             .collect();
-        let ok = (0..n).all(|i| {
-            (i + 1..n).all(|j| wrap_deg_180(d[i].az_deg - d[j].az_deg).abs() >= 70.0)
-        });
+        let ok = (0..n)
+            .all(|i| (i + 1..n).all(|j| wrap_deg_180(d[i].az_deg - d[j].az_deg).abs() >= 70.0));
         if ok {
             return d;
         }
@@ -69,14 +68,22 @@ fn sources_without_the_expected_code_are_never_named_leader() {
             .map(|(i, &d)| {
                 let w = match (trial + i as u64) % 4 {
                     0 => Waveform::Gaussian,
-                    1 => Waveform::Tone { freq_offset_hz: 1.0e4 },
+                    1 => Waveform::Tone {
+                        freq_offset_hz: 1.0e4,
+                    },
                     _ => other_code(&mut rng),
                 };
                 Source::new(d, rng.random_range(10.0..25.0), w)
             })
             .collect();
-        let frame = p.process(&snapshots(&array, &sources, 256, 9000 + trial)).unwrap();
-        assert!(frame.leader.is_none(), "trial {trial}: {:?} named leader", frame.leader);
+        let frame = p
+            .process(&snapshots(&array, &sources, 256, 9000 + trial))
+            .unwrap();
+        assert!(
+            frame.leader.is_none(),
+            "trial {trial}: {:?} named leader",
+            frame.leader
+        );
         max_corr = frame.correlations.iter().copied().fold(max_corr, f64::max);
     }
     println!("highest correlation of a source without the code: {max_corr:.3}");
@@ -88,7 +95,10 @@ fn noise_alone_names_no_leader() {
     let mut p = pipeline();
     for seed in 0..50 {
         let frame = p.process(&snapshots(&array, &[], 256, seed)).unwrap();
-        assert!(frame.leader.is_none() && frame.sources.is_empty(), "seed {seed}: {frame:?}");
+        assert!(
+            frame.leader.is_none() && frame.sources.is_empty(),
+            "seed {seed}: {frame:?}"
+        );
     }
 }
 
@@ -114,7 +124,9 @@ fn the_source_with_the_code_is_named_among_other_codes() {
                 Source::new(d, rng.random_range(10.0..20.0), w)
             })
             .collect();
-        let frame = p.process(&snapshots(&array, &sources, 256, 20_000 + trial)).unwrap();
+        let frame = p
+            .process(&snapshots(&array, &sources, 256, 20_000 + trial))
+            .unwrap();
         let named = frame
             .leader
             .unwrap_or_else(|| panic!("trial {trial}: no leader among {sources:?}"));

@@ -5,7 +5,7 @@ mod df_common;
 
 use companion::df::{CMatrix, HermitianEigen, Music2d, MusicConfig};
 use df_common::default_array;
-use rf_model::{ArrayGeometry, Direction, C64};
+use rf_model::{ArrayGeometry, C64, Direction};
 
 /// `R = Σ p_i·a_i·a_iᴴ + I` for sources `(direction, linear power)`.
 fn exact_covariance(array: &ArrayGeometry, sources: &[(Direction, f64)]) -> CMatrix {
@@ -19,7 +19,11 @@ fn exact_covariance(array: &ArrayGeometry, sources: &[(Direction, f64)]) -> CMat
 }
 
 fn signal_subspace(r: &CMatrix, n: usize) -> CMatrix {
-    HermitianEigen::new(r).unwrap().vectors.columns(0, n).into_owned()
+    HermitianEigen::new(r)
+        .unwrap()
+        .vectors
+        .columns(0, n)
+        .into_owned()
 }
 
 #[test]
@@ -36,7 +40,10 @@ fn refined_peaks_land_within_a_thousandth_of_a_degree_off_the_grid() {
     let peaks = music.search(&es, 3).unwrap();
     assert_eq!(peaks.len(), 3);
     for (t, _) in &truth {
-        let err = peaks.iter().map(|p| p.dir.angle_to_deg(t)).fold(f64::INFINITY, f64::min);
+        let err = peaks
+            .iter()
+            .map(|p| p.dir.angle_to_deg(t))
+            .fold(f64::INFINITY, f64::min);
         // The issue asks for better than 0.01°.
         assert!(err < 1e-3, "{t:?}: off by {err:.2e} deg in {peaks:?}");
     }
@@ -73,5 +80,8 @@ fn a_restricted_azimuth_sector_reports_only_its_own_source() {
     let mut music = Music2d::new(&array, config).unwrap();
     let peaks = music.search(&es, 2).unwrap();
     assert!(peaks[0].dir.angle_to_deg(&truth[0].0) < 1e-3, "{peaks:?}");
-    assert!(peaks.iter().all(|p| p.dir.angle_to_deg(&truth[1].0) > 30.0), "{peaks:?}");
+    assert!(
+        peaks.iter().all(|p| p.dir.angle_to_deg(&truth[1].0) > 30.0),
+        "{peaks:?}"
+    );
 }

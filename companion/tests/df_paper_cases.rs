@@ -46,9 +46,14 @@ fn run(truth: [(Direction, f64); 3]) {
                 .map(|e| e.angle_to_deg(t))
                 .fold(f64::INFINITY, f64::min);
             worst_err = worst_err.max(nearest);
-            assert!(nearest < 0.5, "seed {seed}: source {i} at {t:?} missed by {nearest:.3} deg: {est:?}");
+            assert!(
+                nearest < 0.5,
+                "seed {seed}: source {i} at {t:?} missed by {nearest:.3} deg: {est:?}"
+            );
         }
-        let leader = frame.leader.unwrap_or_else(|| panic!("seed {seed}: no leader named"));
+        let leader = frame
+            .leader
+            .unwrap_or_else(|| panic!("seed {seed}: no leader named"));
         assert!(
             leader.dir.angle_to_deg(&dirs[0]) < 0.5,
             "seed {seed}: named {:?}, the leader is at {:?}",

@@ -5,11 +5,11 @@
 mod df_common;
 
 use companion::df::covariance::Smoothing;
-use companion::df::ula::{esprit, music_1d, root_music, UlaLayout};
-use companion::df::{sample_covariance, HermitianEigen};
+use companion::df::ula::{UlaLayout, esprit, music_1d, root_music};
+use companion::df::{HermitianEigen, sample_covariance};
 use df_common::snapshots;
 use nalgebra::Vector3;
-use rf_model::{ArrayGeometry, Direction, Source, Waveform, SPEED_OF_LIGHT_MPS};
+use rf_model::{ArrayGeometry, Direction, SPEED_OF_LIGHT_MPS, Source, Waveform};
 
 fn ula(m: usize) -> ArrayGeometry {
     let lambda = SPEED_OF_LIGHT_MPS / 2.4e9;
@@ -38,26 +38,56 @@ fn three_methods_agree_on_two_sources_and_report_the_cone() {
     for seed in 0..20 {
         let x = snapshots(&array, &sources, 256, seed);
         let r = sample_covariance(&x).unwrap();
-        let es = HermitianEigen::new(&r).unwrap().vectors.columns(0, 2).into_owned();
-        let mut grid: Vec<f64> = music_1d(&layout, &es, 2, 1.0).unwrap().iter().map(|c| c.cone_deg).collect();
+        let es = HermitianEigen::new(&r)
+            .unwrap()
+            .vectors
+            .columns(0, 2)
+            .into_owned();
+        let mut grid: Vec<f64> = music_1d(&layout, &es, 2, 1.0)
+            .unwrap()
+            .iter()
+            .map(|c| c.cone_deg)
+            .collect();
         grid.sort_by(f64::total_cmp);
-        let roots: Vec<f64> = root_music(&layout, &es).unwrap().iter().map(|c| c.cone_deg).collect();
-        let esp: Vec<f64> = esprit(&layout, &es).unwrap().iter().map(|c| c.cone_deg).collect();
+        let roots: Vec<f64> = root_music(&layout, &es)
+            .unwrap()
+            .iter()
+            .map(|c| c.cone_deg)
+            .collect();
+        let esp: Vec<f64> = esprit(&layout, &es)
+            .unwrap()
+            .iter()
+            .map(|c| c.cone_deg)
+            .collect();
         for (name, got) in [("MUSIC", &grid), ("root-MUSIC", &roots), ("ESPRIT", &esp)] {
             assert_eq!(got.len(), 2, "{name} seed {seed}: {got:?}");
             for (g, w) in got.iter().zip(&want) {
                 // Single-source CRB here is ≈ 0.2° of cone angle; 1° is ≥ 4σ.
-                assert!((g - w).abs() < 1.0, "{name} seed {seed}: {got:?} vs {want:?}");
+                assert!(
+                    (g - w).abs() < 1.0,
+                    "{name} seed {seed}: {got:?} vs {want:?}"
+                );
             }
         }
     }
     // The ambiguity: a cone of 60° around +y holds az 30° and its mirror 150° at el 0.
     let x = snapshots(&array, &sources[..1], 256, 99);
-    let es = HermitianEigen::new(&sample_covariance(&x).unwrap()).unwrap().vectors.columns(0, 1).into_owned();
+    let es = HermitianEigen::new(&sample_covariance(&x).unwrap())
+        .unwrap()
+        .vectors
+        .columns(0, 1)
+        .into_owned();
     let est = music_1d(&layout, &es, 1, 1.0).unwrap()[0];
-    let mut az: Vec<f64> = est.directions_at_elevation(0.0).iter().map(|d| d.az_deg).collect();
+    let mut az: Vec<f64> = est
+        .directions_at_elevation(0.0)
+        .iter()
+        .map(|d| d.az_deg)
+        .collect();
     az.sort_by(f64::total_cmp);
-    assert!((az[0] - 30.0).abs() < 1.0 && (az[1] - 150.0).abs() < 1.0, "{az:?}");
+    assert!(
+        (az[0] - 30.0).abs() < 1.0 && (az[1] - 150.0).abs() < 1.0,
+        "{az:?}"
+    );
     assert!(est.description().contains("cone"), "{}", est.description());
 }
 
@@ -65,7 +95,9 @@ fn three_methods_agree_on_two_sources_and_report_the_cone() {
 fn spatial_smoothing_separates_two_coherent_sources() {
     let array = ula(8);
     // The same tone from two directions: fully coherent (a direct path and its echo).
-    let tone = Waveform::Tone { freq_offset_hz: 1.0e4 };
+    let tone = Waveform::Tone {
+        freq_offset_hz: 1.0e4,
+    };
     let truth = [Direction::new(-20.0, 0.0), Direction::new(35.0, 0.0)];
     let sources: Vec<Source> = truth.iter().map(|&d| Source::new(d, 10.0, tone)).collect();
     let mut want: Vec<f64> = truth.iter().map(cone_deg).collect();
@@ -75,7 +107,11 @@ fn spatial_smoothing_separates_two_coherent_sources() {
 
     // Unsmoothed: the coherent pair collapses to one signal eigenvalue.
     let plain = HermitianEigen::new(&r).unwrap();
-    assert!(plain.values[1] < 2.0 * plain.values[2], "{:?}", plain.values);
+    assert!(
+        plain.values[1] < 2.0 * plain.values[2],
+        "{:?}",
+        plain.values
+    );
 
     let smoothing = Smoothing::ula(&array, 6).unwrap();
     let sub = smoothing.subarray_geometry(&array);
@@ -84,7 +120,11 @@ fn spatial_smoothing_separates_two_coherent_sources() {
     assert!(eig.values[1] > 10.0 * eig.values[2], "{:?}", eig.values);
     let layout = UlaLayout::detect(&sub).unwrap();
     let es = eig.vectors.columns(0, 2).into_owned();
-    let got: Vec<f64> = root_music(&layout, &es).unwrap().iter().map(|c| c.cone_deg).collect();
+    let got: Vec<f64> = root_music(&layout, &es)
+        .unwrap()
+        .iter()
+        .map(|c| c.cone_deg)
+        .collect();
     for (g, w) in got.iter().zip(&want) {
         assert!((g - w).abs() < 1.0, "{got:?} vs {want:?}");
     }

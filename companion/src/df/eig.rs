@@ -34,7 +34,8 @@ impl HermitianEigen {
     pub fn check_nonsingular(&self) -> Result<(), DfError> {
         let max_eig = self.values.first().copied().unwrap_or(0.0);
         let min_eig = self.values.last().copied().unwrap_or(0.0);
-        if !(max_eig > 0.0) || !(min_eig > 1e-10 * max_eig) || !max_eig.is_finite() {
+        let has_floor = max_eig.is_finite() && max_eig > 0.0 && min_eig > 1e-10 * max_eig;
+        if !has_floor {
             return Err(DfError::SingularCovariance { min_eig, max_eig });
         }
         Ok(())

@@ -197,7 +197,11 @@ impl CodeCorrelator {
     /// The same loops compiled for AVX2 (4 lanes instead of SSE2's 2).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn correlate_series_avx2(&mut self, series: &nalgebra::DMatrix<f64>, w: &CVector) -> CodeMatch {
+    unsafe fn correlate_series_avx2(
+        &mut self,
+        series: &nalgebra::DMatrix<f64>,
+        w: &CVector,
+    ) -> CodeMatch {
         self.correlate_series_impl(series, w)
     }
 
@@ -346,7 +350,13 @@ pub fn identify_with(
     let mut nulls: Vec<CVector> = Vec::with_capacity(dirs.len());
     for i in 0..dirs.len() {
         nulls.clear();
-        nulls.extend(steering.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, a)| a.clone()));
+        nulls.extend(
+            steering
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .map(|(_, a)| a.clone()),
+        );
         let w = lcmv_weights_with(&chol, &steering[i], &nulls)?;
         matches.push(correlator.correlate_series(series, &w));
         weights.push(w);

@@ -473,10 +473,18 @@ impl Music2d {
 
 /// Runs [`fit_rows`] for `rows` ∈ {2, 4, 6, 8}, with AVX2 + FMA when the CPU has them
 /// (checked at run time, so the binary still runs on any x86-64 or other target).
-fn fit_rows_dispatch(rows: usize, w: &[f64], m2: usize, man: &[f64], total: usize, fit: &mut [f64]) {
+fn fit_rows_dispatch(
+    rows: usize,
+    w: &[f64],
+    m2: usize,
+    man: &[f64],
+    total: usize,
+    fit: &mut [f64],
+) {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
             // SAFETY: the CPU supports AVX2 and FMA (checked just above).
             unsafe { fit_rows_avx2(rows, w, m2, man, total, fit) };
             return;
@@ -492,7 +500,14 @@ fn fit_rows_dispatch(rows: usize, w: &[f64], m2: usize, man: &[f64], total: usiz
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn fit_rows_avx2(rows: usize, w: &[f64], m2: usize, man: &[f64], total: usize, fit: &mut [f64]) {
+unsafe fn fit_rows_avx2(
+    rows: usize,
+    w: &[f64],
+    m2: usize,
+    man: &[f64],
+    total: usize,
+    fit: &mut [f64],
+) {
     match rows {
         8 => fit_rows::<8, true>(w, m2, man, total, fit),
         6 => fit_rows::<6, true>(w, m2, man, total, fit),

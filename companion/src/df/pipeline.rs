@@ -106,14 +106,14 @@ impl DfPipeline {
     /// manifold and the code reference.
     pub fn new(geometry: &ArrayGeometry, config: DfConfig) -> Result<Self, DfError> {
         let m = geometry.len();
-        if let SourceCount::Fixed(n) = config.sources {
-            if n > max_resolvable(m) {
-                return Err(DfError::TooManySources {
-                    requested: n,
-                    elements: m,
-                    max: max_resolvable(m),
-                });
-            }
+        if let SourceCount::Fixed(n) = config.sources
+            && n > max_resolvable(m)
+        {
+            return Err(DfError::TooManySources {
+                requested: n,
+                elements: m,
+                max: max_resolvable(m),
+            });
         }
         if !(config.loading_rel >= 0.0 && config.loading_rel <= 10.0) {
             return Err(DfError::Config {

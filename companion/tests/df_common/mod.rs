@@ -3,7 +3,7 @@
 #![allow(dead_code)]
 
 use rf_model::geometry::wrap_deg_180;
-use rf_model::{synthesize, ArrayGeometry, Direction, Noise, Snapshots, Source, SynthConfig};
+use rf_model::{ArrayGeometry, Direction, Noise, Snapshots, Source, SynthConfig, synthesize};
 
 /// Noise power per element used throughout, dBm (so a source's power in dBm is its
 /// SNR per element in dB).
