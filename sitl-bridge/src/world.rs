@@ -508,7 +508,16 @@ impl World {
     fn update_autopilot(&mut self, i: usize, now_s: f64, out: &mut Outbox) {
         let start_unix_s = self.start_unix_s;
         let v = &mut self.vehicles[i];
-        let gps = v.sim.take_new_fix().map(|f| gps_report(&f, start_unix_s));
+        // SIM_GPS_DISABLE as in ArduPilot SITL: the receiver reports no fix.
+        let gps_disabled = v.autopilot.params().get("SIM_GPS_DISABLE").unwrap_or(0.0) >= 0.5;
+        let gps = v.sim.take_new_fix().map(|f| {
+            let mut r = gps_report(&f, start_unix_s);
+            if gps_disabled {
+                r.fix = GpsFixKind::NoFix;
+                r.satellites = 0;
+            }
+            r
+        });
         let nav = *v.sim.nav();
         let truth = v.truth();
         let input = SensorInput {
@@ -516,7 +525,7 @@ impl World {
             nav: &nav,
             truth: &truth,
             gps,
-            nav_ok: v.sim.gps_fix().is_some_and(|f| f.fix_type >= 3),
+            nav_ok: !gps_disabled && v.sim.gps_fix().is_some_and(|f| f.fix_type >= 3),
             battery: v.battery(),
             landed: nav.landed,
             throttle: v.motor_cmd.iter().sum::<f64>() / 4.0,
@@ -681,6 +690,51 @@ mod tests {
         // From the east: the air moves west, for every vehicle.
         let w = world.env().wind.steady_ned_mps();
         assert!((w - Vector3::new(0.0, -5.0, 0.0)).norm() < 1e-9, "{w:?}");
+    }
+
+    #[test]
+    fn with_sim_gps_disable_it_cannot_fly_guided() {
+        let mut world = World::new(&WorldConfig::new(1, CMAC_HOME, airframe())).expect("world");
+        let mut out = Outbox::new();
+        let set = MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: 1.0,
+            target_system: 1,
+            target_component: 1,
+            param_id: "SIM_GPS_DISABLE".into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_INT8,
+        });
+        world.handle_msg(0, 0, &GCS, &set, &mut out);
+        let mut outs = vec![Outbox::new()];
+        for _ in 0..800 {
+            world.step(&mut outs);
+        }
+        // GUIDED needs a position: refused, or arming in it refused.
+        out.clear();
+        let guided = command(
+            1,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 4.0, 0., 0., 0., 0., 0.],
+        );
+        let arm = command(
+            1,
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0., 0., 0., 0., 0., 0.],
+        );
+        world.handle_msg(0, 0, &GCS, &guided, &mut out);
+        world.handle_msg(0, 0, &GCS, &arm, &mut out);
+        let refusals = out
+            .iter()
+            .filter(|(_, m)| {
+                matches!(m, MavMessage::COMMAND_ACK(a)
+                    if a.result != mavlink::dialects::ardupilotmega::MavResult::MAV_RESULT_ACCEPTED)
+            })
+            .count();
+        assert!(refusals >= 1, "{:?}", out.iter().collect::<Vec<_>>());
+        let ap = world.vehicles()[0].autopilot();
+        assert!(
+            !(ap.is_armed() && ap.mode() == crate::autopilot::FlightMode::Guided),
+            "armed in GUIDED without a GPS fix"
+        );
     }
 
     #[test]
