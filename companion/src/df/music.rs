@@ -13,6 +13,9 @@ use super::{CMatrix, DfError};
 use nalgebra::{DMatrix, Matrix2, Vector2, Vector3};
 use rf_model::{ArrayGeometry, C64, Direction};
 
+/// Grid points per block of the grid kernel (the grid is padded to a multiple).
+const GRID_LANES: usize = 16;
+
 /// Search region and resolution of 2-D MUSIC.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -124,12 +127,14 @@ pub struct Music2d {
     el_deg: Vec<f64>,
     /// `[Re A; Im A]` transposed, G × 2M (column k contiguous over the grid points),
     /// grid point g = el_index·n_az + az_index.
-    manifold_t: DMatrix<f64>,
+    /// Single precision: the grid only has to rank neighbouring points, and f32
+    /// doubles the lanes per instruction; the refinement runs in f64.
+    manifold_t: DMatrix<f32>,
     norm2: f64,
     /// Real form of Esᴴ, 2P × 2M (capacity P = M − 1).
     es_real: DMatrix<f64>,
     /// Real form of Esᴴ, row-major 2P × 2M.
-    w_rows: Vec<f64>,
+    w_rows: Vec<f32>,
     /// `‖Esᴴa‖²/‖a‖²` on the grid.
     fit: Vec<f64>,
     candidates: Vec<(usize, f64)>,
@@ -167,15 +172,17 @@ impl Music2d {
             .map(|i| config.el_min_deg + i as f64 * config.el_step_deg)
             .collect();
         let g = n_az * n_el;
-        let mut manifold_t = DMatrix::zeros(g, 2 * m);
+        // Padded to whole kernel blocks with zero columns (their fit is 0, never a peak).
+        let padded = g.div_ceil(GRID_LANES) * GRID_LANES;
+        let mut manifold_t = DMatrix::zeros(padded, 2 * m);
         let mut a = vec![C64::new(0.0, 0.0); m];
         for (ie, &el) in el_deg.iter().enumerate() {
             for (ia, &az) in az_deg.iter().enumerate() {
                 geometry.steering_into(&Direction::new(az, el).unit_vector(), &mut a);
                 let col = ie * n_az + ia;
                 for (k, v) in a.iter().enumerate() {
-                    manifold_t[(col, k)] = v.re;
-                    manifold_t[(col, m + k)] = v.im;
+                    manifold_t[(col, k)] = v.re as f32;
+                    manifold_t[(col, m + k)] = v.im as f32;
                 }
             }
         }
@@ -193,7 +200,7 @@ impl Music2d {
             norm2,
             es_real: DMatrix::zeros(2 * p_max, 2 * m),
             w_rows: Vec::with_capacity(4 * p_max * m),
-            fit: vec![0.0; g],
+            fit: vec![0.0; padded],
             candidates: Vec::with_capacity(64),
         })
     }
@@ -217,7 +224,8 @@ impl Music2d {
     /// orthonormal columns), indexed `[el_index · n_az + az_index]`.
     pub fn grid_spectrum_db(&mut self, es: &CMatrix) -> Vec<f64> {
         self.evaluate_grid(es);
-        self.fit.iter().map(|&f| fit_to_db(f)).collect()
+        let g = self.az_deg.len() * self.el_deg.len();
+        self.fit[..g].iter().map(|&f| fit_to_db(f)).collect()
     }
 
     /// Pseudo-spectrum at one direction, dB.
@@ -284,7 +292,7 @@ impl Music2d {
                 w[(p + q, m + k)] = e.re;
             }
         }
-        // Register-blocked: 8 grid points × up to 8 rows of Esᴴ·a in registers, one load
+        // Register-blocked: 16 grid points × up to 8 rows of Esᴴ·a in registers, one load
         // of the manifold per 8 row updates. Rows go in groups of 8, then the rest.
         let inv = 1.0 / self.norm2;
         let total = self.fit.len();
@@ -293,7 +301,7 @@ impl Music2d {
         w.clear();
         for r in 0..2 * p {
             for k in 0..m2 {
-                w.push(self.es_real[(r, k)]);
+                w.push(self.es_real[(r, k)] as f32);
             }
         }
         self.fit.fill(0.0);
@@ -475,9 +483,9 @@ impl Music2d {
 /// (checked at run time, so the binary still runs on any x86-64 or other target).
 fn fit_rows_dispatch(
     rows: usize,
-    w: &[f64],
+    w: &[f32],
     m2: usize,
-    man: &[f64],
+    man: &[f32],
     total: usize,
     fit: &mut [f64],
 ) {
@@ -502,9 +510,9 @@ fn fit_rows_dispatch(
 #[target_feature(enable = "avx2,fma")]
 unsafe fn fit_rows_avx2(
     rows: usize,
-    w: &[f64],
+    w: &[f32],
     m2: usize,
-    man: &[f64],
+    man: &[f32],
     total: usize,
     fit: &mut [f64],
 ) {
@@ -517,26 +525,24 @@ unsafe fn fit_rows_avx2(
 }
 
 /// Adds `Σ_r (w_r·a_g)²` over the `R` rows of `w` (row-major R × m2) to `fit[g]` for
-/// every grid point g of `man` (column-major total × m2). Register-blocked: 8 grid
+/// every grid point g of `man` (column-major total × m2). Register-blocked: 16 grid
 /// points × R rows of accumulators. `FMA` uses fused multiply-adds (only where the
 /// CPU has them: without, `mul_add` is a slow library call).
 #[inline(always)]
 fn fit_rows<const R: usize, const FMA: bool>(
-    w: &[f64],
+    w: &[f32],
     m2: usize,
-    man: &[f64],
+    man: &[f32],
     total: usize,
     fit: &mut [f64],
 ) {
-    const L: usize = 8;
+    const L: usize = GRID_LANES;
+    debug_assert_eq!(total % L, 0);
     let mut g = 0;
-    while g < total {
-        let lanes = L.min(total - g);
-        let mut acc = [[0.0f64; L]; R];
+    while g + L <= total {
+        let mut acc = [[0.0f32; L]; R];
         for k in 0..m2 {
-            let col = &man[k * total + g..k * total + g + lanes];
-            let mut a = [0.0f64; L];
-            a[..lanes].copy_from_slice(col);
+            let a = &man[k * total + g..k * total + g + L];
             for (r, acc_r) in acc.iter_mut().enumerate() {
                 let wk = w[r * m2 + k];
                 for l in 0..L {
@@ -548,14 +554,14 @@ fn fit_rows<const R: usize, const FMA: bool>(
                 }
             }
         }
-        for l in 0..lanes {
-            let mut s = 0.0;
+        for l in 0..L {
+            let mut s = 0.0f64;
             for acc_r in &acc {
-                s += acc_r[l] * acc_r[l];
+                s += f64::from(acc_r[l]) * f64::from(acc_r[l]);
             }
             fit[g + l] += s;
         }
-        g += lanes;
+        g += L;
     }
 }
 
