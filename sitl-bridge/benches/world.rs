@@ -99,19 +99,38 @@ fn bench_world(c: &mut Criterion) {
             b.iter(|| run(black_box(&mut world), &mut outs, steps_per_iter))
         });
 
-        // The same work timed as a run: the real-time factor a user sees.
+        // The same work timed as a run: the real-time factor a user sees, by
+        // the wall clock and by the CPU time this thread got (what one core
+        // does, whatever else the machine is running).
         let sim_s = 5.0;
         let steps = (sim_s / world.dt_s()) as usize;
+        let cpu0 = thread_cpu_s();
         let t0 = Instant::now();
         run(&mut world, &mut outs, steps);
         let wall = t0.elapsed().as_secs_f64();
+        let cpu = thread_cpu_s().zip(cpu0).map(|(b, a)| b - a);
         println!(
             "world ({label}): {sim_s} s simulated in {wall:.3} s wall: real-time factor {:.1}x, {:.0} vehicle-steps/s",
             sim_s / wall,
             (VEHICLES * steps) as f64 / wall
         );
+        if let Some(cpu) = cpu {
+            println!(
+                "world ({label}): {cpu:.3} s on one core: real-time factor {:.1}x, {:.0} vehicle-steps/s",
+                sim_s / cpu,
+                (VEHICLES * steps) as f64 / cpu
+            );
+        }
     }
     g.finish();
+}
+
+/// CPU time of the calling thread, s (Linux: the first field of
+/// /proc/thread-self/schedstat is nanoseconds spent on a CPU).
+fn thread_cpu_s() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = text.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
 }
 
 criterion_group!(benches, bench_world);
