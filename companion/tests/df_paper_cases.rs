@@ -51,6 +51,35 @@ fn run(truth: [(Direction, f64); 3]) {
                 "seed {seed}: source {i} at {t:?} missed by {nearest:.3} deg: {est:?}"
             );
         }
+        // Strongest first by estimated power: the 20 dB neighbour leads, every power
+        // within 1 dB of the truth (K = 256 gives about ±0.3 dB of scatter).
+        let strongest = truth
+            .iter()
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .expect("three sources");
+        assert!(
+            frame.sources[0].dir.angle_to_deg(&strongest.0) < 0.5,
+            "seed {seed}: strongest reported first? {:?}",
+            frame.sources
+        );
+        for s in &frame.sources {
+            let t = truth
+                .iter()
+                .min_by(|a, b| {
+                    a.0.angle_to_deg(&s.dir)
+                        .total_cmp(&b.0.angle_to_deg(&s.dir))
+                })
+                .expect("three sources");
+            assert!(
+                (s.power_dbm - t.1).abs() < 1.0,
+                "seed {seed}: power {:.2} dBm for a {} dBm source",
+                s.power_dbm,
+                t.1
+            );
+        }
+        if seed == 0 {
+            check_json(&frame);
+        }
         let leader = frame
             .leader
             .unwrap_or_else(|| panic!("seed {seed}: no leader named"));
@@ -69,6 +98,33 @@ fn run(truth: [(Direction, f64); 3]) {
         }
     }
     println!("worst direction error {worst_err:.3} deg, shallowest null {worst_null:.1} dB");
+}
+
+/// The `companion doa --json` line format of DESIGN.md (without `sample_start`,
+/// which the command adds).
+fn check_json(frame: &companion::df::FrameResult) {
+    let v: serde_json::Value = serde_json::to_value(frame).expect("serialisable");
+    assert_eq!(v["num_sources"], 3);
+    let s0 = &v["sources"][0];
+    for key in ["az_deg", "el_deg", "spectrum_db"] {
+        assert!(s0[key].is_f64(), "sources[0].{key} in {v}");
+    }
+    let leader = &v["leader"];
+    for key in [
+        "az_deg",
+        "el_deg",
+        "correlation",
+        "code_phase",
+        "sinr_db",
+        "confidence",
+    ] {
+        assert!(leader[key].is_f64(), "leader.{key} in {v}");
+    }
+    assert_eq!(leader["ifc"], "2.1");
+    assert!(
+        v.get("eigenvalues").is_none(),
+        "diagnostics stay out of the line: {v}"
+    );
 }
 
 #[test]
