@@ -99,11 +99,11 @@ fn main() -> ExitCode {
 }
 
 fn doa(args: DoaArgs) -> ExitCode {
-    if let Some(rate) = args.chip_rate {
-        if !(rate.is_finite() && rate > 0.0) {
-            eprintln!("error: --chip-rate {rate}: expected a positive number of chips/s");
-            return ExitCode::from(64);
-        }
+    if let Some(rate) = args.chip_rate
+        && !(rate.is_finite() && rate > 0.0)
+    {
+        eprintln!("error: --chip-rate {rate}: expected a positive number of chips/s");
+        return ExitCode::from(2);
     }
     let airframe_array = match &args.airframe {
         Some(path) => match load_airframe_array(path) {
