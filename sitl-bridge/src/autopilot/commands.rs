@@ -256,7 +256,7 @@ impl Autopilot {
             return Ok(());
         }
         let mode = self.modes.mode;
-        if self.param("ARMING_CHECK") != 0.0 && mode.requires_position() {
+        if self.cfg.arming_check && mode.requires_position() {
             if !self.gps_3d_ok() {
                 return Err("PreArm: Need 3D Fix".into());
             }
@@ -318,6 +318,7 @@ impl Autopilot {
             p
         };
         self.home = new_home;
+        self.refresh_config();
         statustext(out, MavSeverity::MAV_SEVERITY_INFO, "Home set");
         out.push(Dest::AllChans, self.home_position_msg());
         MavResult::MAV_RESULT_ACCEPTED

@@ -411,7 +411,7 @@ impl Autopilot {
     }
 
     pub(super) fn run_guided(&mut self, ctx: &NavCtx, _out: &mut Outbox) -> ControlTarget {
-        let timeout_s = self.param("GUID_TIMEOUT");
+        let timeout_s = self.cfg.guid_timeout_s;
         let taking_off = self.guided_is_taking_off();
         if ctx.landed && !taking_off {
             // ArduCopter keeps the motors at ground idle until a takeoff.

@@ -259,6 +259,8 @@ pub struct Autopilot {
     armed: bool,
     sensed: Sensed,
     params: ParamTable,
+    /// Parameter values cached for the control step.
+    cfg: modes::Config,
     modes: modes::ModeState,
     guided: guided::GuidedState,
     mission: mission::MissionState,
@@ -279,7 +281,7 @@ impl Autopilot {
         // The value is in range by construction (u8 ⊂ [1, 255] except 0).
         let _ = params.set("SYSID_THISMAV", f64::from(sysid.max(1)));
         params.take_changes();
-        Self {
+        let mut ap = Self {
             sysid,
             origin: home,
             home,
@@ -289,6 +291,7 @@ impl Autopilot {
             armed: false,
             sensed: Sensed::initial(),
             params,
+            cfg: modes::Config::default(),
             modes: modes::ModeState::new(),
             guided: guided::GuidedState::new(),
             mission: mission::MissionState::new(),
@@ -296,7 +299,9 @@ impl Autopilot {
             streams: streams::Streams::new(num_chans),
             last_target: ControlTarget::Idle { armed: false },
             ignored_msgs: 0,
-        }
+        };
+        ap.refresh_config();
+        ap
     }
 
     pub fn sysid(&self) -> u8 {

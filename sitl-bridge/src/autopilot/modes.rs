@@ -118,6 +118,29 @@ impl NavCtx {
     }
 }
 
+/// Parameter values the step functions use, in SI units, cached from the
+/// parameter table.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Config {
+    pub speed_xy_mps: f64,
+    pub speed_up_mps: f64,
+    pub speed_dn_mps: f64,
+    pub accel_mss: f64,
+    pub wp_radius_m: f64,
+    pub rtl_alt_m: f64,
+    /// 0 = WPNAV_SPEED.
+    pub rtl_speed_mps: f64,
+    pub rtl_loit_s: f64,
+    pub land_final_mps: f64,
+    /// 0 = WPNAV_SPEED_DN.
+    pub land_high_mps: f64,
+    pub land_alt_low_m: f64,
+    pub guid_timeout_s: f64,
+    pub disarm_delay_s: f64,
+    pub arming_check: bool,
+    pub home_ned_m: Vector3<f64>,
+}
+
 /// Phases of a return to launch.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) enum RtlPhase {
@@ -256,19 +279,36 @@ impl ModeChangeError {
 }
 
 impl Autopilot {
+    /// Re-reads the parameters the step functions use (after a PARAM_SET or a
+    /// new home), so the control step does no name lookups.
+    pub(crate) fn refresh_config(&mut self) {
+        let cm = |n: &str| self.param(n) / 100.0;
+        self.cfg = Config {
+            speed_xy_mps: cm("WPNAV_SPEED"),
+            speed_up_mps: cm("WPNAV_SPEED_UP"),
+            speed_dn_mps: cm("WPNAV_SPEED_DN"),
+            accel_mss: cm("WPNAV_ACCEL"),
+            wp_radius_m: cm("WPNAV_RADIUS"),
+            rtl_alt_m: cm("RTL_ALT"),
+            rtl_speed_mps: cm("RTL_SPEED"),
+            rtl_loit_s: self.param("RTL_LOIT_TIME") / 1000.0,
+            land_final_mps: cm("LAND_SPEED"),
+            land_high_mps: cm("LAND_SPEED_HIGH"),
+            land_alt_low_m: cm("LAND_ALT_LOW"),
+            guid_timeout_s: self.param("GUID_TIMEOUT"),
+            disarm_delay_s: self.param("DISARM_DELAY"),
+            arming_check: self.param("ARMING_CHECK") != 0.0,
+            home_ned_m: super::geo::ned_from_geo(&self.origin, &self.home),
+        };
+    }
+
     pub(crate) fn nav_ctx(&self, dt: f64) -> NavCtx {
         let m = &self.modes;
-        let cm = |n: &str| self.param(n) / 100.0;
-        let speed_xy = m.speed_xy_override_mps.unwrap_or(cm("WPNAV_SPEED"));
-        let rtl_speed = match self.param("RTL_SPEED") {
-            s if s > 0.0 => s / 100.0,
-            _ => speed_xy,
-        };
-        let speed_dn = m.speed_dn_override_mps.unwrap_or(cm("WPNAV_SPEED_DN"));
-        let land_high = match self.param("LAND_SPEED_HIGH") {
-            s if s > 0.0 => s / 100.0,
-            _ => speed_dn,
-        };
+        let c = &self.cfg;
+        let speed_xy = m.speed_xy_override_mps.unwrap_or(c.speed_xy_mps);
+        let speed_dn = m.speed_dn_override_mps.unwrap_or(c.speed_dn_mps);
+        // 0 means "use the waypoint speed", as in ArduCopter.
+        let or = |v: f64, fallback: f64| if v > 0.0 { v } else { fallback };
         NavCtx {
             dt,
             now_s: self.now_s,
@@ -277,20 +317,20 @@ impl Autopilot {
             landed: self.sensed.landed,
             lim: Limits {
                 speed_xy_mps: speed_xy,
-                speed_up_mps: m.speed_up_override_mps.unwrap_or(cm("WPNAV_SPEED_UP")),
+                speed_up_mps: m.speed_up_override_mps.unwrap_or(c.speed_up_mps),
                 speed_dn_mps: speed_dn,
-                accel_mss: cm("WPNAV_ACCEL"),
+                accel_mss: c.accel_mss,
             },
-            wp_radius_m: cm("WPNAV_RADIUS"),
-            rtl_alt_m: cm("RTL_ALT"),
-            rtl_speed_mps: rtl_speed,
-            rtl_loit_s: self.param("RTL_LOIT_TIME") / 1000.0,
+            wp_radius_m: c.wp_radius_m,
+            rtl_alt_m: c.rtl_alt_m,
+            rtl_speed_mps: or(c.rtl_speed_mps, speed_xy),
+            rtl_loit_s: c.rtl_loit_s,
             land: LandSpeeds {
-                final_mps: cm("LAND_SPEED"),
-                high_mps: land_high,
-                alt_low_m: cm("LAND_ALT_LOW"),
+                final_mps: c.land_final_mps,
+                high_mps: or(c.land_high_mps, speed_dn),
+                alt_low_m: c.land_alt_low_m,
             },
-            home_ned_m: super::geo::ned_from_geo(&self.origin, &self.home),
+            home_ned_m: c.home_ned_m,
         }
     }
 
@@ -457,8 +497,9 @@ impl Autopilot {
                 }
             }
             FlightMode::Rtl => {
-                if ctx.landed && self.modes.rtl.is_none_or(|r| !r.is_landing()) && entering {
-                    // Landed already: nothing to return from.
+                if ctx.landed && self.modes.rtl.is_none_or(|r| !r.is_landing()) {
+                    // Landed already: nothing to return from (ArduCopter stays
+                    // on the ground).
                     return ControlTarget::Idle { armed: true };
                 }
                 let rtl = self.modes.rtl.get_or_insert_with(|| Rtl::start(&ctx));
@@ -496,7 +537,7 @@ impl Autopilot {
         let delay = if landing {
             1.0
         } else {
-            match self.param("DISARM_DELAY") {
+            match self.cfg.disarm_delay_s {
                 d if d > 0.0 => d,
                 _ => return,
             }

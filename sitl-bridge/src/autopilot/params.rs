@@ -513,8 +513,9 @@ impl Autopilot {
             );
             return;
         };
-        if let Err(e) = self.params.set(name, f64::from(m.param_value)) {
-            statustext(out, MavSeverity::MAV_SEVERITY_WARNING, &e.to_string());
+        match self.params.set(name, f64::from(m.param_value)) {
+            Ok(_) => self.refresh_config(),
+            Err(e) => statustext(out, MavSeverity::MAV_SEVERITY_WARNING, &e.to_string()),
         }
         // The value in force goes to every channel so all GCSs stay in step.
         if let Some(msg) = param_value_msg(&self.params, i) {

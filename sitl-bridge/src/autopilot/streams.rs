@@ -128,12 +128,21 @@ enum Override {
     Interval(f64),
 }
 
+const K: usize = STREAMABLE.len();
+
+fn stream_index(id: u32) -> Option<usize> {
+    STREAMABLE.iter().position(|&x| x == id)
+}
+
 #[derive(Debug, Clone)]
 struct ChanStreams {
     group_hz: [f64; 6],
     overrides: HashMap<u32, Override>,
-    /// When each message is next due on this channel, s since boot.
-    next_due_s: HashMap<u32, f64>,
+    /// Current interval of each STREAMABLE message, seconds (None = off),
+    /// recomputed on every change so the control step does no lookups.
+    interval_s: [Option<f64>; K],
+    /// When each message is next due, s since boot (None = at once).
+    next_due_s: [Option<f64>; K],
 }
 
 impl ChanStreams {
@@ -142,15 +151,17 @@ impl ChanStreams {
         for g in GROUPS {
             group_hz[g.index()] = g.default_hz();
         }
-        Self {
+        let mut c = Self {
             group_hz,
             overrides: HashMap::new(),
-            next_due_s: HashMap::new(),
-        }
+            interval_s: [None; K],
+            next_due_s: [None; K],
+        };
+        c.recompute();
+        c
     }
 
-    /// Current interval of a message on this channel, seconds (None = off).
-    fn interval_s(&self, id: u32) -> Option<f64> {
+    fn interval_of(&self, id: u32) -> Option<f64> {
         match self.overrides.get(&id) {
             Some(Override::Off) => None,
             Some(Override::Interval(s)) => Some(*s),
@@ -159,6 +170,20 @@ impl ChanStreams {
                 (hz > 0.0).then(|| 1.0 / hz)
             }
         }
+    }
+
+    fn recompute(&mut self) {
+        for (k, &id) in STREAMABLE.iter().enumerate() {
+            let iv = self.interval_of(id);
+            if iv != self.interval_s[k] {
+                self.interval_s[k] = iv;
+                self.next_due_s[k] = None;
+            }
+        }
+    }
+
+    fn interval_s(&self, id: u32) -> Option<f64> {
+        stream_index(id).and_then(|k| self.interval_s[k])
     }
 }
 
@@ -215,10 +240,8 @@ impl Autopilot {
         };
         for g in groups {
             cs.group_hz[g.index()] = hz;
-            for id in g.messages() {
-                cs.next_due_s.remove(id);
-            }
         }
+        cs.recompute();
     }
 
     /// MAV_CMD_SET_MESSAGE_INTERVAL on one channel.
@@ -241,7 +264,7 @@ impl Autopilot {
             let s = (f64::from(interval_us) * 1e-6).max(1e-3);
             cs.overrides.insert(id, Override::Interval(s));
         }
-        cs.next_due_s.remove(&id);
+        cs.recompute();
         MavResult::MAV_RESULT_ACCEPTED
     }
 
@@ -278,29 +301,22 @@ impl Autopilot {
             out.push(Dest::AllChans, self.heartbeat_msg());
             self.streams.next_heartbeat_s = next_due(self.streams.next_heartbeat_s, 1.0, now);
         }
-        let mut cache: Vec<(u32, Option<MavMessage>)> = Vec::new();
+        // Each message is built at most once per step, however many channels want it.
+        let mut cache: [Option<Option<MavMessage>>; K] = std::array::from_fn(|_| None);
         for chan in 0..self.streams.chans.len() {
-            for &id in STREAMABLE {
-                let Some(iv) = self.streams.chans[chan].interval_s(id) else {
+            for (k, &id) in STREAMABLE.iter().enumerate() {
+                let cs = &self.streams.chans[chan];
+                let Some(iv) = cs.interval_s[k] else {
                     continue;
                 };
-                let due = *self.streams.chans[chan].next_due_s.get(&id).unwrap_or(&now);
+                let due = cs.next_due_s[k].unwrap_or(now);
                 if now < due {
                     continue;
                 }
-                self.streams.chans[chan]
-                    .next_due_s
-                    .insert(id, next_due(due, iv, now));
-                let msg = match cache.iter().find(|(i, _)| *i == id) {
-                    Some((_, m)) => m.clone(),
-                    None => {
-                        let m = self.build(id);
-                        cache.push((id, m.clone()));
-                        m
-                    }
-                };
+                self.streams.chans[chan].next_due_s[k] = Some(next_due(due, iv, now));
+                let msg = cache[k].get_or_insert_with(|| self.build(id));
                 if let Some(m) = msg {
-                    out.push(Dest::Chan(chan), m);
+                    out.push(Dest::Chan(chan), m.clone());
                 }
             }
         }

@@ -1151,3 +1151,15 @@ fn messages_between_updates_do_not_stall_the_control_step() {
     }
     assert!((s.pos.z + 10.0).abs() < 0.3, "altitude {}", -s.pos.z);
 }
+
+#[test]
+fn rtl_on_the_ground_stays_on_the_ground() {
+    let mut s = Sim::new();
+    s.run(1.0);
+    s.set_mode(4);
+    s.arm();
+    assert_eq!(ack_result(&s.set_mode(6)), Some(MavResult::MAV_RESULT_ACCEPTED));
+    s.run(5.0);
+    assert!(s.landed() && s.pos.z == 0.0, "{:?}", s.pos);
+    assert_eq!(s.target, ControlTarget::Idle { armed: true });
+}
