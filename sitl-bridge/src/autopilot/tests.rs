@@ -1158,8 +1158,69 @@ fn rtl_on_the_ground_stays_on_the_ground() {
     s.run(1.0);
     s.set_mode(4);
     s.arm();
-    assert_eq!(ack_result(&s.set_mode(6)), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(
+        ack_result(&s.set_mode(6)),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
     s.run(5.0);
     assert!(s.landed() && s.pos.z == 0.0, "{:?}", s.pos);
     assert_eq!(s.target, ControlTarget::Idle { armed: true });
+}
+
+#[test]
+fn losing_gps_in_flight_reports_critical() {
+    let mut s = Sim::airborne(10.0);
+    assert_eq!(s.last_heartbeat().system_status, MavState::MAV_STATE_ACTIVE);
+    s.gps = false;
+    s.run(2.5);
+    assert_eq!(
+        s.last_heartbeat().system_status,
+        MavState::MAV_STATE_CRITICAL
+    );
+    let bad = s.log.iter().rev().find_map(|(_, _, m)| match m {
+        MavMessage::SYS_STATUS(st) => Some(st.onboard_control_sensors_health),
+        _ => None,
+    });
+    assert!(bad.is_some_and(|h| !h.contains(MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_GPS)));
+}
+
+#[test]
+fn legacy_mission_request_is_answered_with_a_warning() {
+    let mut s = Sim::new();
+    s.run(0.1);
+    upload(&mut s, &test_mission());
+    let req = |seq| {
+        MavMessage::MISSION_REQUEST(MISSION_REQUEST_DATA {
+            seq,
+            target_system: 1,
+            target_component: 1,
+        })
+    };
+    let r = s.send(0, req(2));
+    assert_eq!(
+        texts(&r),
+        vec!["got MISSION_REQUEST; use MISSION_REQUEST_INT!".to_string()]
+    );
+    let item = r.iter().find_map(|(_, m)| match m {
+        MavMessage::MISSION_ITEM(i) => Some(i.clone()),
+        _ => None,
+    });
+    let item = item.expect("MISSION_ITEM answers MISSION_REQUEST");
+    assert_eq!(item.seq, 2);
+    assert_eq!(item.frame, MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT);
+    let north = geo::ned_from_geo(
+        &HOME,
+        &GeoPoint {
+            lat_deg: f64::from(item.x),
+            lon_deg: f64::from(item.y),
+            alt_m: HOME.alt_m,
+        },
+    );
+    // degrees in f32: about 1 m of resolution at this latitude.
+    assert!(
+        (north.x - 30.0).abs() < 1.5 && north.y.abs() < 1.5,
+        "{north:?}"
+    );
+    // Warned once per channel.
+    assert!(texts(&s.send(0, req(1))).is_empty());
 }
