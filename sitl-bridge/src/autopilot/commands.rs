@@ -8,7 +8,7 @@
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{
     AUTOPILOT_VERSION_DATA, COMMAND_ACK_DATA, COMMAND_INT_DATA, COMMAND_LONG_DATA, MavCmd,
-    MavMessage, MavModeFlag, MavProtocolCapability as Cap, MavResult, MavSeverity,
+    MavFrame, MavMessage, MavModeFlag, MavProtocolCapability as Cap, MavResult, MavSeverity,
 };
 
 use super::geo::{GeoPoint, geo_from_ned};
@@ -49,6 +49,8 @@ struct Cmd {
     x: f64,
     y: f64,
     z: f32,
+    /// COMMAND_INT's frame; COMMAND_LONG positions are read as relative to home.
+    frame: MavFrame,
 }
 
 impl From<&COMMAND_LONG_DATA> for Cmd {
@@ -59,6 +61,7 @@ impl From<&COMMAND_LONG_DATA> for Cmd {
             x: f64::from(m.param5),
             y: f64::from(m.param6),
             z: m.param7,
+            frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
         }
     }
 }
@@ -71,6 +74,7 @@ impl From<&COMMAND_INT_DATA> for Cmd {
             x: f64::from(m.x) * 1e-7,
             y: f64::from(m.y) * 1e-7,
             z: m.z,
+            frame: m.frame,
         }
     }
 }
@@ -98,7 +102,9 @@ impl Autopilot {
         let mut cmd = Cmd::from(m);
         if !matches!(
             m.command,
-            MavCmd::MAV_CMD_DO_SET_HOME | MavCmd::MAV_CMD_NAV_TAKEOFF
+            MavCmd::MAV_CMD_DO_SET_HOME
+                | MavCmd::MAV_CMD_NAV_TAKEOFF
+                | MavCmd::MAV_CMD_DO_REPOSITION
         ) {
             cmd.x = f64::from(m.x);
             cmd.y = f64::from(m.y);
@@ -157,6 +163,7 @@ impl Autopilot {
             MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => self.mode_result(FlightMode::Rtl, out),
             MavCmd::MAV_CMD_DO_CHANGE_SPEED => self.cmd_change_speed(c),
             MavCmd::MAV_CMD_DO_SET_HOME => self.cmd_set_home(c, out),
+            MavCmd::MAV_CMD_DO_REPOSITION => self.cmd_reposition(c, out),
             MavCmd::MAV_CMD_MISSION_START => self.cmd_mission_start(c, out),
             MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT => {
                 if self.mission_set_current(c.p[0] as u16, out) {
@@ -321,6 +328,43 @@ impl Autopilot {
         self.refresh_config();
         statustext(out, MavSeverity::MAV_SEVERITY_INFO, "Home set");
         out.push(Dest::AllChans, self.home_position_msg());
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    /// MAV_CMD_DO_REPOSITION (a GCS's "go here"): fly to lat/lon/alt in
+    /// GUIDED, switching to GUIDED first if param2 has
+    /// MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, as ArduCopter does.
+    fn cmd_reposition(&mut self, c: &Cmd, out: &mut Outbox) -> MavResult {
+        let relative = match c.frame {
+            MavFrame::MAV_FRAME_GLOBAL | MavFrame::MAV_FRAME_GLOBAL_INT => false,
+            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT
+            | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT => true,
+            _ => return MavResult::MAV_RESULT_DENIED,
+        };
+        let valid = c.x.abs() <= 90.0 && c.y.abs() <= 180.0 && c.z.is_finite();
+        if !valid || (c.x == 0.0 && c.y == 0.0) {
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        if self.modes.mode != FlightMode::Guided {
+            let change_mode = (c.p[1] as u32) & 1 != 0;
+            if !change_mode {
+                return MavResult::MAV_RESULT_DENIED;
+            }
+            if !self.set_mode(FlightMode::Guided, out) {
+                return MavResult::MAV_RESULT_FAILED;
+            }
+        }
+        let alt = f64::from(c.z);
+        let p = GeoPoint {
+            lat_deg: c.x,
+            lon_deg: c.y,
+            alt_m: if relative { self.home.alt_m + alt } else { alt },
+        };
+        let speed = f64::from(c.p[0]);
+        if speed.is_finite() && speed > 0.0 {
+            self.modes.speed_xy_override_mps = Some(speed);
+        }
+        self.guided_goto(super::geo::ned_from_geo(&self.origin, &p));
         MavResult::MAV_RESULT_ACCEPTED
     }
 

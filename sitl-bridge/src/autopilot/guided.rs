@@ -217,6 +217,16 @@ impl Autopilot {
         Ok(())
     }
 
+    /// Flies a straight track to `pos_ned_m` (MAV_CMD_DO_REPOSITION).
+    pub(crate) fn guided_goto(&mut self, pos_ned_m: Vector3<f64>) {
+        self.apply_setpoint(Setpoint {
+            pos_ned_m: Some(pos_ned_m),
+            vel_ned_mps: None,
+            accel_ned_mss: None,
+            yaw: YawTarget::Hold,
+        });
+    }
+
     /// Stops the vehicle: ArduCopter's `mode_guided.init(true)` after an invalid
     /// setpoint (hold the stopping point).
     fn guided_stop(&mut self) {

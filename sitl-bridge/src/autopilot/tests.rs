@@ -1224,3 +1224,37 @@ fn legacy_mission_request_is_answered_with_a_warning() {
     // Warned once per channel.
     assert!(texts(&s.send(0, req(1))).is_empty());
 }
+
+#[test]
+fn reposition_flies_there_in_guided() {
+    let mut s = Sim::airborne(10.0);
+    s.set_mode(5);
+    s.run(1.0);
+    let (lat, lon) = ll(Vector3::new(0.0, 20.0, 0.0));
+    let reposition = |flags: f32| {
+        MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+            param1: -1.0,
+            param2: flags,
+            x: lat,
+            y: lon,
+            z: 12.0,
+            command: MavCmd::MAV_CMD_DO_REPOSITION,
+            target_system: 1,
+            target_component: 1,
+            frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            ..Default::default()
+        })
+    };
+    // Without MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, LOITER is kept and the request denied.
+    let r = s.send(0, reposition(0.0));
+    assert_eq!(ack_result(&r), Some(MavResult::MAV_RESULT_DENIED));
+    let r = s.send(0, reposition(1.0));
+    assert_eq!(ack_result(&r), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(s.ap.mode(), FlightMode::Guided);
+    s.run(12.0);
+    assert!(
+        (s.pos - Vector3::new(0.0, 20.0, -12.0)).norm() < 0.5,
+        "{:?}",
+        s.pos
+    );
+}
