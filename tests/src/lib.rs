@@ -1,19 +1,17 @@
 //! Helpers for the end-to-end tests in `tests/tests/`: they run the project's
 //! binaries as separate processes, as a user would.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::time::SystemTime;
 
-/// Path to binary `bin` of workspace package `package`, built first (in the same
-/// profile and target directory as the running test) so a test never runs a stale
+/// Path to binary `bin` of workspace package `package`, in the same profile and
+/// target directory as the running test. `cargo test --workspace` (and nextest) build
+/// every binary of the workspace before the tests run; when the binary is missing or
+/// older than a source file of its package or of `rf-model` (e.g. after
+/// `cargo test -p swarm-e2e` alone), it is built first, so a test never runs a stale
 /// binary.
 pub fn workspace_bin(package: &str, bin: &str) -> PathBuf {
-    let status = Command::new(env!("CARGO"))
-        .args(["build", "--quiet", "-p", package, "--bin", bin])
-        .current_dir(workspace_root())
-        .status()
-        .unwrap_or_else(|e| panic!("cannot run cargo to build {bin}: {e}"));
-    assert!(status.success(), "building {package}/{bin} failed");
     // The test executable is target/<profile>/deps/<name>; binaries sit one up.
     let exe = std::env::current_exe().expect("test executable path");
     let profile_dir = exe
@@ -21,8 +19,44 @@ pub fn workspace_bin(package: &str, bin: &str) -> PathBuf {
         .and_then(|deps| deps.parent())
         .expect("test executable inside target/<profile>/deps");
     let path = profile_dir.join(bin);
+    let root = workspace_root();
+    let built = std::fs::metadata(&path).and_then(|m| m.modified()).ok();
+    let newest_source = [root.join(package), root.join("rf-model")]
+        .iter()
+        .filter_map(|dir| newest_mtime(dir))
+        .max();
+    let fresh = matches!((built, newest_source), (Some(b), Some(s)) if b >= s);
+    if !fresh {
+        let status = Command::new(env!("CARGO"))
+            .args(["build", "--quiet", "-p", package, "--bin", bin])
+            .current_dir(&root)
+            .status()
+            .unwrap_or_else(|e| panic!("cannot run cargo to build {bin}: {e}"));
+        assert!(status.success(), "building {package}/{bin} failed");
+    }
     assert!(path.exists(), "{} was not built", path.display());
     path
+}
+
+/// Latest modification time of the Rust sources and manifest under `dir`.
+fn newest_mtime(dir: &Path) -> Option<SystemTime> {
+    let mut newest = None;
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&d) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.extension().is_some_and(|x| x == "rs" || x == "toml") {
+                let t = e.metadata().and_then(|m| m.modified()).ok();
+                newest = newest.max(t);
+            }
+        }
+    }
+    newest
 }
 
 /// The workspace's root folder.
