@@ -128,7 +128,13 @@ def flight(port):
     check("mission count read back", count is not None and count.count == loader.count(),
           "" if count is None else f"{count.count} of {loader.count()}")
 
-    master.set_mode("AUTO")
+    # The SET_MODE message (as older GCSs send it) is acknowledged as ArduCopter
+    # does: COMMAND_ACK with command 11, the message's id.
+    master.mav.set_mode_send(master.target_system,
+                             mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3)
+    check("SET_MODE AUTO acknowledged as command 11",
+          ack_of(master, mavutil.mavlink.MAVLINK_MSG_ID_SET_MODE)
+          == mavutil.mavlink.MAV_RESULT_ACCEPTED)
     hb = wait_for(master, lambda m: m.custom_mode == 3, "HEARTBEAT", 10)
     check("set_mode('AUTO')", hb is not None and master.flightmode == "AUTO", master.flightmode)
     reached = wait_for(master, lambda m: m.seq == 3, "MISSION_ITEM_REACHED", 90)

@@ -33,7 +33,9 @@ mod wpnav;
 mod tests;
 
 use mavlink::MavHeader;
-use mavlink::dialects::ardupilotmega::{MavMessage, MavSeverity, STATUSTEXT_DATA};
+use mavlink::dialects::ardupilotmega::{
+    COMMAND_ACK_DATA, MavMessage, MavSeverity, STATUSTEXT_DATA,
+};
 use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::control::{ControlTarget, NavState};
@@ -59,6 +61,10 @@ pub enum Dest {
 #[derive(Debug, Default, Clone)]
 pub struct Outbox {
     msgs: Vec<(Dest, MavMessage)>,
+    /// COMMAND_ACKs whose command id on the wire is not a `MavCmd`: (index in
+    /// `msgs`, id). ArduCopter answers the SET_MODE message with COMMAND_ACK
+    /// command 11, the message's id, which the typed `MavCmd` cannot hold.
+    wire_ack_ids: Vec<(usize, u16)>,
 }
 
 impl Outbox {
@@ -70,9 +76,40 @@ impl Outbox {
         self.msgs.push((dest, msg));
     }
 
+    /// Queues a COMMAND_ACK that goes on the wire with command id `wire_id` in place
+    /// of `ack.command` (which stays the closest `MavCmd`, for typed readers).
+    pub fn push_ack_with_wire_id(&mut self, dest: Dest, ack: COMMAND_ACK_DATA, wire_id: u16) {
+        self.wire_ack_ids.push((self.msgs.len(), wire_id));
+        self.msgs.push((dest, MavMessage::COMMAND_ACK(ack)));
+    }
+
     /// Takes every queued message, oldest first.
     pub fn drain(&mut self) -> std::vec::Drain<'_, (Dest, MavMessage)> {
+        self.wire_ack_ids.clear();
         self.msgs.drain(..)
+    }
+
+    /// Takes every queued message, oldest first, each with the command id it must
+    /// carry on the wire when that is not its typed one (see
+    /// [`Outbox::push_ack_with_wire_id`]).
+    pub fn drain_for_wire(&mut self) -> Vec<(Dest, MavMessage, Option<u16>)> {
+        let ids = std::mem::take(&mut self.wire_ack_ids);
+        self.msgs
+            .drain(..)
+            .enumerate()
+            .map(|(i, (dest, msg))| {
+                let id = ids.iter().find(|(j, _)| *j == i).map(|&(_, id)| id);
+                (dest, msg, id)
+            })
+            .collect()
+    }
+
+    /// The wire command id of the queued message at `index`, if it has one.
+    pub fn wire_ack_id(&self, index: usize) -> Option<u16> {
+        self.wire_ack_ids
+            .iter()
+            .find(|(j, _)| *j == index)
+            .map(|&(_, id)| id)
     }
 
     pub fn iter(&self) -> std::slice::Iter<'_, (Dest, MavMessage)> {
@@ -89,6 +126,7 @@ impl Outbox {
 
     pub fn clear(&mut self) {
         self.msgs.clear();
+        self.wire_ack_ids.clear();
     }
 }
 

@@ -2,7 +2,7 @@
 //! target each one produces every step.
 
 use mavlink::dialects::ardupilotmega::{
-    COMMAND_ACK_DATA, MavCmd, MavMessage, MavResult, MavSeverity, SET_MODE_DATA,
+    COMMAND_ACK_DATA, MavCmd, MavResult, MavSeverity, SET_MODE_DATA,
 };
 use nalgebra::Vector3;
 
@@ -394,15 +394,16 @@ impl Autopilot {
     }
 
     pub(super) fn handle_set_mode(&mut self, chan: Chan, m: &SET_MODE_DATA, out: &mut Outbox) {
-        // ArduCopter acknowledges SET_MODE with COMMAND_ACK for command 11
-        // (MAV_CMD_DO_SET_MODE's legacy id in the ACK).
+        // ArduCopter acknowledges the SET_MODE message with COMMAND_ACK for
+        // command 11 (the message's id), as GCSs expect.
         let result = self.change_mode_by_number(m.custom_mode, out);
-        out.push(
+        out.push_ack_with_wire_id(
             Dest::Chan(chan),
-            MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-                command: set_mode_ack_cmd(),
+            COMMAND_ACK_DATA {
+                command: MavCmd::MAV_CMD_DO_SET_MODE,
                 result,
-            }),
+            },
+            SET_MODE_ACK_COMMAND_ID,
         );
     }
 
@@ -548,11 +549,10 @@ impl Autopilot {
     }
 }
 
-/// The command id in the COMMAND_ACK answering SET_MODE. ArduCopter puts 11
-/// there (the SET_MODE message id, not a MAV_CMD); the mavlink crate's typed
-/// `MavCmd` cannot hold 11, and a Rust client would fail to parse such an ACK,
-/// so the ACK names MAV_CMD_DO_SET_MODE (176), the command form of the same
-/// request.
-fn set_mode_ack_cmd() -> MavCmd {
-    MavCmd::MAV_CMD_DO_SET_MODE
-}
+/// The command id in the COMMAND_ACK answering the SET_MODE message: ArduCopter
+/// puts 11 there (the SET_MODE message id, not a MAV_CMD). The mavlink crate's
+/// typed `MavCmd` cannot hold 11, so the typed ACK says MAV_CMD_DO_SET_MODE and
+/// the bridge writes 11 on the wire; Rust clients built on the mavlink crate see
+/// a payload they cannot decode (as against a real ArduCopter) and should change
+/// modes with MAV_CMD_DO_SET_MODE, which is acknowledged as 176.
+pub const SET_MODE_ACK_COMMAND_ID: u16 = 11;

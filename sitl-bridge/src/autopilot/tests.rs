@@ -1258,3 +1258,47 @@ fn reposition_flies_there_in_guided() {
         s.pos
     );
 }
+
+#[test]
+fn set_mode_message_is_acknowledged_as_command_11_on_the_wire() {
+    let mut s = Sim::new();
+    s.run(1.0);
+    let mut out = Outbox::new();
+    let msg = MavMessage::SET_MODE(SET_MODE_DATA {
+        custom_mode: 4,
+        target_system: 1,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    });
+    s.ap.handle_msg(0, &gcs(), &msg, s.t, &mut out);
+    let sent = out.drain_for_wire();
+    let acks: Vec<_> = sent
+        .iter()
+        .filter_map(|(d, m, id)| match m {
+            MavMessage::COMMAND_ACK(a) => Some((*d, a.result, *id)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        acks,
+        vec![(Dest::Chan(0), MavResult::MAV_RESULT_ACCEPTED, Some(11))],
+        "one ACK, to the requester, command 11 as ArduCopter sends it"
+    );
+
+    // MAV_CMD_DO_SET_MODE is acknowledged under its own id.
+    let mut out = Outbox::new();
+    let cmd = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 1.0,
+        param2: 5.0,
+        command: MavCmd::MAV_CMD_DO_SET_MODE,
+        target_system: 1,
+        target_component: 1,
+        ..COMMAND_LONG_DATA::DEFAULT
+    });
+    s.ap.handle_msg(0, &gcs(), &cmd, s.t, &mut out);
+    let ids: Vec<_> = out
+        .drain_for_wire()
+        .into_iter()
+        .map(|(_, _, id)| id)
+        .collect();
+    assert!(ids.iter().all(Option::is_none), "{ids:?}");
+}

@@ -18,11 +18,12 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use mavlink::MavHeader;
+use mavlink::dialects::ardupilotmega::MavMessage;
 
 use super::endpoint::{
     EndpointConfig, EndpointError, Endpoints, NUM_CHANS, PortEvent, VehiclePorts,
 };
-use super::frame::encode_v2;
+use super::frame::{encode_v2, encode_v2_command_ack};
 use super::routing::Router;
 use super::tlog::{TlogError, TlogWriter};
 use crate::autopilot::{Dest, Outbox};
@@ -332,8 +333,8 @@ impl Runner {
         }
         let sysid = u32::from(self.world.sysid(v));
         let t = self.time_unix_us();
-        let msgs: Vec<_> = self.outboxes[v].drain().collect();
-        for (dest, msg) in msgs {
+        let msgs = self.outboxes[v].drain_for_wire();
+        for (dest, msg, wire_ack_id) in msgs {
             let chans = match dest {
                 Dest::Chan(c) if c < NUM_CHANS => c..c + 1,
                 Dest::Chan(_) => continue,
@@ -348,7 +349,12 @@ impl Runner {
                     sequence: *seq,
                 };
                 *seq = seq.wrapping_add(1);
-                let bytes = encode_v2(header, &msg);
+                let bytes = match (&msg, wire_ack_id) {
+                    (MavMessage::COMMAND_ACK(ack), Some(id)) => {
+                        encode_v2_command_ack(header, id, ack.result)
+                    }
+                    _ => encode_v2(header, &msg),
+                };
                 if !logged {
                     if let Some(log) = self.tlogs.get_mut(v) {
                         log.write_frame(t, &bytes)?;

@@ -6,8 +6,10 @@
 //! garbage cannot hide the real frame behind it) and counted in
 //! [`DecodeStats`].
 
-use mavlink::dialects::ardupilotmega::MavMessage;
-use mavlink::{MAV_STX, MAV_STX_V2, MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message};
+use mavlink::dialects::ardupilotmega::{COMMAND_ACK_DATA, MavMessage, MavResult};
+use mavlink::{
+    MAV_STX, MAV_STX_V2, MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message, MessageData,
+};
 
 /// MAVLink 1 header length after the marker: len, seq, sys, comp, msgid.
 const V1_HEADER_LEN: usize = 5;
@@ -205,6 +207,59 @@ pub fn encode_v2(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
     raw.raw_bytes().to_vec()
 }
 
+/// Encodes a COMMAND_ACK as a MAVLink 2 frame with a raw command id, for ids the
+/// typed `MavCmd` cannot hold (ArduCopter acknowledges the SET_MODE message with
+/// command 11).
+pub fn encode_v2_command_ack(header: MavHeader, command_id: u16, result: MavResult) -> Vec<u8> {
+    let mut raw = MAVLinkV2MessageRaw::new();
+    raw.serialize_message_data(
+        header,
+        &RawCommandAck {
+            command_id,
+            result: result as u8,
+        },
+    );
+    raw.raw_bytes().to_vec()
+}
+
+/// COMMAND_ACK's wire form (id 77, CRC extra 143: command u16, result u8).
+struct RawCommandAck {
+    command_id: u16,
+    result: u8,
+}
+
+impl MessageData for RawCommandAck {
+    type Message = MavMessage;
+    const ID: u32 = COMMAND_ACK_DATA::ID;
+    const NAME: &'static str = "COMMAND_ACK";
+    const EXTRA_CRC: u8 = COMMAND_ACK_DATA::EXTRA_CRC;
+    const ENCODED_LEN: usize = 3;
+
+    fn ser(&self, version: MavlinkVersion, payload: &mut [u8]) -> usize {
+        let [lo, hi] = self.command_id.to_le_bytes();
+        payload[..3].copy_from_slice(&[lo, hi, self.result]);
+        match version {
+            // MAVLink 2 drops trailing zero bytes, keeping at least one.
+            MavlinkVersion::V2 => payload[..3]
+                .iter()
+                .rposition(|&b| b != 0)
+                .map_or(1, |i| i + 1),
+            MavlinkVersion::V1 => 3,
+        }
+    }
+
+    fn deser(version: MavlinkVersion, payload: &[u8]) -> Result<Self, mavlink::error::ParserError> {
+        let mut b = [0u8; 3];
+        let n = payload.len().min(3);
+        b[..n].copy_from_slice(&payload[..n]);
+        let _ = version;
+        Ok(Self {
+            command_id: u16::from_le_bytes([b[0], b[1]]),
+            result: b[2],
+        })
+    }
+}
+
 /// Encodes one message as a MAVLink 1 frame (for tests of MAVLink 1 input).
 pub fn encode_v1(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
     let mut raw = mavlink::MAVLinkV1MessageRaw::new();
@@ -360,5 +415,30 @@ mod tests {
         assert!(got >= sent * 8 / 10, "recovered {got} of {sent} frames");
         assert!(got <= sent + 5, "junk decoded as frames: {got} of {sent}");
         assert!(d.stats().bad_frames() > 0);
+    }
+
+    #[test]
+    fn raw_command_ack_carries_an_id_the_typed_enum_cannot() {
+        let header = MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 9,
+        };
+        let bytes = encode_v2_command_ack(header, 11, MavResult::MAV_RESULT_ACCEPTED);
+        // Payload truncated to its last non-zero byte: just the 0x0b of command 11.
+        assert_eq!(bytes[1], 1, "payload length");
+        assert_eq!(&bytes[7..10], &[77, 0, 0], "message id COMMAND_ACK");
+        assert_eq!(bytes[10], 11);
+        // A checksum-checking reader takes the frame as COMMAND_ACK; the typed
+        // decoder refuses command 11 as a payload it cannot decode, and skips it.
+        let mut d = FrameDecoder::new();
+        d.push(&bytes);
+        assert!(d.next_frame().is_none());
+        assert_eq!(d.stats().bad_payload, 1, "good checksum, undecodable enum");
+        assert_eq!(d.stats().bad_crc, 0);
+
+        let denied = encode_v2_command_ack(header, 11, MavResult::MAV_RESULT_DENIED);
+        assert_eq!(denied[1], 3, "command and a non-zero result");
+        assert_eq!(denied[12], MavResult::MAV_RESULT_DENIED as u8);
     }
 }
