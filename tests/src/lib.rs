@@ -8,7 +8,7 @@ use std::time::SystemTime;
 /// Path to binary `bin` of workspace package `package`, in the same profile and
 /// target directory as the running test. `cargo test --workspace` (and nextest) build
 /// every binary of the workspace before the tests run; when the binary is missing or
-/// older than a source file of its package or of `rf-model` (e.g. after
+/// older than a source file (`src/`, `Cargo.toml`) of its package or of `rf-model` (e.g. after
 /// `cargo test -p swarm-e2e` alone), it is built first, so a test never runs a stale
 /// binary.
 pub fn workspace_bin(package: &str, bin: &str) -> PathBuf {
@@ -21,9 +21,11 @@ pub fn workspace_bin(package: &str, bin: &str) -> PathBuf {
     let path = profile_dir.join(bin);
     let root = workspace_root();
     let built = std::fs::metadata(&path).and_then(|m| m.modified()).ok();
-    let newest_source = [root.join(package), root.join("rf-model")]
+    // Only what the binary is built from: a new test file does not rebuild it.
+    let newest_source = [package, "rf-model"]
         .iter()
-        .filter_map(|dir| newest_mtime(dir))
+        .flat_map(|p| [root.join(p).join("src"), root.join(p).join("Cargo.toml")])
+        .filter_map(|path| newest_mtime(&path))
         .max();
     let fresh = matches!((built, newest_source), (Some(b), Some(s)) if b >= s);
     if !fresh {
@@ -38,10 +40,13 @@ pub fn workspace_bin(package: &str, bin: &str) -> PathBuf {
     path
 }
 
-/// Latest modification time of the Rust sources and manifest under `dir`.
-fn newest_mtime(dir: &Path) -> Option<SystemTime> {
+/// Latest modification time of `path`, or of the Rust sources and manifests under it.
+fn newest_mtime(path: &Path) -> Option<SystemTime> {
+    if path.is_file() {
+        return std::fs::metadata(path).and_then(|m| m.modified()).ok();
+    }
     let mut newest = None;
-    let mut stack = vec![dir.to_path_buf()];
+    let mut stack = vec![path.to_path_buf()];
     while let Some(d) = stack.pop() {
         let Ok(entries) = std::fs::read_dir(&d) else {
             continue;
