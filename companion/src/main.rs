@@ -115,6 +115,9 @@ fn doa(args: DoaArgs) -> ExitCode {
         },
         None => None,
     };
+    let airframe_positions: Option<Vec<_>> = airframe_array
+        .as_ref()
+        .map(|a| a.elements.iter().map(|e| e.pos_m).collect());
     let (mut reader, array, source) = match offline::open_recording(&args.sigmf, airframe_array) {
         Ok(x) => x,
         Err(e) => {
@@ -122,7 +125,13 @@ fn doa(args: DoaArgs) -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    if source == ArraySource::Recording && args.airframe.is_some() {
+    let same_as_airframe = airframe_positions.is_some_and(|p| {
+        p.len() == array.len()
+            && p.iter()
+                .zip(&array.elements)
+                .all(|(a, e)| (a - e.pos_m).norm() < 1e-6)
+    });
+    if source == ArraySource::Recording && args.airframe.is_some() && !same_as_airframe {
         eprintln!(
             "note: using the recording's element geometry ({} elements at {:.6} GHz) over the airframe's array",
             array.len(),
