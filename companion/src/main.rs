@@ -161,6 +161,11 @@ fn doa(args: DoaArgs) -> ExitCode {
     let mut out = std::io::BufWriter::new(stdout.lock());
     let stats = match offline::run(&mut reader, &array, &opts, &mut out) {
         Ok(s) => s,
+        // The reader went away (`companion doa … | head`): stop quietly, as Unix
+        // filters do.
+        Err(offline::OfflineError::Output(e)) if e.kind() == std::io::ErrorKind::BrokenPipe => {
+            return ExitCode::SUCCESS;
+        }
         Err(e) => {
             eprintln!("error: {e}");
             return ExitCode::FAILURE;
