@@ -7,12 +7,14 @@
 //! - [`ifc`]: the identification-friend-code (IFC) spreading-code family.
 //! - [`synth`]: snapshot synthesis from sources, noise and a ground reflection.
 //! - [`sigmf`]: SigMF recordings (core plus the `spatial` extension).
+//! - [`frontend`]: the RF front-end protocol (array frames, beacon settings, acks).
 //!
 //! Complex baseband samples are `Complex<f32>` on the wire and on disk and
 //! `Complex<f64>` inside the maths.
 
 pub mod array;
 pub mod crb;
+pub mod frontend;
 pub mod geo;
 pub mod geometry;
 pub mod ifc;
