@@ -176,62 +176,60 @@ impl Decoder {
     /// frame (already counted; decoding goes on after it), or `None` when more bytes
     /// are needed.
     pub fn next_message(&mut self) -> Option<Result<Message, FrameError>> {
-        loop {
-            let start = find_magic(&self.buf);
-            if start > 0 {
-                self.stats.skipped_bytes += start as u64;
-                self.buf.drain(..start);
-            }
-            if self.buf.len() < HEADER_LEN {
-                return None;
-            }
-            let version = self.buf[4];
-            let kind = self.buf[5];
-            let len =
-                u32::from_le_bytes([self.buf[8], self.buf[9], self.buf[10], self.buf[11]]) as usize;
-            let early = if version != VERSION {
-                Some(FrameError::Version { found: version })
-            } else if !(1..=3).contains(&kind) {
-                Some(FrameError::Kind { found: kind })
-            } else if len > MAX_PAYLOAD {
-                Some(FrameError::TooLong { found: len })
-            } else {
-                None
-            };
-            if let Some(e) = early {
-                // The length cannot be trusted: drop the magic and resynchronise.
-                self.buf.drain(..1);
-                self.stats.skipped_bytes += 1;
-                self.stats.refused += 1;
-                return Some(Err(e));
-            }
-            let total = HEADER_LEN + len + CRC_LEN;
-            if self.buf.len() < total {
-                return None;
-            }
-            let body = &self.buf[..HEADER_LEN + len];
-            let found = u32::from_le_bytes([
-                self.buf[total - 4],
-                self.buf[total - 3],
-                self.buf[total - 2],
-                self.buf[total - 1],
-            ]);
-            let computed = crc32fast::hash(body);
-            if found != computed {
-                // A corrupt length may point anywhere: resynchronise after the magic.
-                self.buf.drain(..1);
-                self.stats.skipped_bytes += 1;
-                self.stats.refused += 1;
-                return Some(Err(FrameError::Crc { found, computed }));
-            }
-            let result = parse_payload(kind, &self.buf[HEADER_LEN..HEADER_LEN + len]);
-            self.buf.drain(..total);
-            match &result {
-                Ok(_) => self.stats.frames += 1,
-                Err(_) => self.stats.refused += 1,
-            }
-            return Some(result);
+        let start = find_magic(&self.buf);
+        if start > 0 {
+            self.stats.skipped_bytes += start as u64;
+            self.buf.drain(..start);
         }
+        if self.buf.len() < HEADER_LEN {
+            return None;
+        }
+        let version = self.buf[4];
+        let kind = self.buf[5];
+        let len =
+            u32::from_le_bytes([self.buf[8], self.buf[9], self.buf[10], self.buf[11]]) as usize;
+        let early = if version != VERSION {
+            Some(FrameError::Version { found: version })
+        } else if !(1..=3).contains(&kind) {
+            Some(FrameError::Kind { found: kind })
+        } else if len > MAX_PAYLOAD {
+            Some(FrameError::TooLong { found: len })
+        } else {
+            None
+        };
+        if let Some(e) = early {
+            // The length cannot be trusted: drop the magic and resynchronise.
+            self.buf.drain(..1);
+            self.stats.skipped_bytes += 1;
+            self.stats.refused += 1;
+            return Some(Err(e));
+        }
+        let total = HEADER_LEN + len + CRC_LEN;
+        if self.buf.len() < total {
+            return None;
+        }
+        let body = &self.buf[..HEADER_LEN + len];
+        let found = u32::from_le_bytes([
+            self.buf[total - 4],
+            self.buf[total - 3],
+            self.buf[total - 2],
+            self.buf[total - 1],
+        ]);
+        let computed = crc32fast::hash(body);
+        if found != computed {
+            // A corrupt length may point anywhere: resynchronise after the magic.
+            self.buf.drain(..1);
+            self.stats.skipped_bytes += 1;
+            self.stats.refused += 1;
+            return Some(Err(FrameError::Crc { found, computed }));
+        }
+        let result = parse_payload(kind, &self.buf[HEADER_LEN..HEADER_LEN + len]);
+        self.buf.drain(..total);
+        match &result {
+            Ok(_) => self.stats.frames += 1,
+            Err(_) => self.stats.refused += 1,
+        }
+        Some(result)
     }
 }
 
