@@ -393,15 +393,21 @@ impl World {
                     lon_deg: home.lon_deg,
                     alt_m: home.alt_m,
                 };
-                // The wind the world starts with is what SIM_WIND_* report.
+                // The wind and GPS the world starts with are what SIM_WIND_* and
+                // SIM_GPS_* report.
                 let mut params = table.clone();
+                let gps = sim.gps_preset();
                 for (name, v) in [
                     ("SIM_WIND_SPD", cfg.wind.speed_mps),
                     ("SIM_WIND_DIR", cfg.wind.from_deg.rem_euclid(360.0)),
                     ("SIM_WIND_TURB", cfg.wind.turbulence_mps),
+                    ("SIM_GPS_HZ", gps.rate_hz.round()),
+                    ("SIM_GPS_LAG_MS", (gps.lag_s * 1000.0).round()),
+                    ("SIM_GPS_NOISE", gps.white_h_m),
+                    ("SIM_GPS_NUMSATS", f64::from(gps.num_sats)),
                 ] {
                     if let Err(e) = params.set(name, v) {
-                        tracing::warn!("{name} not set from the world's wind: {e}");
+                        tracing::warn!("{name} not set from the world's settings: {e}");
                     }
                 }
                 let autopilot = Autopilot::new((i + 1) as u8, ap_home, NUM_CHANS, params);
@@ -544,6 +550,7 @@ impl World {
             return;
         }
         let mut wind_changed = false;
+        let mut gps_changed = false;
         for (name, value) in changes {
             if ControlParams::index_of(name).is_some() {
                 // The autopilot's table has the same range, so this holds.
@@ -552,6 +559,29 @@ impl World {
                 }
             }
             wind_changed |= name.starts_with("SIM_WIND");
+            gps_changed |= matches!(
+                name,
+                "SIM_GPS_HZ" | "SIM_GPS_LAG_MS" | "SIM_GPS_NOISE" | "SIM_GPS_NUMSATS"
+            );
+        }
+        if gps_changed {
+            // This vehicle's receiver only, as on one SITL instance. Vertical white
+            // noise keeps its ratio to the horizontal.
+            let p = v.autopilot.params();
+            let mut g = *v.sim.gps_preset();
+            g.rate_hz = p.get("SIM_GPS_HZ").unwrap_or(g.rate_hz);
+            g.lag_s = p.get("SIM_GPS_LAG_MS").map_or(g.lag_s, |ms| ms / 1000.0);
+            if let Some(noise) = p.get("SIM_GPS_NOISE") {
+                let ratio = if g.white_h_m > 0.0 {
+                    g.white_v_m / g.white_h_m
+                } else {
+                    1.5
+                };
+                g.white_h_m = noise;
+                g.white_v_m = noise * ratio;
+            }
+            g.num_sats = p.get("SIM_GPS_NUMSATS").map_or(g.num_sats, |n| n as u8);
+            v.sim.set_gps_preset(g);
         }
         if wind_changed {
             // One air mass: the last vehicle told is what every vehicle flies in,
@@ -690,6 +720,55 @@ mod tests {
         // From the east: the air moves west, for every vehicle.
         let w = world.env().wind.steady_ned_mps();
         assert!((w - Vector3::new(0.0, -5.0, 0.0)).norm() < 1e-9, "{w:?}");
+    }
+
+    #[test]
+    fn sim_gps_parameters_report_the_receiver_and_change_it() {
+        let mut world = World::new(&WorldConfig::new(2, CMAC_HOME, airframe())).expect("world");
+        let preset = *world.vehicles()[0].sim().gps_preset();
+        let p = world.vehicles()[0].autopilot().params();
+        assert_eq!(p.get("SIM_GPS_HZ"), Some(preset.rate_hz.round()));
+        assert_eq!(p.get("SIM_GPS_NUMSATS"), Some(f64::from(preset.num_sats)));
+
+        let mut out = Outbox::new();
+        for (name, value, ty) in [
+            ("SIM_GPS_HZ", 10.0, MavParamType::MAV_PARAM_TYPE_INT8),
+            ("SIM_GPS_LAG_MS", 50.0, MavParamType::MAV_PARAM_TYPE_INT16),
+            ("SIM_GPS_NOISE", 2.0, MavParamType::MAV_PARAM_TYPE_REAL32),
+            ("SIM_GPS_NUMSATS", 7.0, MavParamType::MAV_PARAM_TYPE_INT8),
+        ] {
+            let set = MavMessage::PARAM_SET(PARAM_SET_DATA {
+                param_value: value,
+                target_system: 1,
+                target_component: 1,
+                param_id: name.into(),
+                param_type: ty,
+            });
+            world.handle_msg(0, 0, &GCS, &set, &mut out);
+        }
+        let mut outs = vec![Outbox::new(), Outbox::new()];
+        world.step(&mut outs);
+        let g = world.vehicles()[0].sim().gps_preset();
+        assert_eq!(g.rate_hz, 10.0);
+        assert!((g.lag_s - 0.05).abs() < 1e-9);
+        assert_eq!(g.white_h_m, 2.0);
+        assert_eq!(g.num_sats, 7);
+        // 2 s at 400 Hz: the fixes now come at 10 Hz, and carry the new count.
+        let mut fixes = 0;
+        let mut last_time = f64::NAN;
+        for _ in 0..800 {
+            world.step(&mut outs);
+            if let Some(f) = world.vehicles()[0].sim().gps_fix() {
+                if f.time_s != last_time {
+                    last_time = f.time_s;
+                    fixes += 1;
+                    assert!(f.num_sats == 7 || f.time_s < 0.1, "{f:?}");
+                }
+            }
+        }
+        assert!((19..=21).contains(&fixes), "{fixes} fixes in 2 s at 10 Hz");
+        // The other vehicle's receiver is its own.
+        assert_eq!(world.vehicles()[1].sim().gps_preset(), &preset);
     }
 
     #[test]

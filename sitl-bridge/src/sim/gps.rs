@@ -277,6 +277,19 @@ impl GpsReceiver {
         &self.preset
     }
 
+    /// Change rate, lag, noise or reported fields in flight (ArduPilot's SIM_GPS_*).
+    /// The private bias process keeps its state; the reported eph/epv follow the new
+    /// white noise.
+    pub fn set_preset(&mut self, preset: GpsPreset) {
+        let sq = |x: f64| x * x;
+        let eph2 = sq(self.eph_m / std::f64::consts::SQRT_2) - sq(self.preset.white_h_m)
+            + sq(preset.white_h_m);
+        let epv2 = sq(self.epv_m) - sq(self.preset.white_v_m) + sq(preset.white_v_m);
+        self.eph_m = eph2.max(0.0).sqrt() * std::f64::consts::SQRT_2;
+        self.epv_m = epv2.max(0.0).sqrt();
+        self.preset = preset;
+    }
+
     /// The last reported fix.
     pub fn latest(&self) -> Option<&GpsFix> {
         self.latest.as_ref()

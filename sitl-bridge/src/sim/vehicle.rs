@@ -166,6 +166,16 @@ impl SimVehicle {
         &self.battery
     }
 
+    /// The GPS receiver's characteristics.
+    pub fn gps_preset(&self) -> &GpsPreset {
+        self.gps.preset()
+    }
+
+    /// Change the GPS receiver's characteristics in flight.
+    pub fn set_gps_preset(&mut self, preset: GpsPreset) {
+        self.gps.set_preset(preset);
+    }
+
     /// The last GPS fix reported.
     pub fn gps_fix(&self) -> Option<&GpsFix> {
         self.gps.latest()
