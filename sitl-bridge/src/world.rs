@@ -758,12 +758,12 @@ mod tests {
         let mut last_time = f64::NAN;
         for _ in 0..800 {
             world.step(&mut outs);
-            if let Some(f) = world.vehicles()[0].sim().gps_fix() {
-                if f.time_s != last_time {
-                    last_time = f.time_s;
-                    fixes += 1;
-                    assert!(f.num_sats == 7 || f.time_s < 0.1, "{f:?}");
-                }
+            if let Some(f) = world.vehicles()[0].sim().gps_fix()
+                && f.time_s != last_time
+            {
+                last_time = f.time_s;
+                fixes += 1;
+                assert!(f.num_sats == 7 || f.time_s < 0.1, "{f:?}");
             }
         }
         assert!((19..=21).contains(&fixes), "{fixes} fixes in 2 s at 10 Hz");
