@@ -240,13 +240,10 @@ pub fn music_1d(
 /// Root-MUSIC: the roots of `aᴴ(z)·En·Enᴴ·a(z)` nearest the unit circle give the
 /// phase steps directly (no grid). `es` is the signal subspace in element order.
 pub fn root_music(layout: &UlaLayout, es: &CMatrix) -> Result<Vec<ConeEstimate>, DfError> {
-    check_subspace(layout, es)?;
-    layout.require_half_wavelength("root-MUSIC")?;
-    let es = layout.reorder(es);
-    let (m, p) = es.shape();
-    if p == 0 {
+    let Some(es) = gridless_subspace(layout, es, "root-MUSIC")? else {
         return Ok(Vec::new());
-    }
+    };
+    let (m, p) = es.shape();
     let c = CMatrix::identity(m, m) - &es * es.adjoint();
     // D(z) = Σ_l c_l z^l, c_l = Σ_{j−i=l} C_ij; times z^(M−1): degree 2M−2,
     // coefficient of z^(l+M−1) is c_l.
@@ -263,8 +260,48 @@ pub fn root_music(layout: &UlaLayout, es: &CMatrix) -> Result<Vec<ConeEstimate>,
         .filter(|z| z.norm() <= 1.0 + 1e-9)
         .collect();
     inside.sort_by(|a, b| (1.0 - a.norm()).abs().total_cmp(&(1.0 - b.norm()).abs()));
-    let mut out: Vec<ConeEstimate> = inside
-        .iter()
+    Ok(cones_from_roots(layout, inside.iter(), p))
+}
+
+/// LS-ESPRIT on the two maximally overlapping subarrays (elements 0..M−1 and 1..M):
+/// the eigenvalues of `Φ = Es1⁺·Es2` are `exp(jψ_p)`. `es` is in element order.
+pub fn esprit(layout: &UlaLayout, es: &CMatrix) -> Result<Vec<ConeEstimate>, DfError> {
+    let Some(es) = gridless_subspace(layout, es, "ESPRIT")? else {
+        return Ok(Vec::new());
+    };
+    let (m, p) = es.shape();
+    let e1 = es.rows(0, m - 1).into_owned();
+    let e2 = es.rows(1, m - 1).into_owned();
+    let normal = e1.adjoint() * &e1;
+    let rhs = e1.adjoint() * &e2;
+    let phi = normal.lu().solve(&rhs).ok_or(DfError::NoConvergence {
+        method: "ESPRIT least squares",
+    })?;
+    let eig = eigenvalues_general(phi)?;
+    Ok(cones_from_roots(layout, eig.iter(), p))
+}
+
+/// The checked signal subspace in array order for a gridless method, or `None`
+/// when there are no sources.
+fn gridless_subspace(
+    layout: &UlaLayout,
+    es: &CMatrix,
+    method: &'static str,
+) -> Result<Option<CMatrix>, DfError> {
+    check_subspace(layout, es)?;
+    layout.require_half_wavelength(method)?;
+    let es = layout.reorder(es);
+    Ok((es.ncols() > 0).then_some(es))
+}
+
+/// Cone angles from at most `p` phase steps `exp(jψ)` (the first that map to a
+/// real cone), in increasing cone angle. Gridless methods have no spectrum height.
+fn cones_from_roots<'a>(
+    layout: &UlaLayout,
+    roots: impl Iterator<Item = &'a C64>,
+    p: usize,
+) -> Vec<ConeEstimate> {
+    let mut out: Vec<ConeEstimate> = roots
         .filter_map(|z| layout.cone_from_phase(z.arg()))
         .take(p)
         .map(|cone_deg| ConeEstimate {
@@ -274,38 +311,7 @@ pub fn root_music(layout: &UlaLayout, es: &CMatrix) -> Result<Vec<ConeEstimate>,
         })
         .collect();
     out.sort_by(|a, b| a.cone_deg.total_cmp(&b.cone_deg));
-    Ok(out)
-}
-
-/// LS-ESPRIT on the two maximally overlapping subarrays (elements 0..M−1 and 1..M):
-/// the eigenvalues of `Φ = Es1⁺·Es2` are `exp(jψ_p)`. `es` is in element order.
-pub fn esprit(layout: &UlaLayout, es: &CMatrix) -> Result<Vec<ConeEstimate>, DfError> {
-    check_subspace(layout, es)?;
-    layout.require_half_wavelength("ESPRIT")?;
-    let es = layout.reorder(es);
-    let (m, p) = es.shape();
-    if p == 0 {
-        return Ok(Vec::new());
-    }
-    let e1 = es.rows(0, m - 1).into_owned();
-    let e2 = es.rows(1, m - 1).into_owned();
-    let normal = e1.adjoint() * &e1;
-    let rhs = e1.adjoint() * &e2;
-    let phi = normal.lu().solve(&rhs).ok_or(DfError::NoConvergence {
-        method: "ESPRIT least squares",
-    })?;
-    let eig = eigenvalues_general(phi)?;
-    let mut out: Vec<ConeEstimate> = eig
-        .iter()
-        .filter_map(|z| layout.cone_from_phase(z.arg()))
-        .map(|cone_deg| ConeEstimate {
-            cone_deg,
-            spectrum_db: f64::NAN,
-            axis: layout.axis.into(),
-        })
-        .collect();
-    out.sort_by(|a, b| a.cone_deg.total_cmp(&b.cone_deg));
-    Ok(out)
+    out
 }
 
 fn check_subspace(layout: &UlaLayout, es: &CMatrix) -> Result<(), DfError> {

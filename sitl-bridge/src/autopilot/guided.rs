@@ -253,13 +253,9 @@ impl Autopilot {
         &mut self,
         m: &SET_POSITION_TARGET_LOCAL_NED_DATA,
     ) {
-        if !self.accepts_setpoints() {
-            return;
-        }
-        match self.decode_local(m) {
-            Ok(Some(sp)) => self.apply_setpoint(sp),
-            Ok(None) => {}
-            Err(_) => self.guided_stop(),
+        if self.accepts_setpoints() {
+            let decoded = self.decode_local(m);
+            self.apply_decoded(decoded);
         }
     }
 
@@ -267,10 +263,15 @@ impl Autopilot {
         &mut self,
         m: &SET_POSITION_TARGET_GLOBAL_INT_DATA,
     ) {
-        if !self.accepts_setpoints() {
-            return;
+        if self.accepts_setpoints() {
+            let decoded = self.decode_global(m);
+            self.apply_decoded(decoded);
         }
-        match self.decode_global(m) {
+    }
+
+    /// A decoded setpoint is flown; an invalid one stops the vehicle, as ArduCopter.
+    fn apply_decoded(&mut self, decoded: Result<Decoded, Invalid>) {
+        match decoded {
             Ok(Some(sp)) => self.apply_setpoint(sp),
             Ok(None) => {}
             Err(_) => self.guided_stop(),

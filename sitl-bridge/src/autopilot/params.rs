@@ -61,17 +61,18 @@ const fn real(
     default: f64,
     description: &'static str,
 ) -> ParamDef {
-    ParamDef {
+    int(
+        ParamKind::Real32,
         name,
         unit,
         min,
         max,
         default,
-        kind: ParamKind::Real32,
         description,
-    }
+    )
 }
 
+/// A parameter of any kind (the integer kinds, and REAL32 through [`real`]).
 const fn int(
     kind: ParamKind,
     name: &'static str,
