@@ -143,15 +143,13 @@ pub fn run(
                     stats.leader_blocks += 1;
                 }
                 if opts.json {
-                    serde_json::to_writer(
-                        &mut *out,
+                    json_line(
+                        out,
                         &Line {
                             sample_start,
                             result: &result,
                         },
-                    )
-                    .map_err(std::io::Error::from)?;
-                    writeln!(out)?;
+                    )?;
                 } else {
                     writeln!(out, "{}", text_line(sample_start, &result))?;
                 }
@@ -159,15 +157,13 @@ pub fn run(
             Err(e) => {
                 stats.refused += 1;
                 if opts.json {
-                    serde_json::to_writer(
-                        &mut *out,
+                    json_line(
+                        out,
                         &ErrorLine {
                             sample_start,
                             error: e.to_string(),
                         },
-                    )
-                    .map_err(std::io::Error::from)?;
-                    writeln!(out)?;
+                    )?;
                 } else {
                     writeln!(out, "sample {sample_start:>10}: refused: {e}")?;
                 }
@@ -176,6 +172,11 @@ pub fn run(
     }
     out.flush()?;
     Ok(stats)
+}
+
+fn json_line(out: &mut impl Write, value: &impl serde::Serialize) -> std::io::Result<()> {
+    serde_json::to_writer(&mut *out, value).map_err(std::io::Error::from)?;
+    writeln!(out)
 }
 
 fn text_line(sample_start: u64, r: &FrameResult) -> String {
