@@ -17,12 +17,24 @@
 //!
 //! Payloads:
 //! - **array frame**: `seq` u32, `time_us` u64 (receiver clock, µs),
-//!   `sample_rate_hz` f64, `freq_hz` f64, `num_elements` u16, `num_snapshots` u32, then
+//!   `sample_rate_hz` f64, `freq_hz` f64, `num_elements` u16, `num_snapshots` u32,
+//!   `flags` u8 (bit 0: lockstep — the sender waits for this frame's acknowledgement),
+//!   `autopilot_frames` u32, `radio_frames` u32 (see [`LinkCounts`]), then
 //!   `num_elements × num_snapshots` samples `cf32_le` interleaved by sample (all
 //!   elements of snapshot 0, then snapshot 1, …), as DESIGN.md and SigMF.
 //! - **beacon settings**: `tier` u8, `group` u8, `enabled` u8 (0 or 1), reserved u8,
 //!   `power_dbm` f32 (transmit power).
-//! - **frame acknowledgement**: `seq` u32 of the array frame answered (lockstep).
+//! - **frame acknowledgement**: `seq` u32 of the array frame answered,
+//!   `autopilot_frames` u32, `radio_frames` u32 (see [`LinkCounts`]).
+//!
+//! Lockstep: a simulator that runs as fast as its participants allow must know that
+//! every MAVLink frame the companion sent before acknowledging frame `seq` has
+//! arrived before it steps on, and the companion must know that every MAVLink frame
+//! the simulator sent before array frame `seq` has arrived before it processes it.
+//! The MAVLink links are separate connections, so both sides carry cumulative
+//! counts of MAVLink frames sent on them; the receiver of a count waits (with a
+//! bounded timeout) until it has read as many. A real receiver sends `flags` 0 and
+//! zero counts; the companion's counts are then ignored.
 //!
 //! A decoder refuses a frame whose version, kind, length, checksum or contents are
 //! wrong, counts it by reason in [`DecodeStats`], and goes on with the next magic.
@@ -37,7 +49,8 @@ pub const VERSION: u8 = 1;
 pub const MAX_PAYLOAD: usize = 64 * 65536 * 8 + ARRAY_HEADER_LEN;
 const HEADER_LEN: usize = 12;
 const CRC_LEN: usize = 4;
-const ARRAY_HEADER_LEN: usize = 4 + 8 + 8 + 8 + 2 + 4;
+const ARRAY_HEADER_LEN: usize = 4 + 8 + 8 + 8 + 2 + 4 + 1 + 4 + 4;
+const ACK_LEN: usize = 4 + 4 + 4;
 
 /// One frame of array samples.
 #[derive(Debug, Clone, PartialEq)]
@@ -50,8 +63,24 @@ pub struct ArrayFrame {
     pub sample_rate_hz: f64,
     /// Centre frequency, Hz.
     pub freq_hz: f64,
+    /// The sender waits for this frame's acknowledgement (lockstep simulation).
+    pub lockstep: bool,
+    /// MAVLink frames the sender had written to the companion's autopilot and radio
+    /// links before this frame (cumulative per connection; zero from real hardware).
+    pub sent: LinkCounts,
     /// Elements × snapshots.
     pub samples: Snapshots,
+}
+
+/// Cumulative counts of MAVLink frames written on a vehicle's two MAVLink links,
+/// counted from when each connection opened, for lockstep ordering across
+/// connections.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LinkCounts {
+    /// On the autopilot link (the companion port, TELEM2).
+    pub autopilot: u32,
+    /// On the radio link.
+    pub radio: u32,
 }
 
 /// What the companion asks of its own beacon.
@@ -72,8 +101,9 @@ pub enum Message {
     Array(ArrayFrame),
     /// Companion → receiver.
     Beacon(BeaconSettings),
-    /// Companion → receiver: array frame `seq` has been processed.
-    Ack { seq: u32 },
+    /// Companion → receiver: array frame `seq` has been processed, after `sent`
+    /// MAVLink frames were written on the companion's links.
+    Ack { seq: u32, sent: LinkCounts },
 }
 
 /// Why a frame was refused.
@@ -126,6 +156,9 @@ pub fn encode(msg: &Message) -> Vec<u8> {
             p.extend_from_slice(&f.freq_hz.to_le_bytes());
             p.extend_from_slice(&(m as u16).to_le_bytes());
             p.extend_from_slice(&(k as u32).to_le_bytes());
+            p.push(u8::from(f.lockstep));
+            p.extend_from_slice(&f.sent.autopilot.to_le_bytes());
+            p.extend_from_slice(&f.sent.radio.to_le_bytes());
             // Column-major storage is the interleaved-by-sample wire order.
             for s in f.samples.as_slice() {
                 p.extend_from_slice(&s.re.to_le_bytes());
@@ -138,7 +171,13 @@ pub fn encode(msg: &Message) -> Vec<u8> {
             p.extend_from_slice(&b.power_dbm.to_le_bytes());
             (2, p)
         }
-        Message::Ack { seq } => (3, seq.to_le_bytes().to_vec()),
+        Message::Ack { seq, sent } => {
+            let mut p = Vec::with_capacity(ACK_LEN);
+            p.extend_from_slice(&seq.to_le_bytes());
+            p.extend_from_slice(&sent.autopilot.to_le_bytes());
+            p.extend_from_slice(&sent.radio.to_le_bytes());
+            (3, p)
+        }
     };
     let mut out = Vec::with_capacity(HEADER_LEN + payload.len() + CRC_LEN);
     out.extend_from_slice(&MAGIC);
@@ -268,6 +307,21 @@ fn parse_payload(kind: u8, p: &[u8]) -> Result<Message, FrameError> {
             let freq_hz = f64_at(20);
             let m = u16::from_le_bytes([p[28], p[29]]) as usize;
             let k = u32_at(30) as usize;
+            let lockstep = match p[34] {
+                0 => false,
+                1 => true,
+                v => {
+                    return Err(FrameError::Field {
+                        field: "flags",
+                        value: v.to_string(),
+                        expected: "0 or 1 (bit 0: lockstep)",
+                    });
+                }
+            };
+            let sent = LinkCounts {
+                autopilot: u32_at(35),
+                radio: u32_at(39),
+            };
             let positive = |field, v: f64| {
                 if v.is_finite() && v > 0.0 {
                     Ok(())
@@ -314,6 +368,8 @@ fn parse_payload(kind: u8, p: &[u8]) -> Result<Message, FrameError> {
                 time_us,
                 sample_rate_hz,
                 freq_hz,
+                lockstep,
+                sent,
                 samples,
             }))
         }
@@ -352,10 +408,16 @@ fn parse_payload(kind: u8, p: &[u8]) -> Result<Message, FrameError> {
             }))
         }
         _ => {
-            if p.len() != 4 {
-                return Err(len_err("frame acknowledgement", 4));
+            if p.len() != ACK_LEN {
+                return Err(len_err("frame acknowledgement", ACK_LEN));
             }
-            Ok(Message::Ack { seq: u32_at(0) })
+            Ok(Message::Ack {
+                seq: u32_at(0),
+                sent: LinkCounts {
+                    autopilot: u32_at(4),
+                    radio: u32_at(8),
+                },
+            })
         }
     }
 }
@@ -372,7 +434,22 @@ mod tests {
             time_us: 1_234_567,
             sample_rate_hz: 2e6,
             freq_hz: 2.4e9,
+            lockstep: true,
+            sent: LinkCounts {
+                autopilot: 3,
+                radio: 5,
+            },
             samples: Snapshots::from_fn(m, k, |i, j| Cf32::new(i as f32, j as f32 - 0.5)),
+        }
+    }
+
+    fn ack(seq: u32) -> Message {
+        Message::Ack {
+            seq,
+            sent: LinkCounts {
+                autopilot: 12,
+                radio: 1,
+            },
         }
     }
 
@@ -386,11 +463,7 @@ mod tests {
 
     #[test]
     fn every_message_round_trips() {
-        let msgs = [
-            Message::Array(array_frame(16, 256)),
-            beacon(),
-            Message::Ack { seq: 42 },
-        ];
+        let msgs = [Message::Array(array_frame(16, 256)), beacon(), ack(42)];
         let mut d = Decoder::new();
         for m in &msgs {
             d.push(&encode(m));
@@ -426,7 +499,7 @@ mod tests {
 
     #[test]
     fn corrupt_frames_are_refused_counted_and_the_next_one_is_found() {
-        let good = encode(&Message::Ack { seq: 9 });
+        let good = encode(&ack(9));
         let mut bad_crc = encode(&beacon());
         bad_crc[HEADER_LEN] ^= 0x40;
         let mut bad_version = encode(&beacon());
@@ -444,7 +517,7 @@ mod tests {
                 Err(e) => errors.push(e),
             }
         }
-        assert_eq!(got, Some(Message::Ack { seq: 9 }));
+        assert_eq!(got, Some(ack(9)));
         assert!(matches!(errors[0], FrameError::Crc { .. }), "{errors:?}");
         assert!(
             errors.contains(&FrameError::Version { found: 9 }),
@@ -489,7 +562,7 @@ mod tests {
     fn random_bytes_never_panic_and_real_frames_still_come_through() {
         // Seeded: 200 rounds of up to 300 random bytes, each followed by a real frame.
         let mut rng = ChaCha8Rng::seed_from_u64(11);
-        let good = encode(&Message::Ack { seq: 1 });
+        let good = encode(&ack(1));
         let mut d = Decoder::new();
         let mut found = 0;
         for _ in 0..200 {
@@ -501,7 +574,7 @@ mod tests {
             d.push(&junk);
             d.push(&good);
             while let Some(r) = d.next_message() {
-                if r == Ok(Message::Ack { seq: 1 }) {
+                if r == Ok(ack(1)) {
                     found += 1;
                 }
             }
