@@ -133,14 +133,16 @@ fn serve(args: ServeArgs) -> Result<(), String> {
     let world = World::new(&WorldConfig::new(args.vehicles, args.home, airframe))
         .map_err(|e| e.to_string())?;
     let cfg = BridgeConfig {
-        endpoints: EndpointConfig {
-            bind: args.bind,
-            base_port: args.base_port,
-            vehicles: args.vehicles,
-        },
-        clock,
         logs_dir: Some(args.logs.clone()),
         duration_s: args.duration,
+        ..BridgeConfig::new(
+            EndpointConfig {
+                bind: args.bind,
+                base_port: args.base_port,
+                vehicles: args.vehicles,
+            },
+            clock,
+        )
     };
     let bridge = Bridge::start(world, &cfg).map_err(|e| e.to_string())?;
     for (i, p) in bridge.ports().iter().enumerate() {

@@ -31,7 +31,9 @@ use crate::autopilot::{
 };
 use crate::control::{ControlParams, ControlTarget, FlightController};
 use crate::net::endpoint::NUM_CHANS;
-use crate::sim::{Airframe, GpsFix, GpsSetup, NavSource, SimEnvironment, SimVehicle, WindConfig};
+use crate::sim::{
+    Airframe, GpsFix, GpsGlitch, GpsSetup, Gust, NavSource, SimEnvironment, SimVehicle, WindConfig,
+};
 
 /// Default physics rate, Hz (ArduCopter's main loop rate).
 pub const PHYSICS_HZ: f64 = 400.0;
@@ -237,6 +239,23 @@ impl Vehicle {
     /// The control target of the last autopilot update.
     pub fn target(&self) -> &ControlTarget {
         &self.target
+    }
+
+    /// Body, battery, GPS and estimator, for faults (see
+    /// [`Vehicle::gps_glitch`]).
+    pub fn sim_mut(&mut self) -> &mut SimVehicle {
+        &mut self.sim
+    }
+
+    /// A GPS glitch: `offset_ned_m` added to every fix this vehicle's receiver
+    /// measures from `start_s` for `duration_s` (simulated seconds); replaces
+    /// any glitch scheduled before. The autopilot and its estimator both see it.
+    pub fn gps_glitch(&mut self, offset_ned_m: Vector3<f64>, start_s: f64, duration_s: f64) {
+        self.sim.set_gps_glitch(Some(GpsGlitch {
+            offset_ned_m,
+            start_s,
+            end_s: start_s + duration_s.max(0.0),
+        }));
     }
 
     /// The last motor outputs, 0..1.
@@ -445,8 +464,20 @@ impl World {
         self.vehicles.get(i)
     }
 
+    /// Vehicle i, for faults (GPS glitches, …).
+    pub fn vehicle_mut(&mut self, i: usize) -> Option<&mut Vehicle> {
+        self.vehicles.get_mut(i)
+    }
+
     pub fn vehicles(&self) -> &[Vehicle] {
         &self.vehicles
+    }
+
+    /// Schedules a wind gust for every vehicle (one air mass); `gust.start_s`
+    /// is simulated time. A gust already under way or past changes nothing
+    /// before its time.
+    pub fn add_gust(&mut self, gust: Gust) {
+        self.env.wind.config.gusts.push(gust);
     }
 
     /// Wind, GPS common mode.
@@ -814,6 +845,49 @@ mod tests {
             !(ap.is_armed() && ap.mode() == crate::autopilot::FlightMode::Guided),
             "armed in GUIDED without a GPS fix"
         );
+    }
+
+    #[test]
+    fn a_gps_glitch_moves_one_vehicles_fixes_for_its_duration_and_a_gust_blows() {
+        let mut world = World::new(&WorldConfig::new(2, CMAC_HOME, airframe())).expect("world");
+        let mut outs = vec![Outbox::new(); 2];
+        // 20 m north from 1 s to 2 s on vehicle 1 only.
+        world
+            .vehicle_mut(1)
+            .expect("vehicle 1")
+            .gps_glitch(Vector3::new(20.0, 0.0, 0.0), 1.0, 1.0);
+        world.add_gust(Gust {
+            start_s: 1.0,
+            duration_s: 2.0,
+            peak_ned_mps: Vector3::new(0.0, 6.0, 0.0),
+        });
+        let mut max_err = [[0.0f64; 2]; 3]; // [before, during, after] × vehicle
+        for _ in 0..(3.5 * 400.0) as usize {
+            world.step(&mut outs);
+            for (i, v) in world.vehicles().iter().enumerate() {
+                if let Some(f) = v.sim().gps_fix() {
+                    let err = (f.pos_ned_m - v.pos_ned_m()).x;
+                    // Fixes arrive 0.2 s (the lag) after they are measured.
+                    // (The body's clock sums steps: allow for rounding at the edges.)
+                    let phase = match f.time_s + 1e-9 {
+                        t if t < 1.0 => 0,
+                        t if t < 2.0 => 1,
+                        _ => 2,
+                    };
+                    max_err[phase][i] = max_err[phase][i].max(err.abs());
+                }
+            }
+            if (world.time_s() - 2.0).abs() < 1e-9 {
+                // The gust's peak, halfway: 6 m/s east.
+                let w = world.env().mean_wind_ned_mps();
+                assert!((w - Vector3::new(0.0, 6.0, 0.0)).norm() < 0.1, "{w:?}");
+            }
+        }
+        // Metre-level GPS error outside the glitch, ≈ 20 m inside it, vehicle 1 only.
+        assert!(max_err[0][1] < 5.0 && max_err[2][1] < 5.0, "{max_err:?}");
+        assert!(max_err[1][1] > 15.0 && max_err[1][1] < 25.0, "{max_err:?}");
+        assert!(max_err[1][0] < 5.0, "vehicle 0 glitched too: {max_err:?}");
+        assert!(world.env().mean_wind_ned_mps().norm() < 1e-9, "gust over");
     }
 
     #[test]

@@ -10,6 +10,12 @@
 //!
 //! Outgoing frames are MAVLink 2 from (system i + 1, component 1), with a
 //! sequence number per port as ArduPilot keeps one per channel.
+//!
+//! A [`WorldHook`] (the scenario runner's ground-station script) runs on the
+//! world thread after every step: it may change the world (faults, wind) and
+//! queue frames in its [`HookIo`], which are routed before the next step as
+//! if a GCS had sent them. It sees every frame the bridge sends on a
+//! vehicle's GCS port, whether or not a GCS client is connected.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -17,13 +23,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::MavMessage;
+use mavlink::{MavHeader, MavlinkVersion, Message};
 
 use super::endpoint::{
-    EndpointConfig, EndpointError, Endpoints, NUM_CHANS, PortEvent, VehiclePorts,
+    CHAN_GCS, EndpointConfig, EndpointError, Endpoints, NUM_CHANS, PortEvent, VehiclePorts,
 };
-use super::frame::{encode_v2, encode_v2_command_ack};
+use super::frame::{Frame, encode_v2, encode_v2_command_ack};
 use super::routing::Router;
 use super::tlog::{TlogError, TlogWriter};
 use crate::autopilot::{Dest, Outbox};
@@ -35,8 +41,78 @@ pub const AUTOPILOT_COMPID: u8 = 1;
 /// How often the telemetry logs are flushed while running (wall clock).
 const TLOG_FLUSH_INTERVAL: Duration = Duration::from_secs(1);
 
-/// How to run the bridge.
-#[derive(Debug, Clone, PartialEq)]
+/// System id the hook's ground-station frames carry (the usual GCS id).
+pub const HOOK_GCS_SYSID: u8 = 255;
+/// Component id the hook's ground-station frames carry (MAV_COMP_ID_MISSIONPLANNER).
+pub const HOOK_GCS_COMPID: u8 = 190;
+
+/// Runs on the world thread; lets a scenario script act at exact simulated times.
+pub trait WorldHook: Send {
+    /// After every physics step. May change the world (faults, wind, GPS glitches).
+    fn after_step(&mut self, world: &mut World, io: &mut HookIo);
+    /// A frame vehicle `vehicle`'s GCS port (chan 0) carried to its GCS (the
+    /// autopilot's own messages and what it routed there, e.g. the companion's).
+    fn on_gcs_frame(&mut self, _vehicle: usize, _header: &MavHeader, _msg: &MavMessage) {}
+    /// A frame the radio medium delivered to the ground station.
+    fn on_radio_frame(&mut self, _header: &MavHeader, _msg: &MavMessage) {}
+}
+
+/// What a [`WorldHook`] asks the bridge to do after a step: queues the bridge
+/// empties before the next step.
+#[derive(Debug, Default)]
+pub struct HookIo {
+    gcs: Vec<(usize, MavMessage)>,
+    radio_raw: Vec<Vec<u8>>,
+    radio_outage: Option<bool>,
+}
+
+impl HookIo {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// As if a GCS (sysid 255, compid 190) sent `msg` on vehicle `vehicle`'s GCS port:
+    /// routed like any frame (to the autopilot and/or the companion).
+    pub fn send_gcs(&mut self, vehicle: usize, msg: MavMessage) {
+        self.gcs.push((vehicle, msg));
+    }
+
+    /// As if the ground station sent `msg` over the radio (bytes given raw, so a
+    /// script can sign them or corrupt them).
+    pub fn send_radio_raw(&mut self, bytes: Vec<u8>) {
+        self.radio_raw.push(bytes);
+    }
+
+    /// All radio frames lost while on.
+    pub fn set_radio_outage(&mut self, on: bool) {
+        self.radio_outage = Some(on);
+    }
+
+    /// The queued GCS-port frames, oldest first (the bridge routes them).
+    pub fn take_gcs(&mut self) -> Vec<(usize, MavMessage)> {
+        std::mem::take(&mut self.gcs)
+    }
+
+    /// The queued raw radio frames from the ground station, oldest first (for
+    /// the radio medium).
+    pub fn take_radio_raw(&mut self) -> Vec<Vec<u8>> {
+        std::mem::take(&mut self.radio_raw)
+    }
+
+    /// The last outage setting asked for since the previous call, if any.
+    pub fn take_radio_outage(&mut self) -> Option<bool> {
+        self.radio_outage.take()
+    }
+
+    /// True when nothing is queued.
+    pub fn is_empty(&self) -> bool {
+        self.gcs.is_empty() && self.radio_raw.is_empty() && self.radio_outage.is_none()
+    }
+}
+
+/// How to run the bridge. Build it with [`BridgeConfig::new`] and struct
+/// update syntax, so fields added later keep their defaults:
+/// `BridgeConfig { duration_s: Some(10.0), ..BridgeConfig::new(endpoints, clock) }`.
 pub struct BridgeConfig {
     pub endpoints: EndpointConfig,
     pub clock: ClockMode,
@@ -44,6 +120,62 @@ pub struct BridgeConfig {
     pub logs_dir: Option<PathBuf>,
     /// Stop after this much simulated time, seconds; `None`: run until stopped.
     pub duration_s: Option<f64>,
+    /// Runs on the world thread after every step. A config holding a hook
+    /// must be given to [`Bridge::start`] by value (the hook moves into the
+    /// world thread); [`Bridge::join_with_hook`] gives it back.
+    pub hook: Option<Box<dyn WorldHook>>,
+}
+
+impl BridgeConfig {
+    /// These endpoints and clock; no logs, no duration limit, no hook.
+    pub fn new(endpoints: EndpointConfig, clock: ClockMode) -> Self {
+        Self {
+            endpoints,
+            clock,
+            logs_dir: None,
+            duration_s: None,
+            hook: None,
+        }
+    }
+}
+
+impl std::fmt::Debug for BridgeConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("BridgeConfig")
+            .field("endpoints", &self.endpoints)
+            .field("clock", &self.clock)
+            .field("logs_dir", &self.logs_dir)
+            .field("duration_s", &self.duration_s)
+            .field("hook", &self.hook.as_ref().map(|_| "WorldHook"))
+            .finish()
+    }
+}
+
+/// What [`Bridge::start`] accepts: a [`BridgeConfig`] by value (it may hold a
+/// hook) or by reference (it must not).
+pub trait IntoBridgeConfig {
+    fn into_bridge_config(self) -> Result<BridgeConfig, BridgeError>;
+}
+
+impl IntoBridgeConfig for BridgeConfig {
+    fn into_bridge_config(self) -> Result<BridgeConfig, BridgeError> {
+        Ok(self)
+    }
+}
+
+impl IntoBridgeConfig for &BridgeConfig {
+    fn into_bridge_config(self) -> Result<BridgeConfig, BridgeError> {
+        if self.hook.is_some() {
+            return Err(BridgeError::HookByReference);
+        }
+        Ok(BridgeConfig {
+            endpoints: self.endpoints.clone(),
+            clock: self.clock,
+            logs_dir: self.logs_dir.clone(),
+            duration_s: self.duration_s,
+            hook: None,
+        })
+    }
 }
 
 /// The bridge could not start or failed while running.
@@ -64,6 +196,10 @@ pub enum BridgeError {
     Panicked,
     #[error("cannot start the world thread: {0}")]
     Thread(std::io::Error),
+    #[error(
+        "a bridge config holding a hook must be passed by value (Bridge::start(world, cfg)), not by reference"
+    )]
+    HookByReference,
 }
 
 /// What a finished run did.
@@ -84,18 +220,26 @@ pub struct BridgeSummary {
     pub tlogs: Vec<PathBuf>,
 }
 
+/// What the world thread hands back: the run's result and the hook.
+type RunOutcome = (
+    Result<BridgeSummary, BridgeError>,
+    Option<Box<dyn WorldHook>>,
+);
+
 /// A running bridge.
 #[derive(Debug)]
 pub struct Bridge {
     ports: Vec<VehiclePorts>,
     stop: Arc<AtomicBool>,
     gate: Arc<StepGate>,
-    thread: Option<JoinHandle<Result<BridgeSummary, BridgeError>>>,
+    thread: Option<JoinHandle<RunOutcome>>,
 }
 
 impl Bridge {
-    /// Opens the ports and the logs and starts the world thread.
-    pub fn start(world: World, cfg: &BridgeConfig) -> Result<Self, BridgeError> {
+    /// Opens the ports and the logs and starts the world thread. `cfg` is a
+    /// [`BridgeConfig`] by value, or by reference when it holds no hook.
+    pub fn start(world: World, cfg: impl IntoBridgeConfig) -> Result<Self, BridgeError> {
+        let mut cfg = cfg.into_bridge_config()?;
         let endpoints = Endpoints::bind(&cfg.endpoints)?;
         if endpoints.ports().len() != world.num_vehicles() {
             return Err(BridgeError::VehicleCount {
@@ -116,6 +260,9 @@ impl Bridge {
                 .map(|i| Router::new(world.sysid(i), AUTOPILOT_COMPID, NUM_CHANS))
                 .collect(),
             seq: vec![[0; NUM_CHANS]; world.num_vehicles()],
+            hook: cfg.hook.take(),
+            hook_io: HookIo::new(),
+            hook_seq: vec![0; world.num_vehicles()],
             outboxes: vec![Outbox::new(); world.num_vehicles()],
             world,
             endpoints,
@@ -168,9 +315,21 @@ impl Bridge {
     }
 
     /// Waits for the world thread to end, flushes the logs, closes the ports.
-    pub fn join(mut self) -> Result<BridgeSummary, BridgeError> {
+    pub fn join(self) -> Result<BridgeSummary, BridgeError> {
+        self.join_with_hook().map(|(summary, _)| summary)
+    }
+
+    /// As [`Bridge::join`], and gives back the hook the config held (the
+    /// runner reads what it collected; downcast through your own type, e.g.
+    /// keep the results in an `Arc<Mutex<..>>` shared with the hook).
+    pub fn join_with_hook(
+        mut self,
+    ) -> Result<(BridgeSummary, Option<Box<dyn WorldHook>>), BridgeError> {
         match self.thread.take() {
-            Some(t) => t.join().map_err(|_| BridgeError::Panicked)?,
+            Some(t) => {
+                let (result, hook) = t.join().map_err(|_| BridgeError::Panicked)?;
+                result.map(|summary| (summary, hook))
+            }
             None => Err(BridgeError::Panicked),
         }
     }
@@ -201,6 +360,10 @@ struct Runner {
     routers: Vec<Router>,
     /// Next sequence number per vehicle and port.
     seq: Vec<[u8; NUM_CHANS]>,
+    hook: Option<Box<dyn WorldHook>>,
+    hook_io: HookIo,
+    /// Next sequence number of the hook's GCS frames, per vehicle.
+    hook_seq: Vec<u8>,
     outboxes: Vec<Outbox>,
     tlogs: Vec<TlogWriter>,
     clock: Clock,
@@ -210,7 +373,12 @@ struct Runner {
 }
 
 impl Runner {
-    fn run(mut self) -> Result<BridgeSummary, BridgeError> {
+    fn run(mut self) -> RunOutcome {
+        let result = self.finish();
+        (result, self.hook.take())
+    }
+
+    fn finish(&mut self) -> Result<BridgeSummary, BridgeError> {
         let result = self.run_loop();
         // Logs are flushed however the loop ended.
         let mut flushed = Ok(());
@@ -259,6 +427,7 @@ impl Runner {
             for v in 0..self.outboxes.len() {
                 self.flush_outbox(v)?;
             }
+            self.run_hook()?;
             self.clock.finish_step(step);
         }
     }
@@ -289,33 +458,110 @@ impl Runner {
                 frame,
             } => {
                 self.summary.frames_in += 1;
-                let t = self.time_unix_us();
-                if let Some(log) = self.tlogs.get_mut(vehicle) {
-                    log.write_frame(t, &frame.bytes)?;
-                }
-                let Some(router) = self.routers.get_mut(vehicle) else {
-                    return Ok(());
-                };
-                let decision = router.route(chan, &frame.header, &frame.message);
-                if !decision.forward.is_empty() {
-                    let bytes: Arc<[u8]> = Arc::from(frame.bytes.as_slice());
-                    for c in decision.forward {
-                        self.queue(vehicle, c, Arc::clone(&bytes));
-                    }
-                }
-                if decision.local {
-                    self.world.handle_msg(
-                        vehicle,
-                        chan,
-                        &frame.header,
-                        &frame.message,
-                        &mut self.outboxes[vehicle],
-                    );
-                    self.flush_outbox(vehicle)?;
-                }
+                self.handle_frame(vehicle, chan, &frame)?;
             }
         }
         Ok(())
+    }
+
+    /// Logs, routes and (when addressed to it) hands to the autopilot one
+    /// frame that came in on `vehicle`'s port `chan`.
+    fn handle_frame(
+        &mut self,
+        vehicle: usize,
+        chan: usize,
+        frame: &Frame,
+    ) -> Result<(), BridgeError> {
+        let t = self.time_unix_us();
+        if let Some(log) = self.tlogs.get_mut(vehicle) {
+            log.write_frame(t, &frame.bytes)?;
+        }
+        let Some(router) = self.routers.get_mut(vehicle) else {
+            return Ok(());
+        };
+        let decision = router.route(chan, &frame.header, &frame.message);
+        if !decision.forward.is_empty() {
+            let bytes: Arc<[u8]> = Arc::from(frame.bytes.as_slice());
+            for c in decision.forward {
+                if c == CHAN_GCS
+                    && let Some(hook) = self.hook.as_mut()
+                {
+                    hook.on_gcs_frame(vehicle, &frame.header, &frame.message);
+                }
+                self.queue(vehicle, c, Arc::clone(&bytes));
+            }
+        }
+        if decision.local {
+            self.world.handle_msg(
+                vehicle,
+                chan,
+                &frame.header,
+                &frame.message,
+                &mut self.outboxes[vehicle],
+            );
+            self.flush_outbox(vehicle)?;
+        }
+        Ok(())
+    }
+
+    /// Runs the hook after a step and carries out what it queued.
+    fn run_hook(&mut self) -> Result<(), BridgeError> {
+        let Some(hook) = self.hook.as_mut() else {
+            return Ok(());
+        };
+        hook.after_step(&mut self.world, &mut self.hook_io);
+        if self.hook_io.is_empty() {
+            return Ok(());
+        }
+        for (vehicle, msg) in self.hook_io.take_gcs() {
+            let Some(seq) = self.hook_seq.get_mut(vehicle) else {
+                tracing::warn!(
+                    vehicle,
+                    vehicles = self.world.num_vehicles(),
+                    "the scenario hook sent a frame to a vehicle that does not exist; dropped"
+                );
+                continue;
+            };
+            let header = MavHeader {
+                system_id: u32::from(HOOK_GCS_SYSID),
+                component_id: HOOK_GCS_COMPID,
+                sequence: *seq,
+            };
+            *seq = seq.wrapping_add(1);
+            let frame = Frame {
+                version: MavlinkVersion::V2,
+                header,
+                msg_id: msg.message_id(),
+                bytes: encode_v2(header, &msg),
+                message: msg,
+            };
+            self.handle_frame(vehicle, CHAN_GCS, &frame)?;
+        }
+        // radio: the radio medium takes these; until it is wired they go nowhere.
+        let raw = self.hook_io.take_radio_raw();
+        let outage = self.hook_io.take_radio_outage();
+        self.hook_radio(raw, outage);
+        Ok(())
+    }
+
+    /// The ground station's radio frames and outage setting from the hook.
+    fn hook_radio(&mut self, raw: Vec<Vec<u8>>, outage: Option<bool>) {
+        if !raw.is_empty() || outage.is_some() {
+            tracing::debug!(
+                frames = raw.len(),
+                ?outage,
+                "no radio medium in this bridge: the hook's radio requests are dropped"
+            );
+        }
+    }
+
+    /// Hands a frame the radio medium delivered to the ground station to the
+    /// hook (for the radio medium to call).
+    #[allow(dead_code)]
+    fn radio_frame_to_hook(&mut self, header: &MavHeader, msg: &MavMessage) {
+        if let Some(hook) = self.hook.as_mut() {
+            hook.on_radio_frame(header, msg);
+        }
     }
 
     fn queue(&mut self, vehicle: usize, chan: usize, bytes: Arc<[u8]>) {
@@ -361,9 +607,160 @@ impl Runner {
                     }
                     logged = true;
                 }
+                if c == CHAN_GCS
+                    && let Some(hook) = self.hook.as_mut()
+                {
+                    hook.on_gcs_frame(v, &header, &msg);
+                }
                 self.queue(v, c, Arc::from(bytes));
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::Mutex;
+
+    use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, MavCmd, MavResult};
+
+    use crate::sim::Airframe;
+    use crate::world::{CMAC_HOME, WorldConfig};
+
+    fn airframe() -> Airframe {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../config/airframes/default.toml"
+        );
+        Airframe::from_file(path).expect("default airframe")
+    }
+
+    fn endpoints(vehicles: usize) -> EndpointConfig {
+        EndpointConfig {
+            bind: "127.0.0.1".parse().expect("address"),
+            base_port: 0,
+            vehicles,
+        }
+    }
+
+    /// What the arming script saw, shared with the test.
+    #[derive(Debug, Default)]
+    struct Seen {
+        /// (simulated time, sender, result) of every ARM COMMAND_ACK on the GCS port.
+        acks: Vec<(f64, MavHeader, MavResult)>,
+        /// Simulated time the autopilot first reported armed.
+        armed_at_s: Option<f64>,
+        sent_at_s: Option<f64>,
+        now_s: f64,
+    }
+
+    /// Arms vehicle `vehicle` by COMMAND_LONG once simulated time reaches 1 s.
+    struct ArmAtOneSecond {
+        vehicle: usize,
+        seen: Arc<Mutex<Seen>>,
+    }
+
+    impl WorldHook for ArmAtOneSecond {
+        fn after_step(&mut self, world: &mut World, io: &mut HookIo) {
+            let mut seen = self.seen.lock().expect("lock");
+            seen.now_s = world.time_s();
+            if seen.sent_at_s.is_none() && world.time_s() >= 1.0 {
+                seen.sent_at_s = Some(world.time_s());
+                io.send_gcs(
+                    self.vehicle,
+                    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                        param1: 1.0,
+                        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                        target_system: world.sysid(self.vehicle),
+                        target_component: AUTOPILOT_COMPID,
+                        ..COMMAND_LONG_DATA::DEFAULT
+                    }),
+                );
+            }
+            let armed = world
+                .vehicle(self.vehicle)
+                .is_some_and(|v| v.autopilot().is_armed());
+            if armed && seen.armed_at_s.is_none() {
+                seen.armed_at_s = Some(world.time_s());
+            }
+        }
+
+        fn on_gcs_frame(&mut self, vehicle: usize, header: &MavHeader, msg: &MavMessage) {
+            if let MavMessage::COMMAND_ACK(ack) = msg
+                && vehicle == self.vehicle
+                && ack.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM
+            {
+                let mut seen = self.seen.lock().expect("lock");
+                let t = seen.now_s;
+                seen.acks.push((t, *header, ack.result));
+            }
+        }
+    }
+
+    #[test]
+    fn a_hook_arms_a_vehicle_at_one_second_and_sees_the_ack() {
+        let world = World::new(&WorldConfig::new(2, CMAC_HOME, airframe())).expect("world");
+        let seen = Arc::new(Mutex::new(Seen::default()));
+        let cfg = BridgeConfig {
+            duration_s: Some(2.0),
+            hook: Some(Box::new(ArmAtOneSecond {
+                vehicle: 1,
+                seen: Arc::clone(&seen),
+            })),
+            ..BridgeConfig::new(endpoints(2), ClockMode::Lockstep)
+        };
+        let bridge = Bridge::start(world, cfg).expect("bridge starts");
+        let (summary, hook) = bridge.join_with_hook().expect("clean run");
+        assert_eq!(summary.steps, 800, "2 s at 400 Hz");
+        assert!(hook.is_some(), "the hook comes back");
+        let seen = seen.lock().expect("lock");
+        // Sent in the step that reached 1 s, answered at once, from the
+        // autopilot of system 2.
+        let sent = seen.sent_at_s.expect("the command was sent");
+        assert!((sent - 1.0).abs() < 1e-9, "sent at {sent}");
+        assert_eq!(seen.acks.len(), 1, "{:?}", seen.acks);
+        let (t, header, result) = seen.acks[0];
+        assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+        assert!((t - sent).abs() < 1e-9, "ack at {t}, sent at {sent}");
+        assert_eq!((header.system_id, header.component_id), (2, 1));
+        // The hook looks again after the next step (2.5 ms later).
+        let armed = seen.armed_at_s.expect("the vehicle armed");
+        assert!((armed - sent - 0.0025).abs() < 1e-9, "armed at {armed}");
+    }
+
+    #[test]
+    fn the_hook_sees_heartbeats_without_a_gcs_client_and_a_config_by_reference_is_refused() {
+        struct CountHeartbeats(Arc<Mutex<Vec<usize>>>);
+        impl WorldHook for CountHeartbeats {
+            fn after_step(&mut self, _world: &mut World, _io: &mut HookIo) {}
+            fn on_gcs_frame(&mut self, vehicle: usize, _h: &MavHeader, msg: &MavMessage) {
+                if matches!(msg, MavMessage::HEARTBEAT(_)) {
+                    self.0.lock().expect("lock").push(vehicle);
+                }
+            }
+        }
+        let beats = Arc::new(Mutex::new(Vec::new()));
+        let cfg = BridgeConfig {
+            duration_s: Some(3.0),
+            hook: Some(Box::new(CountHeartbeats(Arc::clone(&beats)))),
+            ..BridgeConfig::new(endpoints(2), ClockMode::Lockstep)
+        };
+        let world = World::new(&WorldConfig::new(2, CMAC_HOME, airframe())).expect("world");
+        let e = Bridge::start(world, &cfg).expect_err("a hook cannot be shared");
+        assert!(e.to_string().contains("by value"), "{e}");
+
+        let world = World::new(&WorldConfig::new(2, CMAC_HOME, airframe())).expect("world");
+        Bridge::start(world, cfg)
+            .expect("bridge starts")
+            .join()
+            .expect("clean run");
+        // 1 Hz heartbeats from each vehicle over 3 s: 3 each (±1 for the edges).
+        let beats = beats.lock().expect("lock");
+        for v in 0..2 {
+            let n = beats.iter().filter(|&&b| b == v).count();
+            assert!((2..=4).contains(&n), "vehicle {v}: {n} heartbeats");
+        }
     }
 }

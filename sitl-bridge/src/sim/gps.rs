@@ -249,6 +249,20 @@ pub struct GpsReceiver {
     latest: Option<GpsFix>,
     eph_m: f64,
     epv_m: f64,
+    glitch: Option<GpsGlitch>,
+}
+
+/// A fault: an offset added to every position the receiver measures during a
+/// span of time (a multipath jump or spoofing, as SIM_GPS_GLITCH_* in
+/// ArduPilot SITL).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GpsGlitch {
+    /// Added to the measured position, m, NED.
+    pub offset_ned_m: Vector3<f64>,
+    /// Start, s of simulated time.
+    pub start_s: f64,
+    /// End (exclusive), s of simulated time.
+    pub end_s: f64,
 }
 
 impl GpsReceiver {
@@ -269,7 +283,19 @@ impl GpsReceiver {
             last_sample_s: 0.0,
             pending: VecDeque::with_capacity(4),
             latest: None,
+            glitch: None,
         }
+    }
+
+    /// Schedules a glitch (replacing any earlier one): fixes measured in
+    /// `[start_s, end_s)` carry its offset, and still arrive after the lag.
+    pub fn set_glitch(&mut self, glitch: Option<GpsGlitch>) {
+        self.glitch = glitch;
+    }
+
+    /// The glitch scheduled, if any.
+    pub fn glitch(&self) -> Option<&GpsGlitch> {
+        self.glitch.as_ref()
     }
 
     /// Characteristics.
@@ -316,7 +342,11 @@ impl GpsReceiver {
                 p.vel_white_h_mps * n(),
                 p.vel_white_v_mps * n(),
             );
-            let pos = truth.pos_ned_m + common.bias_ned_m() + self.private.x + white;
+            let glitch = self
+                .glitch
+                .filter(|g| t + 1e-9 >= g.start_s && t + 1e-9 < g.end_s)
+                .map_or_else(Vector3::zeros, |g| g.offset_ned_m);
+            let pos = truth.pos_ned_m + common.bias_ned_m() + self.private.x + white + glitch;
             let geo = self.frame.geo_of(&pos);
             self.pending.push_back(GpsFix {
                 time_s: t,

@@ -20,7 +20,7 @@ pub mod wind;
 pub use airframe::{Airframe, AirframeError, FrameType, GRAVITY_MSS};
 pub use battery::Battery;
 pub use copter::{Copter, RigidBodyState};
-pub use gps::{GpsCommonMode, GpsFix, GpsPreset, GpsReceiver};
+pub use gps::{GpsCommonMode, GpsFix, GpsGlitch, GpsPreset, GpsReceiver};
 pub use nav::{NavFilter, NavSource, truth_nav};
 pub use vehicle::{GpsSetup, SimEnvironment, SimVehicle};
 pub use wind::{Gust, Turbulence, WindConfig, WindField};

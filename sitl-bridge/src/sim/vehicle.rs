@@ -13,7 +13,8 @@ use super::airframe::Airframe;
 use super::battery::Battery;
 use super::copter::{Copter, RigidBodyState};
 use super::gps::{
-    GpsCommonMode, GpsFix, GpsPreset, GpsReceiver, MarkovSpec, default_common_mode, rtk_common_mode,
+    GpsCommonMode, GpsFix, GpsGlitch, GpsPreset, GpsReceiver, MarkovSpec, default_common_mode,
+    rtk_common_mode,
 };
 use super::nav::{NavFilter, NavSource};
 use super::wind::{Turbulence, WindConfig, WindField};
@@ -174,6 +175,16 @@ impl SimVehicle {
     /// Change the GPS receiver's characteristics in flight.
     pub fn set_gps_preset(&mut self, preset: GpsPreset) {
         self.gps.set_preset(preset);
+    }
+
+    /// Schedules a GPS glitch (`None` clears it).
+    pub fn set_gps_glitch(&mut self, glitch: Option<GpsGlitch>) {
+        self.gps.set_glitch(glitch);
+    }
+
+    /// The GPS glitch scheduled, if any.
+    pub fn gps_glitch(&self) -> Option<&GpsGlitch> {
+        self.gps.glitch()
     }
 
     /// The last GPS fix reported.

@@ -63,14 +63,16 @@ impl TestWorld {
             unique()
         ));
         let cfg = BridgeConfig {
-            endpoints: EndpointConfig {
-                bind: "127.0.0.1".parse().expect("address"),
-                base_port: 0,
-                vehicles,
-            },
-            clock,
             logs_dir: Some(logs.clone()),
             duration_s,
+            ..BridgeConfig::new(
+                EndpointConfig {
+                    bind: "127.0.0.1".parse().expect("address"),
+                    base_port: 0,
+                    vehicles,
+                },
+                clock,
+            )
         };
         let bridge = Bridge::start(world, &cfg).expect("bridge starts");
         Self {
