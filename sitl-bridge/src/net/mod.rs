@@ -6,12 +6,15 @@
 //!   encoding.
 //! - [`endpoint`]: TCP listeners (GCS side 5760 + 10·i, companion side
 //!   5762 + 10·i), one client at a time per port.
+//! - [`radio`]: the radio medium (modem ports 5768 + 10·i, the ground station on
+//!   UDP 14550): range, latency and loss per link.
 //! - [`routing`]: ArduPilot's `MAVLink_routing` rules.
 //! - [`tlog`]: telemetry logs.
 
 pub mod bridge;
 pub mod endpoint;
 pub mod frame;
+pub mod radio;
 pub mod routing;
 pub mod tlog;
 

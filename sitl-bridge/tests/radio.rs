@@ -1,0 +1,458 @@
+//! The radio medium over real sockets on 127.0.0.1: delivery after the
+//! latency (simulated time) byte for byte, range, seeded loss, the ground
+//! station on UDP, garbage, reconnecting clients. Every wait is bounded by a
+//! wall-clock deadline.
+
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpStream, UdpSocket};
+use std::time::{Duration, Instant};
+
+use mavlink::dialects::ardupilotmega::{
+    HEARTBEAT_DATA, MavAutopilot, MavMessage, MavModeFlag, MavParamType, MavState, MavType,
+    PARAM_SET_DATA,
+};
+use mavlink::{MAVLinkV2MessageRaw, MavHeader, SigningConfig, SigningData};
+use nalgebra::Vector3;
+use sitl_bridge::net::frame::{Frame, FrameDecoder, encode_v2};
+use sitl_bridge::net::radio::{LinkOverride, Member, RadioConfig, RadioMedium};
+
+const WAIT: Duration = Duration::from_secs(5);
+
+fn heartbeat(sysid: u32, n: u32) -> Vec<u8> {
+    let header = MavHeader {
+        system_id: sysid,
+        component_id: 191,
+        sequence: (n % 256) as u8,
+    };
+    let msg = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        // Distinct payloads, so each frame can be told apart.
+        custom_mode: n,
+        mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    });
+    encode_v2(header, &msg)
+}
+
+/// A PARAM_SET signed with `key`, as a ground station changing a role sends it.
+fn signed_param_set(key: [u8; 32]) -> Vec<u8> {
+    let header = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 7,
+    };
+    let msg = MavMessage::PARAM_SET(PARAM_SET_DATA {
+        param_value: 201.0,
+        target_system: 2,
+        target_component: 191,
+        param_id: "IFC_TG".into(),
+        param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+    });
+    let mut raw = MAVLinkV2MessageRaw::new();
+    raw.serialize_message_for_signing(header, &msg);
+    SigningData::from_config(SigningConfig::new(key, 3, true, false)).sign_message(&mut raw);
+    raw.raw_bytes().to_vec()
+}
+
+fn medium(cfg: &RadioConfig, vehicles: usize) -> RadioMedium {
+    RadioMedium::bind(cfg, vehicles).expect("the radio medium binds")
+}
+
+/// A modem client: the companion's end of a radio port.
+struct Client {
+    stream: TcpStream,
+    decoder: FrameDecoder,
+    raw: Vec<u8>,
+}
+
+impl Client {
+    fn connect(addr: SocketAddr) -> Self {
+        let stream = TcpStream::connect(addr).expect("connect to the radio port");
+        stream
+            .set_read_timeout(Some(Duration::from_millis(20)))
+            .expect("read timeout");
+        Self {
+            stream,
+            decoder: FrameDecoder::new(),
+            raw: Vec::new(),
+        }
+    }
+
+    fn send(&mut self, bytes: &[u8]) {
+        self.stream
+            .write_all(bytes)
+            .expect("write to the radio port");
+    }
+
+    /// Reads for up to `wait`, keeping the raw bytes and the frames.
+    fn read_for(&mut self, wait: Duration, want: usize) -> Vec<Frame> {
+        let deadline = Instant::now() + wait;
+        let mut frames = Vec::new();
+        let mut buf = [0u8; 4096];
+        while frames.len() < want && Instant::now() < deadline {
+            match self.stream.read(&mut buf) {
+                Ok(0) => break,
+                Ok(n) => {
+                    self.raw.extend_from_slice(&buf[..n]);
+                    self.decoder.push(&buf[..n]);
+                    frames.extend(std::iter::from_fn(|| self.decoder.next_frame()));
+                }
+                Err(_) => {}
+            }
+        }
+        frames
+    }
+
+    fn frames(&mut self, n: usize) -> Vec<Frame> {
+        let frames = self.read_for(WAIT, n);
+        assert_eq!(frames.len(), n, "frames received");
+        frames
+    }
+
+    /// True when nothing arrives for `wait`.
+    fn quiet(&mut self, wait: Duration) -> bool {
+        let before = self.raw.len();
+        self.read_for(wait, 1);
+        self.raw.len() == before
+    }
+}
+
+/// Steps the medium at `now_s` until `cond` holds (bounded wall time).
+fn pump_until(
+    m: &mut RadioMedium,
+    now_s: f64,
+    pos: &[Vector3<f64>],
+    what: &str,
+    cond: impl Fn(&RadioMedium) -> bool,
+) {
+    let deadline = Instant::now() + WAIT;
+    loop {
+        m.step(now_s, pos);
+        if cond(m) {
+            return;
+        }
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+fn line(n: usize, spacing_m: f64) -> Vec<Vector3<f64>> {
+    (0..n)
+        .map(|i| Vector3::new(i as f64 * spacing_m, 0.0, -10.0))
+        .collect()
+}
+
+fn connect_all(m: &mut RadioMedium, pos: &[Vector3<f64>]) -> Vec<Client> {
+    let clients: Vec<Client> = m.ports().iter().map(|&a| Client::connect(a)).collect();
+    let n = clients.len();
+    pump_until(m, 0.0, pos, "every client accepted", |m| {
+        (0..n).all(|v| m.is_connected(v))
+    });
+    clients
+}
+
+#[test]
+fn a_frame_reaches_the_other_member_after_the_latency_byte_for_byte_signed_too() {
+    let cfg = RadioConfig {
+        latency_s: 0.02,
+        ..RadioConfig::ephemeral()
+    };
+    let pos = line(2, 10.0);
+    let mut m = medium(&cfg, 2);
+    let mut c = connect_all(&mut m, &pos);
+    let plain = heartbeat(1, 42);
+    let signed = signed_param_set([7; 32]);
+    assert_eq!(signed[2] & 1, 1, "the signed flag is set");
+    c[0].send(&plain);
+    c[0].send(&signed);
+    pump_until(&mut m, 1.0, &pos, "both frames read", |m| {
+        m.frames_read(0) == 2
+    });
+
+    // 19 ms later: still in the air.
+    m.step(1.019, &pos);
+    assert_eq!(m.frames_written(1), 0);
+    assert!(
+        c[1].quiet(Duration::from_millis(100)),
+        "nothing before the latency"
+    );
+
+    m.step(1.020, &pos);
+    assert_eq!(m.frames_written(1), 2);
+    let got = c[1].frames(2);
+    let mut sent = plain.clone();
+    sent.extend_from_slice(&signed);
+    assert_eq!(
+        c[1].raw, sent,
+        "forwarded byte for byte, signature included"
+    );
+    assert_eq!(got[1].bytes.len(), signed.len());
+    assert_eq!(got[1].header.system_id, 255);
+
+    // No echo to the sender; the ground station heard both.
+    assert_eq!(m.frames_written(0), 0);
+    assert!(c[0].quiet(Duration::from_millis(50)));
+    let at_gcs = m.take_gcs_frames();
+    assert_eq!(at_gcs.len(), 2);
+    assert_eq!(at_gcs[1].bytes, signed);
+    let s = m.stats();
+    assert_eq!((s.frames_sent, s.delivered), (2, 4));
+    assert_eq!(s.bad_bytes, 0);
+}
+
+#[test]
+fn a_member_out_of_range_gets_nothing_and_the_loss_is_counted() {
+    let cfg = RadioConfig {
+        range_m: 100.0,
+        ..RadioConfig::ephemeral()
+    };
+    // Vehicle 1 is 60 m from vehicle 0; vehicle 2 is 150 m away.
+    let pos = vec![
+        Vector3::new(0.0, 0.0, -10.0),
+        Vector3::new(60.0, 0.0, -10.0),
+        Vector3::new(0.0, 150.0, -10.0),
+    ];
+    let mut m = medium(&cfg, 3);
+    let mut c = connect_all(&mut m, &pos);
+    c[0].send(&heartbeat(1, 1));
+    pump_until(&mut m, 0.0, &pos, "the frame read", |m| {
+        m.frames_read(0) == 1
+    });
+    m.step(0.05, &pos);
+    c[1].frames(1);
+    assert!(c[2].quiet(Duration::from_millis(150)), "out of range");
+    assert_eq!(m.frames_written(2), 0);
+    let s = m.stats();
+    assert_eq!(s.lost_range, 1);
+    // In range of vehicle 1 and of the ground station (which hears everyone).
+    assert_eq!(s.delivered, 2);
+
+    // Vehicle 2 comes within range of vehicle 1 (90 m apart): it hears it.
+    let closer = vec![pos[0], pos[1], Vector3::new(60.0, 90.0, -10.0)];
+    c[1].send(&heartbeat(2, 2));
+    pump_until(&mut m, 0.05, &closer, "the frame read", |m| {
+        m.frames_read(1) == 1
+    });
+    m.step(0.1, &closer);
+    assert_eq!(c[2].frames(1)[0].header.system_id, 2);
+}
+
+/// 400 frames over a link with loss 0.5: a fair coin per frame, so the
+/// delivered count is Binomial(400, 0.5): mean 200, σ = 10; 160–240 is ±4σ.
+/// The same seed loses the same frames.
+#[test]
+fn seeded_loss_delivers_about_half_and_repeats() {
+    let run = |seed: u64| -> Vec<u32> {
+        let cfg = RadioConfig {
+            loss: 0.5,
+            seed,
+            ..RadioConfig::ephemeral()
+        };
+        let pos = line(2, 10.0);
+        let mut m = medium(&cfg, 2);
+        let mut c = connect_all(&mut m, &pos);
+        let mut all = Vec::new();
+        for n in 0..400 {
+            all.extend(heartbeat(1, n));
+        }
+        c[0].send(&all);
+        pump_until(&mut m, 0.0, &pos, "400 frames read", |m| {
+            m.frames_read(0) == 400
+        });
+        m.step(1.0, &pos);
+        let delivered = m.frames_written(1) as usize;
+        let got = c[1].frames(delivered);
+        assert!(c[1].quiet(Duration::from_millis(50)));
+        let s = m.stats();
+        // Two receivers (vehicle 1, the ground station), 400 frames each.
+        assert_eq!(s.delivered + s.lost_random, 800);
+        got.iter()
+            .map(|f| match &f.message {
+                MavMessage::HEARTBEAT(h) => h.custom_mode,
+                other => panic!("unexpected {other:?}"),
+            })
+            .collect()
+    };
+    let first = run(11);
+    assert!(
+        (160..=240).contains(&first.len()),
+        "{} of 400 delivered",
+        first.len()
+    );
+    assert!(first.windows(2).all(|w| w[0] < w[1]), "order kept");
+    assert_eq!(run(11), first, "same seed, same losses");
+    assert_ne!(run(12), first, "another seed, other losses");
+}
+
+#[test]
+fn the_ground_station_on_udp_hears_every_member_and_reaches_every_member() {
+    let gcs = UdpSocket::bind("127.0.0.1:0").expect("GCS socket");
+    gcs.set_read_timeout(Some(Duration::from_millis(20)))
+        .expect("timeout");
+    let cfg = RadioConfig {
+        gcs_udp: Some(gcs.local_addr().expect("addr")),
+        ..RadioConfig::ephemeral()
+    };
+    let pos = line(3, 200.0);
+    let mut m = medium(&cfg, 3);
+    let radio_side = m.gcs_local_addr().expect("a GCS socket");
+    let mut c = connect_all(&mut m, &pos);
+    let frames: Vec<Vec<u8>> = (0..3).map(|v| heartbeat(v as u32 + 1, v as u32)).collect();
+    for (client, f) in c.iter_mut().zip(&frames) {
+        client.send(f);
+    }
+    pump_until(&mut m, 0.0, &pos, "every member's frame read", |m| {
+        (0..3).all(|v| m.frames_read(v) == 1)
+    });
+    m.step(0.1, &pos);
+    let mut heard = Vec::new();
+    let deadline = Instant::now() + WAIT;
+    let mut buf = [0u8; 2048];
+    while heard.len() < 3 && Instant::now() < deadline {
+        if let Ok((n, from)) = gcs.recv_from(&mut buf) {
+            assert_eq!(from, radio_side, "all from the one radio socket");
+            heard.push(buf[..n].to_vec());
+        }
+    }
+    heard.sort();
+    let mut want = frames.clone();
+    want.sort();
+    assert_eq!(heard, want, "one datagram per frame, byte for byte");
+
+    // The ground station answers on the same socket: every member gets it.
+    for cl in c.iter_mut() {
+        cl.read_for(Duration::from_millis(50), 2);
+        cl.raw.clear();
+    }
+    let reply = heartbeat(255, 9);
+    gcs.send_to(&reply, radio_side).expect("send to the radio");
+    pump_until(&mut m, 0.1, &pos, "the datagram read", |m| {
+        m.stats().frames_sent == 4
+    });
+    m.step(0.2, &pos);
+    for cl in c.iter_mut() {
+        let f = cl.frames(1);
+        assert_eq!(f[0].bytes, reply);
+    }
+}
+
+#[test]
+fn garbage_is_counted_and_the_next_real_frame_still_goes_through() {
+    let pos = line(2, 10.0);
+    let mut m = medium(&RadioConfig::ephemeral(), 2);
+    let mut c = connect_all(&mut m, &pos);
+    // Noise with frame markers and a truncated frame inside it.
+    let mut junk = b"AT+XBEE garbage \xfd\x09\x00\x00".to_vec();
+    let cut = heartbeat(1, 5);
+    junk.extend_from_slice(&cut[..cut.len() - 4]);
+    // A MAVLink 1 marker with a short declared length.
+    junk.extend_from_slice(b"\xfe\x02\x00noise");
+    let good = heartbeat(1, 6);
+    c[0].send(&junk);
+    c[0].send(&good);
+    pump_until(&mut m, 0.0, &pos, "the good frame read", |m| {
+        m.frames_read(0) >= 1
+    });
+    m.step(0.05, &pos);
+    let got = c[1].frames(1);
+    assert_eq!(got[0].bytes, good);
+    assert!(c[1].quiet(Duration::from_millis(50)), "nothing else");
+    let s = m.stats();
+    assert_eq!(s.frames_sent, 1);
+    assert_eq!(s.bad_bytes, junk.len() as u64, "every junk byte counted");
+    assert!(s.bad_frames >= 1, "{s:?}");
+
+    // Injected ground-station bytes are judged the same way.
+    let mut injected = b"\x00\x01\x02".to_vec();
+    injected.extend_from_slice(&heartbeat(255, 1));
+    injected.extend_from_slice(&heartbeat(255, 2)[..6]);
+    m.inject_from_gcs(0.05, &injected);
+    m.step(0.1, &pos);
+    let s2 = m.stats();
+    assert_eq!(s2.bad_bytes - s.bad_bytes, 3 + 6);
+    for cl in c.iter_mut() {
+        assert_eq!(cl.frames(1)[0].bytes, heartbeat(255, 1));
+    }
+}
+
+#[test]
+fn a_client_that_reconnects_is_served_and_its_counters_restart() {
+    let pos = line(2, 10.0);
+    let mut m = medium(&RadioConfig::ephemeral(), 2);
+    let mut c = connect_all(&mut m, &pos);
+    // A second client on vehicle 1's port waits while the first is served.
+    let mut waiting = Client::connect(m.ports()[1]);
+    c[0].send(&heartbeat(1, 1));
+    pump_until(&mut m, 0.0, &pos, "frame read", |m| m.frames_read(0) == 1);
+    m.step(0.05, &pos);
+    c[1].frames(1);
+    assert_eq!(m.frames_written(1), 1);
+    assert!(
+        waiting.quiet(Duration::from_millis(50)),
+        "one client at a time"
+    );
+
+    // The first client leaves; the waiting one takes over with fresh counts.
+    let first = c.remove(1);
+    drop(first);
+    pump_until(&mut m, 0.05, &pos, "the next client accepted", |m| {
+        m.stats().connections == 3 && m.is_connected(1)
+    });
+    assert_eq!(m.frames_written(1), 0);
+    c[0].send(&heartbeat(1, 2));
+    pump_until(&mut m, 0.05, &pos, "frame read", |m| m.frames_read(0) == 2);
+    m.step(0.1, &pos);
+    assert_eq!(waiting.frames(1)[0].bytes, heartbeat(1, 2));
+    assert_eq!(m.frames_written(1), 1);
+    // And it can transmit too.
+    waiting.send(&heartbeat(2, 3));
+    pump_until(&mut m, 0.1, &pos, "frame read", |m| m.frames_read(1) == 1);
+    m.step(0.2, &pos);
+    assert_eq!(c[0].frames(1)[0].bytes, heartbeat(2, 3));
+}
+
+#[test]
+fn outages_lose_every_frame_while_on() {
+    let pos = line(2, 10.0);
+    let cfg = RadioConfig {
+        links: vec![LinkOverride {
+            a: Member::Vehicle(0),
+            b: Member::Vehicle(1),
+            loss: None,
+            latency_s: Some(0.5),
+            range_m: None,
+        }],
+        ..RadioConfig::ephemeral()
+    };
+    let mut m = medium(&cfg, 2);
+    let mut c = connect_all(&mut m, &pos);
+    m.set_outage(true);
+    c[0].send(&heartbeat(1, 1));
+    pump_until(&mut m, 0.0, &pos, "frame read", |m| m.frames_read(0) == 1);
+    m.step(1.0, &pos);
+    assert!(c[1].quiet(Duration::from_millis(100)));
+    assert_eq!(m.stats().lost_outage, 2, "vehicle 1 and the ground station");
+
+    m.set_outage(false);
+    m.set_member_outage(Member::Vehicle(1), true);
+    c[0].send(&heartbeat(1, 2));
+    pump_until(&mut m, 1.0, &pos, "frame read", |m| m.frames_read(0) == 2);
+    m.step(2.0, &pos);
+    assert!(c[1].quiet(Duration::from_millis(100)), "its radio is off");
+    assert_eq!(
+        m.take_gcs_frames().len(),
+        1,
+        "the ground station still hears"
+    );
+
+    // Radio back: the link's own latency (0.5 s) applies.
+    m.set_member_outage(Member::Vehicle(1), false);
+    c[0].send(&heartbeat(1, 3));
+    pump_until(&mut m, 2.0, &pos, "frame read", |m| m.frames_read(0) == 3);
+    m.step(2.4, &pos);
+    assert!(c[1].quiet(Duration::from_millis(50)), "not before 0.5 s");
+    m.step(2.5, &pos);
+    assert_eq!(c[1].frames(1)[0].bytes, heartbeat(1, 3));
+}
