@@ -1,0 +1,239 @@
+//! MAVLink over TCP against a local listener: frames both ways, garbage skipped and
+//! counted, reconnection after the server drops the connection or goes away.
+
+mod link_common;
+
+use std::time::Duration;
+
+use companion::link::{Address, LinkConfig, LinkEvent, MavLink, SignatureCheck};
+use link_common::*;
+use mavlink::dialects::ardupilotmega::MavMessage;
+use tokio::io::AsyncWriteExt;
+use tokio::net::TcpListener;
+
+fn config(port: u16) -> LinkConfig {
+    LinkConfig {
+        name: "autopilot",
+        address: Address::Tcp {
+            host: "127.0.0.1".into(),
+            port,
+        },
+        sysid: 2,
+        compid: 191,
+        signing: None,
+    }
+}
+
+async fn listener() -> (TcpListener, u16) {
+    let l = TcpListener::bind("127.0.0.1:0").await.expect("bind");
+    let port = l.local_addr().expect("addr").port();
+    (l, port)
+}
+
+#[tokio::test]
+async fn frames_flow_both_ways_with_the_links_ids_and_sequence() {
+    let (l, port) = listener().await;
+    let mut link = MavLink::spawn(config(port));
+    let (mut sock, _) = tokio::time::timeout(WAIT, l.accept())
+        .await
+        .unwrap()
+        .unwrap();
+    assert!(matches!(
+        next_event(&mut link, "connect").await,
+        LinkEvent::Connected { epoch: 1 }
+    ));
+
+    for seq in 0..3u8 {
+        sock.write_all(&autopilot_frame(seq, &heartbeat(u32::from(seq))))
+            .await
+            .unwrap();
+    }
+    for seq in 0..3u8 {
+        match next_event(&mut link, "a heartbeat").await {
+            LinkEvent::Frame(f) => {
+                assert_eq!(f.header.system_id, 1);
+                assert_eq!(f.header.component_id, 1);
+                assert_eq!(f.header.sequence, seq);
+                assert_eq!(f.epoch, 1);
+                assert_eq!(f.signature, SignatureCheck::Unsigned);
+                match f.msg {
+                    MavMessage::HEARTBEAT(h) => assert_eq!(h.custom_mode, u32::from(seq)),
+                    other => panic!("expected HEARTBEAT, got {other:?}"),
+                }
+                assert_eq!(
+                    &f.raw[..],
+                    &autopilot_frame(seq, &heartbeat(u32::from(seq)))[..]
+                );
+            }
+            other => panic!("expected a frame, got {other:?}"),
+        }
+    }
+
+    let sender = link.sender();
+    assert!(link.send(&command(1.0)));
+    assert!(sender.send(&command(2.0)));
+    let raw = autopilot_frame(77, &heartbeat(9));
+    assert!(link.send_raw(raw.clone().into()));
+    let got = read_frames(&mut sock, 3).await;
+    assert_eq!(
+        got.iter()
+            .map(|f| (f.header.system_id, f.header.component_id, f.header.sequence))
+            .collect::<Vec<_>>(),
+        vec![(2, 191, 0), (2, 191, 1), (1, 1, 77)]
+    );
+    assert_eq!(
+        &got[2].raw[..],
+        &raw[..],
+        "send_raw writes the bytes unchanged"
+    );
+    match got[1].decode().unwrap() {
+        MavMessage::COMMAND_LONG(c) => assert_eq!(c.param1, 2.0),
+        other => panic!("expected COMMAND_LONG, got {other:?}"),
+    }
+
+    eventually("frames_out counted", || link.stats().frames_out == 3).await;
+    let s = link.stats();
+    assert_eq!(s.frames_in, 3);
+    assert_eq!(s.read_this_epoch, 3);
+    assert_eq!(s.written_this_epoch, 3);
+    assert_eq!(s.unsigned, 3);
+    assert_eq!(s.bad_frames, 0);
+    assert_eq!(s.connects, 1);
+    assert!(s.connected);
+}
+
+#[tokio::test]
+async fn garbage_between_frames_is_skipped_and_counted() {
+    let (l, port) = listener().await;
+    let mut link = MavLink::spawn(config(port));
+    let (mut sock, _) = tokio::time::timeout(WAIT, l.accept())
+        .await
+        .unwrap()
+        .unwrap();
+    next_event(&mut link, "connect").await;
+
+    // Garbage without start bytes: every byte is skipped, no frame is lost.
+    let garbage = b"NMEA $GPGGA,123519,4807.038,N*47\r\n";
+    let mut bytes = Vec::new();
+    for seq in 0..4u8 {
+        bytes.extend_from_slice(garbage);
+        bytes.extend(autopilot_frame(seq, &heartbeat(0)));
+    }
+    // A frame with a flipped payload byte (bad CRC), then a good one.
+    let mut bad = autopilot_frame(4, &heartbeat(0x1234_5678));
+    bad[11] ^= 0x01;
+    bytes.extend(&bad);
+    bytes.extend(autopilot_frame(5, &heartbeat(0)));
+    // Byte by byte in places: resynchronisation must not depend on read boundaries.
+    let (a, b) = bytes.split_at(bytes.len() / 3);
+    for c in a.chunks(1) {
+        sock.write_all(c).await.unwrap();
+    }
+    sock.write_all(b).await.unwrap();
+
+    let mut seqs = Vec::new();
+    while seqs.len() < 5 {
+        if let LinkEvent::Frame(f) = next_event(&mut link, "frames after garbage").await {
+            seqs.push(f.header.sequence);
+        }
+    }
+    assert_eq!(seqs, vec![0, 1, 2, 3, 5]);
+    let s = link.stats();
+    assert_eq!(s.frames_in, 5);
+    assert!(s.bad_crc >= 1, "{s:?}");
+    assert_eq!(
+        s.bad_frames,
+        s.bad_crc + s.unknown_id + s.truncated + s.undecodable
+    );
+    // The garbage, plus at least the corrupted frame's start byte.
+    assert!(s.skipped_bytes > 4 * garbage.len() as u64, "{s:?}");
+    assert!(s.connected, "garbage never ends the link");
+}
+
+#[tokio::test]
+async fn reconnects_after_the_server_drops_and_after_it_goes_away() {
+    let (l, port) = listener().await;
+    let mut link = MavLink::spawn(config(port));
+    let (mut sock, _) = tokio::time::timeout(WAIT, l.accept())
+        .await
+        .unwrap()
+        .unwrap();
+    next_event(&mut link, "connect").await;
+    assert!(link.send(&heartbeat(1)));
+    read_frames(&mut sock, 1).await;
+    sock.write_all(&autopilot_frame(0, &heartbeat(0)))
+        .await
+        .unwrap();
+    next_event(&mut link, "frame").await;
+    eventually("one written", || link.stats().written_this_epoch == 1).await;
+
+    // 1. The server closes this connection but keeps listening.
+    drop(sock);
+    let (ev, _) = next_state_event(&mut link, "disconnect").await;
+    match ev {
+        LinkEvent::Disconnected { epoch, reason } => {
+            assert_eq!(epoch, 1);
+            assert!(reason.contains("closed"), "{reason}");
+        }
+        other => panic!("expected Disconnected, got {other:?}"),
+    }
+    assert!(!link.send(&heartbeat(2)), "not connected: refused");
+    assert_eq!(link.stats().dropped_out, 1);
+    let (mut sock, _) = tokio::time::timeout(WAIT, l.accept())
+        .await
+        .unwrap()
+        .unwrap();
+    assert!(matches!(
+        next_event(&mut link, "reconnect").await,
+        LinkEvent::Connected { epoch: 2 }
+    ));
+    let s = link.stats();
+    assert_eq!((s.epoch, s.connects), (2, 2));
+    assert_eq!((s.written_this_epoch, s.read_this_epoch), (0, 0));
+    assert!(link.send(&heartbeat(3)));
+    let f = read_frames(&mut sock, 1).await;
+    assert_eq!(
+        f[0].header.sequence, 1,
+        "the sequence continues across connections"
+    );
+
+    // 2. The server goes away entirely, then comes back on the same port.
+    drop(sock);
+    drop(l);
+    let (ev, _) = next_state_event(&mut link, "disconnect").await;
+    assert!(matches!(ev, LinkEvent::Disconnected { epoch: 2, .. }));
+    // Let a few connection attempts fail (backoff 0.5 s, 1 s, ...).
+    tokio::time::sleep(Duration::from_millis(1800)).await;
+    let l = TcpListener::bind(("127.0.0.1", port))
+        .await
+        .expect("rebind the port");
+    let (mut sock, _) = tokio::time::timeout(Duration::from_secs(8), l.accept())
+        .await
+        .expect("the link reconnects within the 5 s backoff cap")
+        .unwrap();
+    assert!(matches!(
+        next_event(&mut link, "reconnect").await,
+        LinkEvent::Connected { epoch: 3 }
+    ));
+    sock.write_all(&autopilot_frame(9, &heartbeat(0)))
+        .await
+        .unwrap();
+    match next_event(&mut link, "frame on epoch 3").await {
+        LinkEvent::Frame(f) => assert_eq!((f.epoch, f.header.sequence), (3, 9)),
+        other => panic!("expected a frame, got {other:?}"),
+    }
+    assert_eq!(link.stats().connects, 3);
+}
+
+#[tokio::test]
+async fn an_unreachable_server_is_retried_without_events() {
+    let (l, port) = listener().await;
+    drop(l);
+    let mut link = MavLink::spawn(config(port));
+    // Nothing listens: no Connected, sends refused and counted.
+    let r = tokio::time::timeout(Duration::from_millis(1200), link.recv()).await;
+    assert!(r.is_err(), "no event while nothing listens: {r:?}");
+    assert!(!link.send(&heartbeat(0)));
+    let s = link.stats();
+    assert_eq!((s.connects, s.dropped_out, s.connected), (0, 1, false));
+}
