@@ -1,0 +1,392 @@
+//! The ATCC (air traffic control code): each vehicle's identity, role and state on
+//! the radio, carried in a stock MAVLink FOLLOW_TARGET (id 144) so that any GCS can
+//! read the position.
+//!
+//! `custom_state` (u64) layout: bits 0–7 tier, 8–15 group, 16–23 follow tier,
+//! 24–31 follow group (both 0xFF when following nobody), 32–39 flags, 40–47 the
+//! beacon power in dBm as an i8; bits 48–63 are zero (ignored on reception, for
+//! later additions).
+
+use mavlink::dialects::ardupilotmega::FOLLOW_TARGET_DATA;
+use nalgebra::Vector3;
+use rf_model::geo::GeoPoint;
+use rf_model::{IfcError, IfcId};
+
+use crate::guidance::LeaderTrack;
+use crate::guidance::frames::yaw_of_quaternion;
+
+/// FOLLOW_TARGET est_capabilities bits: position, velocity, attitude + rates.
+pub const EST_CAPABILITIES: u8 = 1 | 2 | 8;
+const CAP_POS: u8 = 1;
+const CAP_VEL: u8 = 2;
+const CAP_ATT: u8 = 8;
+const NOBODY: u8 = 0xFF;
+
+/// The state flags of an ATCC (custom_state bits 32–39).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct AtccFlags {
+    /// bit 0: the beacon is transmitting.
+    pub beacon_on: bool,
+    /// bit 1: guidance is gps-only.
+    pub gps_only: bool,
+    /// bit 2: the leader is seen on the array.
+    pub leader_seen: bool,
+    /// bit 3: following (state Follow).
+    pub following: bool,
+    /// bit 4: holding (leader lost).
+    pub holding: bool,
+    /// bit 5: in failsafe.
+    pub failsafe: bool,
+}
+
+impl AtccFlags {
+    /// The flag byte.
+    pub fn bits(&self) -> u8 {
+        [
+            self.beacon_on,
+            self.gps_only,
+            self.leader_seen,
+            self.following,
+            self.holding,
+            self.failsafe,
+        ]
+        .iter()
+        .enumerate()
+        .fold(0, |acc, (i, &on)| acc | (u8::from(on) << i))
+    }
+
+    /// From the flag byte (bits 6 and 7 ignored).
+    pub fn from_bits(b: u8) -> Self {
+        let bit = |i: u8| b & (1 << i) != 0;
+        Self {
+            beacon_on: bit(0),
+            gps_only: bit(1),
+            leader_seen: bit(2),
+            following: bit(3),
+            holding: bit(4),
+            failsafe: bit(5),
+        }
+    }
+}
+
+/// One vehicle's ATCC.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Atcc {
+    /// MAVLink system id of the sender (its vehicle's).
+    pub sysid: u8,
+    /// Its own identity (tier, group).
+    pub ifc: IfcId,
+    /// Whom it follows, if anyone.
+    pub follow: Option<IfcId>,
+    /// Its state.
+    pub flags: AtccFlags,
+    /// Its beacon power, dBm (whole dBm on the wire).
+    pub beacon_power_dbm: i8,
+    /// Position, altitude AMSL.
+    pub pos: GeoPoint,
+    /// Velocity NED, m/s.
+    pub vel_ned_mps: Vector3<f64>,
+    /// Attitude quaternion [w, x, y, z] (all zero = unknown).
+    pub attitude_q: [f32; 4],
+    /// Body rates (roll, pitch, yaw), rad/s.
+    pub rates: [f32; 3],
+    /// Position variance [σ²_n, σ²_e, σ²_d], m² (0 = unknown).
+    pub pos_var: [f32; 3],
+    /// The sender's mission clock, ms.
+    pub time_ms: u64,
+}
+
+/// Why a FOLLOW_TARGET is not a valid ATCC.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum AtccError {
+    /// est_capabilities lacks the position bit.
+    #[error(
+        "FOLLOW_TARGET from system {sysid} has no position (est_capabilities {caps:#x}, expected bit 0 set)"
+    )]
+    NoPosition { sysid: u8, caps: u8 },
+    /// Latitude/longitude outside ±90°/±180°.
+    #[error("FOLLOW_TARGET from system {sysid}: lat {lat} / lon {lon} degE7 is off the globe")]
+    OffGlobe { sysid: u8, lat: i32, lon: i32 },
+    /// A field is NaN or infinite.
+    #[error("FOLLOW_TARGET from system {sysid}: {field} is not finite")]
+    NotFinite { sysid: u8, field: &'static str },
+    /// The sender's tier/group has no code.
+    #[error("FOLLOW_TARGET from system {sysid}: own IFC: {source}")]
+    BadIfc {
+        sysid: u8,
+        #[source]
+        source: IfcError,
+    },
+    /// The followed tier/group has no code (and is not 0xFF/0xFF).
+    #[error("FOLLOW_TARGET from system {sysid}: followed IFC: {source}")]
+    BadFollow {
+        sysid: u8,
+        #[source]
+        source: IfcError,
+    },
+}
+
+impl Atcc {
+    /// The FOLLOW_TARGET carrying this ATCC (acc = 0, est_capabilities = pos, vel,
+    /// att). Non-finite values go out as 0 (unknown), never as NaN.
+    pub fn to_follow_target(&self) -> FOLLOW_TARGET_DATA {
+        let (ft, fg) = self.follow.map_or((NOBODY, NOBODY), |f| (f.tier, f.group));
+        let custom_state = u64::from(self.ifc.tier)
+            | u64::from(self.ifc.group) << 8
+            | u64::from(ft) << 16
+            | u64::from(fg) << 24
+            | u64::from(self.flags.bits()) << 32
+            | u64::from(self.beacon_power_dbm as u8) << 40;
+        let f = |v: f64| if v.is_finite() { v as f32 } else { 0.0 };
+        let clean = |v: f32| if v.is_finite() { v } else { 0.0 };
+        let deg_e7 = |d: f64, lim: f64| {
+            if d.is_finite() {
+                (d.clamp(-lim, lim) * 1e7).round() as i32
+            } else {
+                0
+            }
+        };
+        FOLLOW_TARGET_DATA {
+            timestamp: self.time_ms,
+            custom_state,
+            lat: deg_e7(self.pos.lat_deg, 90.0),
+            lon: deg_e7(self.pos.lon_deg, 180.0),
+            alt: f(self.pos.alt_m),
+            vel: [
+                f(self.vel_ned_mps.x),
+                f(self.vel_ned_mps.y),
+                f(self.vel_ned_mps.z),
+            ],
+            acc: [0.0; 3],
+            attitude_q: self.attitude_q.map(clean),
+            rates: self.rates.map(clean),
+            position_cov: self.pos_var.map(clean),
+            est_capabilities: EST_CAPABILITIES,
+        }
+    }
+
+    /// The ATCC in a FOLLOW_TARGET from system `sysid`. Missing velocity or attitude
+    /// (per est_capabilities) read as zero (unknown).
+    pub fn from_follow_target(sysid: u8, m: &FOLLOW_TARGET_DATA) -> Result<Atcc, AtccError> {
+        if m.est_capabilities & CAP_POS == 0 {
+            return Err(AtccError::NoPosition {
+                sysid,
+                caps: m.est_capabilities,
+            });
+        }
+        if m.lat.unsigned_abs() > 900_000_000 || m.lon.unsigned_abs() > 1_800_000_000 {
+            return Err(AtccError::OffGlobe {
+                sysid,
+                lat: m.lat,
+                lon: m.lon,
+            });
+        }
+        let finite = |field: &'static str, v: &[f32]| {
+            if v.iter().all(|x| x.is_finite()) {
+                Ok(())
+            } else {
+                Err(AtccError::NotFinite { sysid, field })
+            }
+        };
+        finite("alt", &[m.alt])?;
+        let has_vel = m.est_capabilities & CAP_VEL != 0;
+        let has_att = m.est_capabilities & CAP_ATT != 0;
+        if has_vel {
+            finite("vel", &m.vel)?;
+        }
+        if has_att {
+            finite("attitude_q", &m.attitude_q)?;
+            finite("rates", &m.rates)?;
+        }
+        finite("position_cov", &m.position_cov)?;
+        let cs = m.custom_state;
+        let byte = |i: u32| (cs >> (8 * i)) as u8;
+        let ifc =
+            IfcId::new(byte(0), byte(1)).map_err(|source| AtccError::BadIfc { sysid, source })?;
+        let follow = match (byte(2), byte(3)) {
+            (NOBODY, NOBODY) => None,
+            (t, g) => {
+                Some(IfcId::new(t, g).map_err(|source| AtccError::BadFollow { sysid, source })?)
+            }
+        };
+        Ok(Atcc {
+            sysid,
+            ifc,
+            follow,
+            flags: AtccFlags::from_bits(byte(4)),
+            beacon_power_dbm: byte(5) as i8,
+            pos: GeoPoint::new(
+                f64::from(m.lat) * 1e-7,
+                f64::from(m.lon) * 1e-7,
+                f64::from(m.alt),
+            ),
+            vel_ned_mps: if has_vel {
+                Vector3::new(
+                    f64::from(m.vel[0]),
+                    f64::from(m.vel[1]),
+                    f64::from(m.vel[2]),
+                )
+            } else {
+                Vector3::zeros()
+            },
+            attitude_q: if has_att { m.attitude_q } else { [0.0; 4] },
+            rates: if has_att { m.rates } else { [0.0; 3] },
+            pos_var: m.position_cov,
+            time_ms: m.timestamp,
+        })
+    }
+
+    /// Heading from the attitude, degrees [0, 360); `None` when the attitude is
+    /// unknown.
+    pub fn yaw_deg(&self) -> Option<f64> {
+        yaw_of_quaternion(self.attitude_q).map(|y| rf_model::geometry::wrap_deg_360(y.to_degrees()))
+    }
+
+    /// The leader track guidance uses, received at `receive_time_s` (own clock).
+    /// Without attitude the heading is the course over ground (north when slower
+    /// than 0.5 m/s).
+    pub fn leader_track(&self, receive_time_s: f64) -> LeaderTrack {
+        let v = self.vel_ned_mps;
+        let yaw_deg = self.yaw_deg().unwrap_or_else(|| {
+            if v.x.hypot(v.y) > 0.5 {
+                rf_model::geometry::wrap_deg_360(v.y.atan2(v.x).to_degrees())
+            } else {
+                0.0
+            }
+        });
+        LeaderTrack {
+            pos: self.pos,
+            vel_ned_mps: v,
+            yaw_deg,
+            sender_time_s: self.time_ms as f64 * 1e-3,
+            receive_time_s,
+            beacon_power_dbm: f64::from(self.beacon_power_dbm),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::guidance::frames::quaternion_of_euler;
+
+    fn sample() -> Atcc {
+        Atcc {
+            sysid: 3,
+            ifc: IfcId::new(3, 2).expect("valid"),
+            follow: Some(IfcId::new(2, 2).expect("valid")),
+            flags: AtccFlags {
+                beacon_on: true,
+                leader_seen: true,
+                following: true,
+                ..AtccFlags::default()
+            },
+            beacon_power_dbm: -7,
+            pos: GeoPoint::new(-35.363_261_9, 149.165_230_1, 612.5),
+            vel_ned_mps: Vector3::new(5.0, -0.25, 0.5),
+            attitude_q: quaternion_of_euler(0.02, -0.1, 120f64.to_radians()),
+            rates: [0.01, -0.02, 0.3],
+            pos_var: [0.5, 0.5, 1.2],
+            time_ms: 123_456,
+        }
+    }
+
+    #[test]
+    fn custom_state_layout() {
+        let m = sample().to_follow_target();
+        // tier 3, group 2, follows 2.2, flags 0b1101, power −7 dBm = 0xF9.
+        assert_eq!(m.custom_state, 0x0000_F90D_0202_0203);
+        assert_eq!(m.est_capabilities, 11);
+        assert_eq!(m.acc, [0.0; 3]);
+        let nobody = Atcc {
+            follow: None,
+            ifc: IfcId::SWARM_LEADER,
+            flags: AtccFlags::default(),
+            beacon_power_dbm: 0,
+            ..sample()
+        };
+        assert_eq!(nobody.to_follow_target().custom_state, 0xFFFF_0001);
+    }
+
+    #[test]
+    fn round_trip() {
+        let a = sample();
+        let m = a.to_follow_target();
+        let b = Atcc::from_follow_target(3, &m).expect("valid");
+        assert_eq!(b.ifc, a.ifc);
+        assert_eq!(b.follow, a.follow);
+        assert_eq!(b.flags, a.flags);
+        assert_eq!(b.beacon_power_dbm, -7);
+        assert_eq!(b.time_ms, 123_456);
+        // degE7 is 1.1 cm; altitude and velocity go as f32.
+        assert!((b.pos.lat_deg - a.pos.lat_deg).abs() < 1e-7);
+        assert!((b.pos.lon_deg - a.pos.lon_deg).abs() < 1e-7);
+        assert!((b.pos.alt_m - 612.5).abs() < 1e-4);
+        assert!((b.vel_ned_mps - a.vel_ned_mps).norm() < 1e-6);
+        assert!((b.yaw_deg().expect("attitude") - 120.0).abs() < 1e-3);
+        for bits in 0..64u8 {
+            assert_eq!(AtccFlags::from_bits(bits).bits(), bits);
+        }
+        let t = b.leader_track(124.0);
+        assert!((t.sender_time_s - 123.456).abs() < 1e-9 && t.beacon_power_dbm == -7.0);
+        assert!((t.yaw_deg - 120.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn refusals() {
+        let good = sample().to_follow_target();
+        let mut m = good;
+        m.custom_state = (m.custom_state & !0xFFFF) | 0x11_01; // 1.17
+        let e = Atcc::from_follow_target(3, &m).unwrap_err();
+        assert!(matches!(e, AtccError::BadIfc { sysid: 3, .. }), "{e}");
+        assert!(e.to_string().contains("IFC 1.17 has no code"), "{e}");
+        let mut m = good;
+        m.custom_state = (m.custom_state & !0xFFFF_0000) | 0x00FF_0000; // follow 255.0
+        assert!(matches!(
+            Atcc::from_follow_target(3, &m),
+            Err(AtccError::BadFollow { .. })
+        ));
+        let mut m = good;
+        m.vel[1] = f32::NAN;
+        let e = Atcc::from_follow_target(3, &m).unwrap_err();
+        assert_eq!(
+            e,
+            AtccError::NotFinite {
+                sysid: 3,
+                field: "vel"
+            }
+        );
+        assert_eq!(
+            e.to_string(),
+            "FOLLOW_TARGET from system 3: vel is not finite"
+        );
+        let mut m = good;
+        m.alt = f32::INFINITY;
+        assert!(matches!(
+            Atcc::from_follow_target(3, &m),
+            Err(AtccError::NotFinite { field: "alt", .. })
+        ));
+        let mut m = good;
+        m.lat = 900_000_001;
+        assert!(matches!(
+            Atcc::from_follow_target(3, &m),
+            Err(AtccError::OffGlobe { .. })
+        ));
+        let mut m = good;
+        m.est_capabilities = 0;
+        assert!(matches!(
+            Atcc::from_follow_target(3, &m),
+            Err(AtccError::NoPosition { .. })
+        ));
+    }
+
+    #[test]
+    fn unknown_attitude_heads_along_the_track() {
+        let mut m = sample().to_follow_target();
+        m.est_capabilities = CAP_POS | CAP_VEL;
+        m.vel = [0.0, -3.0, 0.0]; // flying west
+        let a = Atcc::from_follow_target(3, &m).expect("valid");
+        assert_eq!(a.yaw_deg(), None);
+        assert!((a.leader_track(0.0).yaw_deg - 270.0).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,692 @@
+//! The guidance law and the follower's state machine (see the crate README,
+//! "Guidance", for the reasoning).
+
+use std::collections::{BTreeMap, VecDeque};
+
+use nalgebra::{UnitQuaternion, Vector3};
+use rf_model::geo::{GeoPoint, LocalFrame};
+
+use super::frames::{free_space_range_m, heading_to_ned};
+use super::{
+    DoaFix, FollowState, FsAction, GuidanceConfig, GuidanceMode, GuidanceOutput, LeaderTrack,
+    OwnState, RelSource, Setpoint,
+};
+
+/// How far back own states are kept to find the attitude at a frame's time, s.
+const HISTORY_S: f64 = 2.0;
+/// Time constant of the leader velocity estimate while only the array sees it, s.
+const DOA_VEL_TAU_S: f64 = 1.0;
+/// A leader clock that jumps back this far is a restart, not a reordered message, s.
+const SENDER_RESTART_S: f64 = 5.0;
+
+/// Events counted since start (for the status line and the tests).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct GuidanceCounters {
+    /// ATCC tracks with a non-finite or off-globe value, ignored.
+    pub atcc_refused: u64,
+    /// ATCC tracks older than the one held (reordered by the radio), ignored.
+    pub atcc_out_of_order: u64,
+    /// DoA fixes used.
+    pub doa_accepted: u64,
+    /// DoA fixes under the SINR gate.
+    pub doa_low_sinr: u64,
+    /// DoA fixes farther than the gate from the GPS relative vector.
+    pub doa_outliers: u64,
+    /// DoA fixes with a non-finite value, or older than the last one used.
+    pub doa_refused: u64,
+    /// Extrapolations cut to `max_extrapolation_s` (a stale message or a wrong clock).
+    pub extrapolation_clamped: u64,
+    /// Setpoints moved out to the minimum separation.
+    pub separation_pushes: u64,
+    /// Setpoints for which no point outside every neighbour's minimum separation was
+    /// found (the least bad one was sent).
+    pub separation_unresolved: u64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct OwnSample {
+    time_s: f64,
+    ned_m: Vector3<f64>,
+    vel_ned_mps: Vector3<f64>,
+    att: UnitQuaternion<f64>,
+}
+
+/// The low-passed DoA correction of the GPS relative vector (NED, m).
+#[derive(Debug, Clone, Copy)]
+struct Correction {
+    c_ned_m: Vector3<f64>,
+    /// Frame time of the last fix folded in.
+    fix_time_s: f64,
+    /// Our clock when it was folded in.
+    at_s: f64,
+}
+
+/// The leader from the array alone (radio lost): position NED in our frame.
+#[derive(Debug, Clone, Copy)]
+struct DoaLeader {
+    ned_m: Vector3<f64>,
+    vel_ned_mps: Vector3<f64>,
+    fix_time_s: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct HoldPoint {
+    ned_m: Vector3<f64>,
+    yaw_deg: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Neighbour {
+    pos: GeoPoint,
+    vel_ned_mps: Vector3<f64>,
+    rx_s: f64,
+}
+
+/// The follower's guidance: feed it messages, ask it for setpoints.
+#[derive(Debug, Clone)]
+pub struct Guidance {
+    cfg: GuidanceConfig,
+    frame: Option<LocalFrame>,
+    history: VecDeque<OwnSample>,
+    leader: Option<LeaderTrack>,
+    atcc_heard_s: Option<f64>,
+    doa_seen_s: Option<f64>,
+    corr: Option<Correction>,
+    doa_leader: Option<DoaLeader>,
+    hold: Option<HoldPoint>,
+    state: FollowState,
+    fs_sent: bool,
+    neighbours: BTreeMap<u8, Neighbour>,
+    counters: GuidanceCounters,
+}
+
+impl Guidance {
+    /// A follower with no leader yet (Idle).
+    pub fn new(cfg: GuidanceConfig) -> Self {
+        Self {
+            cfg,
+            frame: None,
+            history: VecDeque::new(),
+            leader: None,
+            atcc_heard_s: None,
+            doa_seen_s: None,
+            corr: None,
+            doa_leader: None,
+            hold: None,
+            state: FollowState::Idle,
+            fs_sent: false,
+            neighbours: BTreeMap::new(),
+            counters: GuidanceCounters::default(),
+        }
+    }
+
+    /// The settings in force.
+    pub fn config(&self) -> &GuidanceConfig {
+        &self.cfg
+    }
+
+    /// New settings, in force from the next call (an offset, mode or timeout change
+    /// acts at once; the leader and its estimates are kept).
+    pub fn set_config(&mut self, cfg: GuidanceConfig) {
+        if cfg.mode == GuidanceMode::GpsOnly {
+            // The array is ignored: its correction must not come back stale later.
+            self.corr = None;
+            self.doa_leader = None;
+            self.doa_seen_s = None;
+        }
+        self.cfg = cfg;
+    }
+
+    /// Forget the leader (a role change): Idle until the new one is heard.
+    pub fn reset_leader(&mut self) {
+        self.leader = None;
+        self.atcc_heard_s = None;
+        self.doa_seen_s = None;
+        self.corr = None;
+        self.doa_leader = None;
+        self.hold = None;
+        self.state = FollowState::Idle;
+        self.fs_sent = false;
+    }
+
+    /// The state after the last update.
+    pub fn state(&self) -> FollowState {
+        self.state
+    }
+
+    /// Counted events.
+    pub fn counters(&self) -> &GuidanceCounters {
+        &self.counters
+    }
+
+    /// The leader's last ATCC, if any since start or the last reset.
+    pub fn leader(&self) -> Option<&LeaderTrack> {
+        self.leader.as_ref()
+    }
+
+    /// The DoA correction of the GPS relative vector in force at `now_s`, NED m
+    /// (zero when there is none).
+    pub fn doa_correction_ned_m(&self, now_s: f64) -> Vector3<f64> {
+        self.correction_at(now_s).0
+    }
+
+    /// The leader's ATCC arrived (received at `now_s`).
+    pub fn on_atcc(&mut self, track: &LeaderTrack, now_s: f64) {
+        let finite = [
+            track.pos.lat_deg,
+            track.pos.lon_deg,
+            track.pos.alt_m,
+            track.yaw_deg,
+            track.sender_time_s,
+            track.receive_time_s,
+            track.beacon_power_dbm,
+        ]
+        .iter()
+        .chain(track.vel_ned_mps.iter())
+        .all(|v| v.is_finite());
+        if !finite
+            || track.pos.lat_deg.abs() > 90.0
+            || track.pos.lon_deg.abs() > 180.0
+            || !now_s.is_finite()
+        {
+            self.counters.atcc_refused += 1;
+            return;
+        }
+        if let Some(prev) = &self.leader {
+            let back = prev.sender_time_s - track.sender_time_s;
+            if back >= 0.0 && back < SENDER_RESTART_S {
+                self.counters.atcc_out_of_order += 1;
+                return;
+            }
+        }
+        self.leader = Some(*track);
+        self.atcc_heard_s = Some(now_s);
+    }
+
+    /// Another vehicle's position (from its ATCC) for the separation guard.
+    pub fn on_neighbour(&mut self, id: u8, pos: GeoPoint, vel_ned_mps: Vector3<f64>, now_s: f64) {
+        let finite = [pos.lat_deg, pos.lon_deg, pos.alt_m, now_s]
+            .iter()
+            .chain(vel_ned_mps.iter())
+            .all(|v| v.is_finite());
+        if finite {
+            self.neighbours.insert(
+                id,
+                Neighbour {
+                    pos,
+                    vel_ned_mps,
+                    rx_s: now_s,
+                },
+            );
+        }
+    }
+
+    /// One array frame's result: the leader's fix (None when not identified) and the
+    /// own state nearest the frame.
+    pub fn on_doa(&mut self, fix: Option<DoaFix>, own: &OwnState, now_s: f64) {
+        self.push_own(own);
+        let Some(fix) = fix else { return };
+        if self.cfg.mode == GuidanceMode::GpsOnly {
+            return;
+        }
+        let finite = [
+            fix.dir.az_deg,
+            fix.dir.el_deg,
+            fix.power_dbm,
+            fix.sinr_db,
+            fix.time_s,
+            now_s,
+        ]
+        .iter()
+        .all(|v| v.is_finite());
+        if !finite {
+            self.counters.doa_refused += 1;
+            return;
+        }
+        if fix.sinr_db < self.cfg.min_doa_sinr_db {
+            self.counters.doa_low_sinr += 1;
+            return;
+        }
+        let (Some(leader), Some(frame)) = (self.leader, self.frame) else {
+            // Seen before heard: the leader counts as present, but without its beacon
+            // power and heading there is no relative vector yet.
+            self.doa_seen_s = Some(now_s);
+            return;
+        };
+        let Some(at) = self.own_at(fix.time_s) else {
+            self.counters.doa_refused += 1;
+            return;
+        };
+        let u = at.att * fix.dir.unit_vector();
+        let rho_rssi = free_space_range_m(
+            leader.beacon_power_dbm,
+            fix.power_dbm,
+            self.cfg.rssi_gain_db,
+            self.cfg.carrier_hz,
+        );
+        let atcc_fresh = self
+            .atcc_heard_s
+            .is_some_and(|t| now_s - t <= self.cfg.follow_timeout_s);
+        if atcc_fresh {
+            let leader_ned = self.extrapolate_leader(&frame, &leader, fix.time_s);
+            let r_gps = leader_ned - at.ned_m;
+            let rho_gps = u.dot(&r_gps);
+            let w = self.cfg.range_weight.clamp(0.0, 1.0);
+            let rho = if rho_rssi.is_finite() && rho_rssi > 0.0 {
+                w * rho_rssi + (1.0 - w) * rho_gps
+            } else {
+                rho_gps
+            };
+            let r_doa = rho * u;
+            let gate = self.cfg.outlier_sigma * self.cfg.gps_rel_sigma_m;
+            if rho <= 0.0 || (r_doa - r_gps).norm() > gate {
+                self.counters.doa_outliers += 1;
+                return;
+            }
+            let c_raw = r_doa - r_gps;
+            self.corr = Some(match self.corr {
+                Some(c) if fix.time_s <= c.fix_time_s => {
+                    self.counters.doa_refused += 1;
+                    return;
+                }
+                Some(c) if now_s - c.at_s <= self.cfg.doa_max_age_s => {
+                    let alpha = low_pass_gain(fix.time_s - c.fix_time_s, self.cfg.doa_filter_tau_s);
+                    Correction {
+                        c_ned_m: c.c_ned_m + alpha * (c_raw - c.c_ned_m),
+                        fix_time_s: fix.time_s,
+                        at_s: now_s,
+                    }
+                }
+                _ => Correction {
+                    c_ned_m: c_raw,
+                    fix_time_s: fix.time_s,
+                    at_s: now_s,
+                },
+            });
+            // Keep the array-only estimate warm for a radio outage.
+            let c = self.corr.map_or(c_raw, |c| c.c_ned_m);
+            self.doa_leader = Some(DoaLeader {
+                ned_m: leader_ned + c,
+                vel_ned_mps: leader.vel_ned_mps,
+                fix_time_s: fix.time_s,
+            });
+        } else {
+            if !(rho_rssi.is_finite() && rho_rssi > 0.0) {
+                self.counters.doa_refused += 1;
+                return;
+            }
+            let raw = at.ned_m + rho_rssi * u;
+            self.doa_leader = Some(match self.doa_leader {
+                Some(d) if fix.time_s <= d.fix_time_s => {
+                    self.counters.doa_refused += 1;
+                    return;
+                }
+                Some(d) => {
+                    let dt = fix.time_s - d.fix_time_s;
+                    let predicted = d.ned_m + d.vel_ned_mps * dt;
+                    let alpha = low_pass_gain(dt, self.cfg.doa_filter_tau_s);
+                    let ned_m = predicted + alpha * (raw - predicted);
+                    let beta = low_pass_gain(dt, DOA_VEL_TAU_S);
+                    let vel_raw = (ned_m - d.ned_m) / dt;
+                    DoaLeader {
+                        ned_m,
+                        vel_ned_mps: d.vel_ned_mps + beta * (vel_raw - d.vel_ned_mps),
+                        fix_time_s: fix.time_s,
+                    }
+                }
+                None => DoaLeader {
+                    ned_m: raw,
+                    vel_ned_mps: Vector3::zeros(),
+                    fix_time_s: fix.time_s,
+                },
+            });
+        }
+        self.counters.doa_accepted += 1;
+        self.doa_seen_s = Some(now_s);
+    }
+
+    /// The setpoint and state at `now_s`.
+    pub fn update(&mut self, own: &OwnState, now_s: f64) -> GuidanceOutput {
+        self.push_own(own);
+        let timeout = self.cfg.neighbour_timeout_s;
+        self.neighbours.retain(|_, n| now_s - n.rx_s <= timeout);
+        let idle = GuidanceOutput {
+            setpoint: None,
+            state: FollowState::Idle,
+            action: None,
+            est_offset_error_m: f64::NAN,
+            rel_source: RelSource::Gps,
+        };
+        let (Some(frame), Some(leader)) = (self.frame, self.leader) else {
+            self.state = FollowState::Idle;
+            return idle;
+        };
+        if !now_s.is_finite() {
+            return GuidanceOutput {
+                state: self.state,
+                ..idle
+            };
+        }
+        let own_ned = frame.ned_of(&own.pos);
+        let doa_used = self.cfg.mode == GuidanceMode::Doa;
+        let last_seen = [self.atcc_heard_s, self.doa_seen_s.filter(|_| doa_used)]
+            .into_iter()
+            .flatten()
+            .fold(f64::NEG_INFINITY, f64::max);
+        let age = now_s - last_seen;
+        let mut obstacles = self.neighbour_obstacles(&frame, now_s);
+
+        let (sp_ned, vel, yaw_deg, err, rel, state) = if age <= self.cfg.follow_timeout_s {
+            let atcc_fresh = self
+                .atcc_heard_s
+                .is_some_and(|t| now_s - t <= self.cfg.follow_timeout_s);
+            let (leader_ned, leader_vel, rel) = if atcc_fresh {
+                let gps = self.extrapolate_leader(&frame, &leader, now_s);
+                let (c, current) = if doa_used {
+                    self.correction_at(now_s)
+                } else {
+                    (Vector3::zeros(), false)
+                };
+                let rel = if current {
+                    RelSource::Doa
+                } else {
+                    RelSource::Gps
+                };
+                (gps + c, leader.vel_ned_mps, rel)
+            } else if let Some(d) = self.doa_leader {
+                let dt = self.clamp_extrapolation(now_s - d.fix_time_s);
+                (d.ned_m + d.vel_ned_mps * dt, d.vel_ned_mps, RelSource::Doa)
+            } else {
+                // Seen on the array before any usable fix: fly on the last ATCC.
+                let gps = self.extrapolate_leader(&frame, &leader, now_s);
+                (gps, Vector3::zeros(), RelSource::Gps)
+            };
+            let r = leader_ned - own_ned;
+            let r_des = -heading_to_ned(&self.cfg.offset.as_vector(), leader.yaw_deg.to_radians());
+            obstacles.push((leader_ned, leader_vel));
+            self.hold = None;
+            self.fs_sent = false;
+            (
+                own_ned + (r - r_des),
+                leader_vel,
+                leader.yaw_deg,
+                (r - r_des).norm(),
+                rel,
+                FollowState::Follow,
+            )
+        } else {
+            let hold = *self.hold.get_or_insert(HoldPoint {
+                ned_m: own_ned,
+                yaw_deg: own.yaw_rad.to_degrees(),
+            });
+            let leader_ned = self.extrapolate_leader(&frame, &leader, now_s);
+            obstacles.push((leader_ned, Vector3::zeros()));
+            let state = if age <= self.cfg.follow_timeout_s + self.cfg.fs_timeout_s {
+                FollowState::Hold
+            } else {
+                FollowState::Failsafe(self.cfg.fs_action)
+            };
+            (
+                hold.ned_m,
+                Vector3::zeros(),
+                hold.yaw_deg,
+                f64::NAN,
+                RelSource::Gps,
+                state,
+            )
+        };
+
+        // A failsafe switches once; the action is asked for on that edge only.
+        let mut action = None;
+        if let FollowState::Failsafe(a) = state
+            && !self.fs_sent
+        {
+            self.fs_sent = true;
+            if a != FsAction::Hold {
+                action = Some(a);
+            }
+        }
+        self.state = state;
+        let fly = !matches!(state, FollowState::Failsafe(FsAction::Rtl | FsAction::Land));
+        let setpoint = fly.then(|| {
+            let (p, v) = self.separate(sp_ned, vel, own_ned, &obstacles);
+            Setpoint {
+                pos: frame.geo_of(&p),
+                vel_ned_mps: v,
+                yaw_deg: rf_model::geometry::wrap_deg_360(yaw_deg),
+            }
+        });
+        GuidanceOutput {
+            setpoint,
+            state,
+            action,
+            est_offset_error_m: err,
+            rel_source: rel,
+        }
+    }
+
+    fn push_own(&mut self, own: &OwnState) {
+        let finite = [
+            own.pos.lat_deg,
+            own.pos.lon_deg,
+            own.pos.alt_m,
+            own.roll_rad,
+            own.pitch_rad,
+            own.yaw_rad,
+            own.time_s,
+        ]
+        .iter()
+        .chain(own.vel_ned_mps.iter())
+        .all(|v| v.is_finite());
+        if !finite {
+            return;
+        }
+        let frame = *self.frame.get_or_insert_with(|| LocalFrame::new(own.pos));
+        let sample = OwnSample {
+            time_s: own.time_s,
+            ned_m: frame.ned_of(&own.pos),
+            vel_ned_mps: own.vel_ned_mps,
+            att: UnitQuaternion::from_euler_angles(own.roll_rad, own.pitch_rad, own.yaw_rad),
+        };
+        match self.history.back() {
+            Some(last) if own.time_s < last.time_s => return,
+            Some(last) if own.time_s == last.time_s => {
+                self.history.pop_back();
+            }
+            _ => {}
+        }
+        self.history.push_back(sample);
+        while self
+            .history
+            .front()
+            .is_some_and(|s| own.time_s - s.time_s > HISTORY_S)
+        {
+            self.history.pop_front();
+        }
+    }
+
+    /// Own position and attitude at `t`: interpolated between the states around it,
+    /// or the nearest one moved by its velocity (bounded) outside the history.
+    fn own_at(&self, t: f64) -> Option<OwnSample> {
+        let first = self.history.front()?;
+        let last = self.history.back()?;
+        let moved = |s: &OwnSample| {
+            let dt = self.clamp_extrapolation(t - s.time_s).clamp(-0.5, 0.5);
+            OwnSample {
+                time_s: t,
+                ned_m: s.ned_m + s.vel_ned_mps * dt,
+                ..*s
+            }
+        };
+        if t <= first.time_s {
+            return Some(moved(first));
+        }
+        if t >= last.time_s {
+            return Some(moved(last));
+        }
+        let i = self.history.partition_point(|s| s.time_s <= t);
+        let (a, b) = (&self.history[i - 1], &self.history[i]);
+        let f = (t - a.time_s) / (b.time_s - a.time_s);
+        Some(OwnSample {
+            time_s: t,
+            ned_m: a.ned_m.lerp(&b.ned_m, f),
+            vel_ned_mps: a.vel_ned_mps.lerp(&b.vel_ned_mps, f),
+            att: a.att.slerp(&b.att, f),
+        })
+    }
+
+    fn clamp_extrapolation(&self, dt: f64) -> f64 {
+        let m = self.cfg.max_extrapolation_s;
+        dt.clamp(-m, m)
+    }
+
+    /// The leader's position NED at time `t` from its ATCC: moved by its velocity
+    /// over its age plus the latency the timestamps do not show.
+    fn extrapolate_leader(
+        &mut self,
+        frame: &LocalFrame,
+        leader: &LeaderTrack,
+        t: f64,
+    ) -> Vector3<f64> {
+        let stamp = if self.cfg.sender_clock_shared {
+            leader.sender_time_s
+        } else {
+            leader.receive_time_s
+        };
+        let age = t - stamp + self.cfg.link_latency_s;
+        let dt = self.clamp_extrapolation(age);
+        if dt != age {
+            self.counters.extrapolation_clamped += 1;
+        }
+        frame.ned_of(&leader.pos) + leader.vel_ned_mps * dt
+    }
+
+    /// The correction in force and whether it is current (a fix within
+    /// `doa_max_age_s`); older ones fade out.
+    fn correction_at(&self, now_s: f64) -> (Vector3<f64>, bool) {
+        match self.corr {
+            None => (Vector3::zeros(), false),
+            Some(c) => {
+                let age = now_s - c.at_s;
+                if age <= self.cfg.doa_max_age_s {
+                    (c.c_ned_m, true)
+                } else {
+                    let fade = (-(age - self.cfg.doa_max_age_s)
+                        / self.cfg.doa_decay_tau_s.max(1e-3))
+                    .exp();
+                    (c.c_ned_m * fade, false)
+                }
+            }
+        }
+    }
+
+    fn neighbour_obstacles(
+        &mut self,
+        frame: &LocalFrame,
+        now_s: f64,
+    ) -> Vec<(Vector3<f64>, Vector3<f64>)> {
+        let latency = self.cfg.link_latency_s;
+        let neighbours: Vec<Neighbour> = self.neighbours.values().copied().collect();
+        neighbours
+            .iter()
+            .map(|n| {
+                let age = now_s - n.rx_s + latency;
+                let dt = self.clamp_extrapolation(age);
+                if dt != age {
+                    self.counters.extrapolation_clamped += 1;
+                }
+                (frame.ned_of(&n.pos) + n.vel_ned_mps * dt, n.vel_ned_mps)
+            })
+            .collect()
+    }
+
+    /// Moves `p` radially out of every obstacle's minimum-separation sphere and
+    /// drops the velocity component that would close on it again.
+    fn separate(
+        &mut self,
+        p: Vector3<f64>,
+        vel: Vector3<f64>,
+        own_ned: Vector3<f64>,
+        obstacles: &[(Vector3<f64>, Vector3<f64>)],
+    ) -> (Vector3<f64>, Vector3<f64>) {
+        let min = self.cfg.min_separation_m;
+        if !(min > 0.0) || obstacles.is_empty() {
+            return (p, vel);
+        }
+        // Slightly beyond, so that rounding in the global conversion stays outside.
+        let target = min * (1.0 + 1e-6) + 1e-6;
+        let clearance = |q: &Vector3<f64>| {
+            obstacles
+                .iter()
+                .map(|(o, _)| (q - o).norm())
+                .fold(f64::INFINITY, f64::min)
+        };
+        let away = |q: &Vector3<f64>, o: &Vector3<f64>| {
+            let d = q - o;
+            if d.norm() > 1e-9 {
+                d.normalize()
+            } else if (own_ned - o).norm() > 1e-9 {
+                (own_ned - o).normalize()
+            } else {
+                Vector3::new(0.0, 0.0, -1.0)
+            }
+        };
+        let mut q = p;
+        let mut pushed = false;
+        for _ in 0..8 {
+            let mut moved = false;
+            for (o, _) in obstacles {
+                if (q - o).norm() < min {
+                    q = o + away(&q, o) * target;
+                    moved = true;
+                    pushed = true;
+                }
+            }
+            if !moved {
+                break;
+            }
+        }
+        if clearance(&q) < min {
+            // Crowded: try staying put, or stepping straight away from each one.
+            let mut candidates = vec![own_ned];
+            candidates.extend(
+                obstacles
+                    .iter()
+                    .map(|(o, _)| o + away(&own_ned, o) * target),
+            );
+            q = candidates
+                .into_iter()
+                .chain(std::iter::once(q))
+                .max_by(|a, b| clearance(a).total_cmp(&clearance(b)))
+                .unwrap_or(q);
+            if clearance(&q) < min {
+                self.counters.separation_unresolved += 1;
+            }
+        }
+        if !pushed {
+            return (p, vel);
+        }
+        self.counters.separation_pushes += 1;
+        let mut v = vel;
+        for (o, ov) in obstacles {
+            let d = q - o;
+            if d.norm() < min * 1.01 && d.norm() > 1e-9 {
+                let n = d.normalize();
+                let closing = (v - ov).dot(&n);
+                if closing < 0.0 {
+                    v -= closing * n;
+                }
+            }
+        }
+        (q, v)
+    }
+}
+
+/// Gain of a first-order low-pass for a step of `dt` with time constant `tau`.
+fn low_pass_gain(dt: f64, tau: f64) -> f64 {
+    if tau <= 0.0 {
+        1.0
+    } else {
+        1.0 - (-dt.max(0.0) / tau).exp()
+    }
+}

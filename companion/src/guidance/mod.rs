@@ -1,0 +1,273 @@
+//! Guidance: from the leader's ATCC (radio), its direction on the array (DoA) and the
+//! vehicle's own state to position + velocity setpoints for the autopilot.
+//!
+//! Pure logic: no sockets, no clocks. The run loop feeds [`Guidance::on_atcc`],
+//! [`Guidance::on_doa`] and [`Guidance::on_neighbour`] as messages arrive and calls
+//! [`Guidance::update`] at the setpoint rate; [`setpoint_message`] turns the result
+//! into the SET_POSITION_TARGET_GLOBAL_INT the autopilot accepts. The law and the
+//! reasoning behind it are in the crate README ("Guidance").
+//!
+//! Times (`*_time_s`, `now_s`) are one mission clock in seconds (the array frames'
+//! time in SITL); the leader's ATCC `sender_time_s` is read on the same clock when
+//! [`GuidanceConfig::sender_clock_shared`] is set.
+
+mod follow;
+pub mod frames;
+mod message;
+mod offset;
+
+pub use follow::{Guidance, GuidanceCounters};
+pub use message::{SETPOINT_TYPE_MASK, setpoint_message};
+pub use offset::{Offset, Preset};
+
+use nalgebra::Vector3;
+use rf_model::Direction;
+use rf_model::geo::GeoPoint;
+
+use crate::df::FrameResult;
+
+/// Which relative vector the law flies on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GuidanceMode {
+    /// GPS relative vector corrected by the array's direction and the beacon's
+    /// received power (FOLL_GUIDANCE 0).
+    #[default]
+    Doa,
+    /// Both vehicles' GPS only; the array is ignored (FOLL_GUIDANCE 1): the baseline.
+    GpsOnly,
+}
+
+/// What to do once the leader has been lost for FOLL_TIMEOUT + FOLL_FS_TIMEOUT.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FsAction {
+    /// Keep holding where the hold began (FOLL_FS_ACTION 0).
+    Hold,
+    /// Return to launch (FOLL_FS_ACTION 1, the default).
+    #[default]
+    Rtl,
+    /// Land where it is (FOLL_FS_ACTION 2).
+    Land,
+}
+
+impl FsAction {
+    /// From the FOLL_FS_ACTION parameter value.
+    pub fn from_param(value: f32) -> Option<Self> {
+        match value {
+            0.0 => Some(Self::Hold),
+            1.0 => Some(Self::Rtl),
+            2.0 => Some(Self::Land),
+            _ => None,
+        }
+    }
+
+    /// The FOLL_FS_ACTION parameter value.
+    pub fn param(self) -> f32 {
+        match self {
+            Self::Hold => 0.0,
+            Self::Rtl => 1.0,
+            Self::Land => 2.0,
+        }
+    }
+}
+
+/// The follower's state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FollowState {
+    /// No leader heard or seen since start (or since the leader changed).
+    Idle,
+    /// Following: setpoints track the leader.
+    Follow,
+    /// The leader lost for FOLL_TIMEOUT: holding where the hold began.
+    Hold,
+    /// Lost for FOLL_FS_TIMEOUT more: the failsafe action is in force.
+    Failsafe(FsAction),
+}
+
+impl FollowState {
+    /// The telemetry name ("idle", "follow", "hold", "failsafe").
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Idle => "idle",
+            Self::Follow => "follow",
+            Self::Hold => "hold",
+            Self::Failsafe(_) => "failsafe",
+        }
+    }
+}
+
+/// Where the relative vector of the last setpoint came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RelSource {
+    /// Array direction (with range fusion) applied.
+    Doa,
+    /// GPS positions only (gps-only mode, or no recent DoA fix).
+    Gps,
+}
+
+/// The leader as its last ATCC told it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LeaderTrack {
+    /// Position (altitude AMSL) from the leader's GLOBAL_POSITION_INT.
+    pub pos: GeoPoint,
+    /// Velocity NED, m/s.
+    pub vel_ned_mps: Vector3<f64>,
+    /// Heading, degrees clockwise from north.
+    pub yaw_deg: f64,
+    /// The ATCC timestamp on the leader's mission clock, s.
+    pub sender_time_s: f64,
+    /// When this companion received it, own mission clock, s.
+    pub receive_time_s: f64,
+    /// The leader's beacon transmit power, dBm (for the RSSI range).
+    pub beacon_power_dbm: f64,
+}
+
+/// This vehicle's state from its autopilot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OwnState {
+    /// Position (altitude AMSL) from GLOBAL_POSITION_INT.
+    pub pos: GeoPoint,
+    /// Velocity NED, m/s.
+    pub vel_ned_mps: Vector3<f64>,
+    /// Attitude from ATTITUDE, radians (ZYX Euler).
+    pub roll_rad: f64,
+    pub pitch_rad: f64,
+    pub yaw_rad: f64,
+    /// When this state was valid, mission clock, s.
+    pub time_s: f64,
+}
+
+/// The leader's direction measured by the array in one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DoaFix {
+    /// Direction towards the leader, body frame (FRD azimuth/elevation).
+    pub dir: Direction,
+    /// The leader's received power per element, dBm.
+    pub power_dbm: f64,
+    /// The leader's SINR after the beamformer, dB.
+    pub sinr_db: f64,
+    /// The frame's time, mission clock, s.
+    pub time_s: f64,
+}
+
+impl DoaFix {
+    /// The leader fix of a pipeline result, if the leader was identified.
+    pub fn from_frame(result: &FrameResult, time_s: f64) -> Option<Self> {
+        let leader = result.leader.as_ref()?;
+        let power_dbm = result.sources.get(leader.source_index)?.power_dbm;
+        Some(Self {
+            dir: leader.dir,
+            power_dbm,
+            sinr_db: leader.sinr_db,
+            time_s,
+        })
+    }
+}
+
+/// Settings of the guidance law. Defaults follow the parameter table.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GuidanceConfig {
+    /// Where to fly relative to the leader (FOLL_OFS_X/Y/Z), leader heading frame.
+    pub offset: Offset,
+    /// DoA-aided or gps-only (FOLL_GUIDANCE).
+    pub mode: GuidanceMode,
+    /// Age the ATCC timestamps do not show (the leader's GPS/autopilot pipeline
+    /// before stamping, and the time until our setpoint acts), s; added to the
+    /// measured age when extrapolating the leader.
+    pub link_latency_s: f64,
+    /// Weight of the RSSI range against the GPS range along the DoA (FOLL_RANGE_W),
+    /// 0..1.
+    pub range_weight: f64,
+    /// Time constant of the low-pass on the DoA correction, s.
+    pub doa_filter_tau_s: f64,
+    /// A DoA correction older than this no longer counts as current (the output says
+    /// `Gps`), s.
+    pub doa_max_age_s: f64,
+    /// After that, the correction fades with this time constant, s (GPS biases
+    /// drift slowly, so an old correction is still better than none for a while).
+    pub doa_decay_tau_s: f64,
+    /// Minimum SINR for a DoA fix to be used, dB.
+    pub min_doa_sinr_db: f64,
+    /// 1-σ of the GPS relative vector (both receivers), m: outlier gate scale.
+    pub gps_rel_sigma_m: f64,
+    /// DoA fixes farther than this many σ from the GPS relative vector are refused.
+    pub outlier_sigma: f64,
+    /// Carrier frequency of the beacons, Hz (for the RSSI range).
+    pub carrier_hz: f64,
+    /// Sum of transmit and receive antenna gains and losses, dB.
+    pub rssi_gain_db: f64,
+    /// Never command a setpoint closer than this to any known vehicle
+    /// (FOLL_MIN_SEP), m.
+    pub min_separation_m: f64,
+    /// Leader neither heard nor seen for this long → Hold (FOLL_TIMEOUT), s.
+    pub follow_timeout_s: f64,
+    /// Hold for this long → the failsafe action (FOLL_FS_TIMEOUT), s.
+    pub fs_timeout_s: f64,
+    /// The failsafe action (FOLL_FS_ACTION).
+    pub fs_action: FsAction,
+    /// Longest extrapolation of an ATCC or neighbour position, s (bounds the damage
+    /// of a wrong clock).
+    pub max_extrapolation_s: f64,
+    /// A neighbour not heard for this long is forgotten, s.
+    pub neighbour_timeout_s: f64,
+    /// The ATCC's sender time is on our mission clock (SITL; GPS-disciplined clocks
+    /// on hardware). When false, the age is measured from the receive time.
+    pub sender_clock_shared: bool,
+}
+
+impl Default for GuidanceConfig {
+    fn default() -> Self {
+        Self {
+            offset: Offset::new(-2.0, 0.0, 0.0),
+            mode: GuidanceMode::Doa,
+            link_latency_s: 0.05,
+            range_weight: 0.5,
+            doa_filter_tau_s: 0.3,
+            doa_max_age_s: 0.5,
+            doa_decay_tau_s: 10.0,
+            min_doa_sinr_db: 0.0,
+            gps_rel_sigma_m: 2.0,
+            outlier_sigma: 3.0,
+            carrier_hz: rf_model::geometry::DEFAULT_CARRIER_HZ,
+            rssi_gain_db: 0.0,
+            min_separation_m: 1.0,
+            follow_timeout_s: 3.0,
+            fs_timeout_s: 10.0,
+            fs_action: FsAction::Rtl,
+            max_extrapolation_s: 1.0,
+            neighbour_timeout_s: 3.0,
+            sender_clock_shared: true,
+        }
+    }
+}
+
+/// A setpoint for the autopilot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Setpoint {
+    /// Position; altitude AMSL (MAV_FRAME_GLOBAL_INT).
+    pub pos: GeoPoint,
+    /// Velocity feed-forward NED, m/s.
+    pub vel_ned_mps: Vector3<f64>,
+    /// Heading, degrees clockwise from north.
+    pub yaw_deg: f64,
+}
+
+/// What one [`Guidance::update`] decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GuidanceOutput {
+    /// The setpoint to send, if any (none when Idle, or in an RTL/LAND failsafe).
+    pub setpoint: Option<Setpoint>,
+    /// The follower's state.
+    pub state: FollowState,
+    /// Set once, on entering an RTL or LAND failsafe: command it.
+    pub action: Option<FsAction>,
+    /// |estimated relative vector − desired relative vector|, m (NaN when there is
+    /// no leader estimate).
+    pub est_offset_error_m: f64,
+    /// Where the relative vector came from.
+    pub rel_source: RelSource,
+}
