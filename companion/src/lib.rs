@@ -5,7 +5,15 @@
 //! - [`link`]: MAVLink links (TCP, UDP, serial; signing; reconnect) and the RF
 //!   front-end client.
 //! - [`offline`]: the pipeline over a SigMF recording (`companion doa`).
+//! - [`guidance`]: the follower's guidance law, leader-loss states, separation guard
+//!   and the setpoint message.
+//! - [`roles`], [`atcc`], [`params`]: who follows whom, the ATCC on the radio, the
+//!   companion's parameter table.
 
+pub mod atcc;
 pub mod df;
+pub mod guidance;
 pub mod link;
 pub mod offline;
+pub mod params;
+pub mod roles;
