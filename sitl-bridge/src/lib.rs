@@ -13,5 +13,7 @@ pub mod autopilot;
 pub mod clock;
 pub mod control;
 pub mod net;
+pub mod rf;
+pub mod scenario;
 pub mod sim;
 pub mod world;
