@@ -53,6 +53,9 @@ pub struct LinkConfig {
 }
 
 /// What a link reports.
+// Frames are nearly every event: boxing them would add an allocation per frame to
+// save space only in the rare connect/disconnect events.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum LinkEvent {
     /// A connection opened (TCP connected, serial port open, UDP bound and — for

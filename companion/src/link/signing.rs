@@ -129,7 +129,7 @@ pub fn signing_timestamp_now() -> u64 {
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_micros() as u64)
         .unwrap_or(0);
-    us.saturating_sub(SIGNING_EPOCH_UNIX_S * 1_000_000) / 10 & TIMESTAMP_MASK
+    (us.saturating_sub(SIGNING_EPOCH_UNIX_S * 1_000_000) / 10) & TIMESTAMP_MASK
 }
 
 /// The 6-byte signature of a signed frame (`frame` holds at least everything up to
