@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use companion::link::{Address, LinkConfig, LinkEvent, MavLink, SignatureCheck};
 use link_common::*;
+use mavlink::Message;
 use mavlink::dialects::ardupilotmega::MavMessage;
 use tokio::io::AsyncWriteExt;
 use tokio::net::TcpListener;
@@ -223,6 +224,33 @@ async fn reconnects_after_the_server_drops_and_after_it_goes_away() {
         other => panic!("expected a frame, got {other:?}"),
     }
     assert_eq!(link.stats().connects, 3);
+}
+
+#[tokio::test]
+async fn a_valid_frame_the_dialect_cannot_decode_counts_as_read_not_delivered() {
+    let (l, port) = listener().await;
+    let mut link = MavLink::spawn(config(port));
+    let (mut sock, _) = tokio::time::timeout(WAIT, l.accept())
+        .await
+        .unwrap()
+        .unwrap();
+    next_event(&mut link, "connect").await;
+    // COMMAND_ACK (id 77) for command 11 (SET_MODE), which MavCmd does not define:
+    // a frame an ArduPilot-like autopilot does send.
+    let mut f = vec![0xFD, 3, 0, 0, 5, 1, 1, 77, 0, 0, 11, 0, 0];
+    let crc = mavlink::calculate_crc(&f[1..], MavMessage::extra_crc(77));
+    f.extend(crc.to_le_bytes());
+    sock.write_all(&f).await.unwrap();
+    sock.write_all(&autopilot_frame(6, &heartbeat(0)))
+        .await
+        .unwrap();
+    match next_event(&mut link, "the heartbeat after it").await {
+        LinkEvent::Frame(f) => assert_eq!(f.header.sequence, 6),
+        other => panic!("expected the heartbeat, got {other:?}"),
+    }
+    let s = link.stats();
+    assert_eq!((s.undecodable, s.bad_frames, s.frames_in), (1, 1, 1));
+    assert_eq!(s.read_this_epoch, 2, "both frames were written by the peer");
 }
 
 #[tokio::test]

@@ -368,6 +368,48 @@ mod tests {
         assert!(matches!(f.decode(), Ok(MavMessage::HEARTBEAT(_))));
     }
 
+    /// Seeded xorshift: the garbage is the same on every run.
+    fn xorshift(state: &mut u64) -> u64 {
+        *state ^= *state << 13;
+        *state ^= *state >> 7;
+        *state ^= *state << 17;
+        *state
+    }
+
+    #[test]
+    fn every_frame_survives_random_garbage_full_of_start_bytes() {
+        let mut rng = 0x9E37_79B9_7F4A_7C15u64;
+        let mut bytes = Vec::new();
+        let n = 300;
+        for seq in 0..n {
+            let len = (xorshift(&mut rng) % 64) as usize;
+            for _ in 0..len {
+                // One byte in four a start byte: many false starts.
+                let r = xorshift(&mut rng);
+                bytes.push(match r % 8 {
+                    0 => STX_V2,
+                    1 => STX_V1,
+                    _ => (r >> 8) as u8,
+                });
+            }
+            bytes.extend(encode_v2(hdr(seq as u8), &heartbeat(), None));
+        }
+        // Trailing quiet bytes (no start byte) settle a false start left waiting for
+        // its announced length; a real link gets them from the next frames.
+        bytes.extend([0u8; MAX_FRAME_LEN]);
+        let mut p = Parser::new();
+        let mut got = 0;
+        for chunk in bytes.chunks(37) {
+            p.push(chunk);
+            got += all(&mut p).iter().filter(|r| r.is_ok()).count();
+        }
+        // A false start passes the 16-bit CRC by chance about once in 65536: none
+        // does in this seeded stream, so every real frame comes out.
+        assert_eq!(got, n);
+        assert_eq!(p.stats().frames, n as u64);
+        assert!(p.stats().bad_crc > 50, "{:?}", p.stats());
+    }
+
     impl PartialEq for Frame {
         fn eq(&self, other: &Self) -> bool {
             self.raw == other.raw
