@@ -251,6 +251,25 @@ async fn a_valid_frame_the_dialect_cannot_decode_counts_as_read_not_delivered() 
     let s = link.stats();
     assert_eq!((s.undecodable, s.bad_frames, s.frames_in), (1, 1, 1));
     assert_eq!(s.read_this_epoch, 2, "both frames were written by the peer");
+    assert_eq!(link.read_handled_this_epoch(), 2);
+
+    // Lockstep: an undecodable frame last still counts as seen once nothing waits,
+    // and a frame not yet returned by recv() does not.
+    sock.write_all(&autopilot_frame(7, &heartbeat(0)))
+        .await
+        .unwrap();
+    sock.write_all(&f).await.unwrap();
+    eventually("both read", || link.stats().read_this_epoch == 4).await;
+    assert_eq!(
+        link.read_handled_this_epoch(),
+        2,
+        "the heartbeat waits in the queue"
+    );
+    match next_event(&mut link, "heartbeat 7").await {
+        LinkEvent::Frame(f) => assert_eq!((f.header.sequence, f.read_this_epoch), (7, 3)),
+        other => panic!("expected the heartbeat, got {other:?}"),
+    }
+    assert_eq!(link.read_handled_this_epoch(), 4);
 }
 
 #[tokio::test]

@@ -77,6 +77,9 @@ pub struct Inbound {
     pub signature: SignatureCheck,
     /// The connection it arrived on.
     pub epoch: u32,
+    /// Frames with a valid checksum read in this connection up to and including
+    /// this one (undecodable ones included), for lockstep counts.
+    pub read_this_epoch: u32,
 }
 
 /// Counters of one link (cumulative unless named `_this_epoch`).
@@ -145,6 +148,9 @@ struct Counters {
     dropped_out: AtomicU64,
     connects: AtomicU64,
     read_this_epoch: AtomicU32,
+    /// `read_this_epoch` as of the last frame handed to the event queue (or
+    /// dropped as undecodable): never counts a frame still on its way to the queue.
+    read_queued: AtomicU32,
     /// Mirrors `OutState::epoch` for the writer's lock-free stale check.
     epoch: AtomicU32,
     connected: AtomicBool,
@@ -173,6 +179,7 @@ impl Shared {
         out.connected = true;
         out.written_this_epoch = 0;
         self.counters.read_this_epoch.store(0, Ordering::SeqCst);
+        self.counters.read_queued.store(0, Ordering::SeqCst);
         self.counters.epoch.store(out.epoch, Ordering::SeqCst);
         self.counters.connected.store(true, Ordering::SeqCst);
         self.counters.connects.fetch_add(1, Ordering::Relaxed);
@@ -289,6 +296,8 @@ pub struct MavLink {
     sender: LinkSender,
     events: mpsc::Receiver<LinkEvent>,
     task: JoinHandle<()>,
+    /// (epoch, `read_this_epoch` of the last frame `recv` returned).
+    returned: (u32, u32),
 }
 
 impl MavLink {
@@ -333,12 +342,38 @@ impl MavLink {
             sender: LinkSender { shared, tx },
             events,
             task,
+            returned: (0, 0),
         }
     }
 
     /// The next event; `None` only if the link's task has ended.
     pub async fn recv(&mut self) -> Option<LinkEvent> {
-        self.events.recv().await
+        let ev = self.events.recv().await;
+        match &ev {
+            Some(LinkEvent::Connected { epoch }) => self.returned = (*epoch, 0),
+            Some(LinkEvent::Frame(f)) => self.returned = (f.epoch, f.read_this_epoch),
+            _ => {}
+        }
+        ev
+    }
+
+    /// For lockstep: how many of the frames the peer wrote in this connection this
+    /// side has seen — every frame `recv` has returned, plus frames dropped as
+    /// undecodable after them once no event is waiting. Unlike
+    /// `stats().read_this_epoch` it never counts a frame still queued for `recv`,
+    /// so "seen n frames" means "handled n frames" for a caller that handles each
+    /// event before asking.
+    pub fn read_handled_this_epoch(&self) -> u32 {
+        let c = &self.sender.shared.counters;
+        let epoch = c.epoch.load(Ordering::SeqCst);
+        if self.returned.0 != epoch {
+            return 0; // this connection's `Connected` not returned yet
+        }
+        if self.events.is_empty() {
+            self.returned.1.max(c.read_queued.load(Ordering::SeqCst))
+        } else {
+            self.returned.1
+        }
     }
 
     /// See [`LinkSender::send`].

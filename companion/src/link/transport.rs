@@ -325,11 +325,15 @@ async fn drain_frames(io: &mut Io, epoch: u32) -> Result<(), Closed> {
             }
         };
         let c = &io.shared.counters;
-        c.read_this_epoch.fetch_add(1, Ordering::SeqCst);
+        let read = c
+            .read_this_epoch
+            .fetch_add(1, Ordering::SeqCst)
+            .wrapping_add(1);
         let msg = match frame.decode() {
             Ok(m) => m,
             Err(bad) => {
                 count_bad(io, &bad);
+                c.read_queued.store(read, Ordering::SeqCst);
                 continue;
             }
         };
@@ -350,8 +354,10 @@ async fn drain_frames(io: &mut Io, epoch: u32) -> Result<(), Closed> {
             raw: frame.raw,
             signature,
             epoch,
+            read_this_epoch: read,
         });
         send_event(io, ev).await?;
+        io.shared.counters.read_queued.store(read, Ordering::SeqCst);
     }
     io.shared
         .counters
