@@ -95,6 +95,35 @@ async fn frames_cross_a_57600_baud_pty_both_ways() {
 }
 
 #[tokio::test]
+async fn the_line_hanging_up_is_a_disconnect() {
+    let (master, path) = openpty();
+    let mut link = MavLink::spawn(LinkConfig {
+        name: "autopilot",
+        address: Address::Serial { path, baud: 57600 },
+        sysid: 4,
+        compid: 191,
+        signing: None,
+    });
+    assert!(matches!(
+        next_event(&mut link, "port open").await,
+        LinkEvent::Connected { epoch: 1 }
+    ));
+    // The far end goes away (a USB adapter unplugged hangs up the line the same way).
+    drop(master);
+    match next_event(&mut link, "hang-up").await {
+        LinkEvent::Disconnected { epoch: 1, reason } => {
+            assert!(
+                reason.contains("read") || reason.contains("closed"),
+                "{reason}"
+            )
+        }
+        other => panic!("expected Disconnected, got {other:?}"),
+    }
+    assert!(!link.stats().connected);
+    assert!(!link.send(&heartbeat(0)));
+}
+
+#[tokio::test]
 async fn a_missing_device_is_retried_not_fatal() {
     let mut link = MavLink::spawn(LinkConfig {
         name: "radio",

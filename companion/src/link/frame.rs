@@ -244,6 +244,7 @@ impl Frame {
 }
 
 /// Encodes `msg` as a MAVLink 2 frame; signed (trailer filled) when a signer is given.
+/// `header.system_id` must be at most 255 (MAVLink has 8-bit system ids).
 pub fn encode_v2(header: MavHeader, msg: &MavMessage, signer: Option<&mut Signer>) -> Vec<u8> {
     let mut raw = MAVLinkV2MessageRaw::new();
     match signer {
