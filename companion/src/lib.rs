@@ -1,5 +1,7 @@
 //! `companion`: the flight process of a swarm member.
 //!
+//! - [`app`]: `companion run`, the flight process's run loop.
+//! - [`config`]: `companion run`'s configuration (TOML file + command line).
 //! - [`df`]: direction finding (covariance, source counting, MUSIC, MVDR/LCMV,
 //!   leader identification, the per-frame pipeline).
 //! - [`link`]: MAVLink links (TCP, UDP, serial; signing; reconnect) and the RF
@@ -10,7 +12,9 @@
 //! - [`roles`], [`atcc`], [`params`]: who follows whom, the ATCC on the radio, the
 //!   companion's parameter table.
 
+pub mod app;
 pub mod atcc;
+pub mod config;
 pub mod df;
 pub mod guidance;
 pub mod link;

@@ -28,6 +28,25 @@ enum Command {
     /// line {"sample_start":…, "error":"…"}; the run goes on and exits with status 2.
     #[command(verbatim_doc_comment)]
     Doa(DoaArgs),
+
+    /// The flight process: follow the leader by direction finding and GPS.
+    ///
+    /// Connects to the autopilot (heartbeat from component 191 at 1 Hz; asks for
+    /// GLOBAL_POSITION_INT and ATTITUDE at 50 Hz), the radio (ATCC as FOLLOW_TARGET at
+    /// ATCC_RATE, parameters, role changes) and the RF front-end (array frames in,
+    /// beacon settings out), and streams SET_POSITION_TARGET_GLOBAL_INT at FOLL_SP_RATE
+    /// while the vehicle is armed, airborne and in GUIDED. Leader lost for
+    /// FOLL_TIMEOUT → hold; FOLL_FS_TIMEOUT later → FOLL_FS_ACTION (RTL by default).
+    ///
+    /// Every option is also a key of the --config TOML file (in brackets below); the
+    /// command line wins over the file, and both win over the persisted parameter
+    /// file. A config error exits with status 2.
+    ///
+    /// Example (SITL, two vehicles):
+    ///   companion run --instance 0 --ifc 1.0
+    ///   companion run --instance 1 --ifc 2.1 --offset -2,2,0
+    #[command(verbatim_doc_comment)]
+    Run(companion::config::RunArgs),
 }
 
 #[derive(Args, Debug)]
@@ -95,7 +114,60 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Doa(args) => doa(args),
+        Command::Run(args) => run(args),
     }
+}
+
+fn run(args: companion::config::RunArgs) -> ExitCode {
+    let cfg = match companion::config::Config::from_args(&args) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    init_logging(cfg.log_level.level());
+    let rt = match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: cannot start the runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match rt.block_on(companion::app::run(cfg)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e @ companion::app::AppError::Config(_))
+        | Err(e @ companion::app::AppError::Params(_)) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Logs to stderr at `level`, or as RUST_LOG says (`info`, `companion=debug`, …)
+/// when it is set and valid.
+fn init_logging(level: tracing::Level) {
+    use tracing_subscriber::filter::{LevelFilter, Targets};
+    use tracing_subscriber::prelude::*;
+    let filter = std::env::var("RUST_LOG")
+        .ok()
+        .and_then(|v| v.parse::<Targets>().ok())
+        .unwrap_or_else(|| Targets::new().with_default(LevelFilter::from_level(level)));
+    let _ = tracing_subscriber::registry()
+        .with(
+            tracing_subscriber::fmt::layer()
+                .with_writer(std::io::stderr)
+                .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr())),
+        )
+        .with(filter)
+        .try_init();
 }
 
 fn doa(args: DoaArgs) -> ExitCode {

@@ -1,0 +1,1257 @@
+//! `companion run`: the flight process. One tokio task runs a `select!` over the
+//! autopilot link, the radio link, the RF front-end and a 10 ms wall-clock tick;
+//! every handler is plain synchronous code on [`App`].
+//!
+//! - [`clock`]: the mission clock (frame time while array frames flow, else wall).
+//! - [`vehicle`]: the vehicle's state from its autopilot; commands with retries.
+//! - [`radio`]: signing policy and routing between the radio and the autopilot.
+//! - [`params_proto`]: the MAVLink parameter protocol for component 191.
+//! - [`status`]: the status line and drop counters.
+//! - [`telemetry`]: `--telemetry DIR` output.
+
+pub mod clock;
+pub mod params_proto;
+pub mod radio;
+pub mod status;
+pub mod telemetry;
+pub mod vehicle;
+
+use std::collections::{HashMap, VecDeque};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use mavlink::dialects::ardupilotmega::{
+    HEARTBEAT_DATA, MavAutopilot, MavMessage, MavModeFlag, MavResult, MavSeverity, MavState,
+    MavType, STATUSTEXT_DATA,
+};
+use nalgebra::Vector3;
+use rf_model::frontend::{ArrayFrame, BeaconSettings, LinkCounts};
+use rf_model::geo::GeoPoint;
+use rf_model::{ArrayGeometry, Direction, IfcId};
+use tracing::{debug, error, info, warn};
+
+use crate::atcc::{Atcc, AtccFlags};
+use crate::config::{COMPANION_COMPID, Config, ConfigError};
+use crate::df::{Criterion, DfConfig, DfPipeline, FrameResult, MusicConfig, SourceCount};
+use crate::guidance::frames::{quaternion_of_euler, rotate_body_to_ned};
+use crate::guidance::{
+    DoaFix, FollowState, FsAction, Guidance, GuidanceConfig, GuidanceMode, GuidanceOutput,
+    OwnState, setpoint_message,
+};
+use crate::link::{
+    Inbound, LinkConfig, LinkEvent, MavLink, RfEvent, RfLink, Signer, SigningConfig, encode_v2,
+};
+use crate::params::Params;
+use crate::roles::{BeaconMode, beacon_wanted, leader_of};
+use clock::{Every, MissionClock};
+use params_proto::{ParamServer, Via};
+use radio::{RefusalLog, SigningPolicy};
+use status::{Drops, StatusInputs};
+use telemetry::{FrameRecord, LeaderRecord, SourceRecord, Telemetry};
+use vehicle::{COPTER_LAND, COPTER_RTL, CommandOutcome, Commands, VehicleState};
+
+/// Rate of the autopilot streams the companion asks for, Hz (the SITL frame rate).
+pub const STREAM_RATE_HZ: f64 = 50.0;
+/// Lockstep: longest wait for the MAVLink frames an array frame announces, wall.
+pub const SYNC_TIMEOUT: Duration = Duration::from_secs(1);
+/// A follower counts for BCN_ENABLE auto while its ATCC was heard this recently, s.
+pub const FOLLOWER_WINDOW_S: f64 = 3.0;
+/// The leader counts as seen on the array while a fix is this recent, s.
+pub const SEEN_WINDOW_S: f64 = 1.0;
+/// Autopilot replies (COMMAND_ACK, PARAM_VALUE, …) go back to the radio for this long
+/// after a radio frame was routed to the autopilot, s.
+pub const RADIO_GCS_WINDOW_S: f64 = 5.0;
+/// "waiting for autopilot heartbeat" is logged this often, s.
+pub const WAITING_LOG_INTERVAL_S: f64 = 5.0;
+/// Link id of the radio's own signed frames; forwarded autopilot frames use the next.
+const RADIO_LINK_ID: u8 = 0;
+
+/// Why the companion could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum AppError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("parameters: {0}")]
+    Params(String),
+    #[error("direction finding: {0}")]
+    Df(#[from] crate::df::DfError),
+    #[error(transparent)]
+    Telemetry(#[from] telemetry::TelemetryError),
+}
+
+/// Which MAVLink link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LinkKind {
+    Autopilot,
+    Radio,
+}
+
+/// Role state derived from IFC_TG and FOLL_TG.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Role {
+    pub own: IfcId,
+    pub follow_override: Option<IfcId>,
+    pub leader: Option<IfcId>,
+}
+
+/// The running companion.
+pub struct App {
+    cfg: Config,
+    sysid: u8,
+    started: Instant,
+    ap: MavLink,
+    radio: Option<MavLink>,
+    rf: Option<RfLink>,
+    params: Params,
+    server: ParamServer,
+    role: Role,
+    guidance_base: GuidanceConfig,
+    guidance: Guidance,
+    vehicle: VehicleState,
+    commands: Commands,
+    clock: MissionClock,
+    geometry: ArrayGeometry,
+    df: Option<DfPipeline>,
+    df_key: Option<(Option<IfcId>, u64, u64)>,
+    telemetry: Option<Telemetry>,
+    pending: Option<(ArrayFrame, Instant, Instant)>,
+    heartbeat_every: Every,
+    atcc_every: Every,
+    gpi_forward_every: Every,
+    setpoint_every: Every,
+    status_every: Every,
+    drops_every: Every,
+    last_output: Option<GuidanceOutput>,
+    last_fix: Option<DoaFix>,
+    last_range_m: Option<f64>,
+    leader_heard_s: Option<f64>,
+    followers: HashMap<u8, f64>,
+    beacon: Option<BeaconSettings>,
+    setpoint_times: VecDeque<f64>,
+    drops: Drops,
+    refusals: RefusalLog,
+    policy: SigningPolicy,
+    forward_signer: Option<Signer>,
+    radio_heard: HashMap<u8, f64>,
+    radio_gcs_until_s: f64,
+    waiting_logged_s: Option<f64>,
+    intervals_requested: bool,
+    wrong_freq_warned: bool,
+    frames_processed: u64,
+}
+
+/// What the select loop woke up for.
+enum Wake {
+    Autopilot(Option<LinkEvent>),
+    Radio(Option<LinkEvent>),
+    Rf(Option<RfEvent>),
+    Tick,
+    Stop(&'static str),
+}
+
+async fn recv_link(link: &mut Option<MavLink>) -> Option<LinkEvent> {
+    match link {
+        Some(l) => l.recv().await,
+        None => std::future::pending().await,
+    }
+}
+
+async fn recv_rf(link: &mut Option<RfLink>) -> Option<RfEvent> {
+    match link {
+        Some(l) => l.recv().await,
+        None => std::future::pending().await,
+    }
+}
+
+/// Runs the companion until Ctrl-C or SIGTERM.
+pub async fn run(cfg: Config) -> Result<(), AppError> {
+    let mut app = App::start(cfg)?;
+    let mut tick = tokio::time::interval(Duration::from_millis(10));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    #[cfg(unix)]
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+    loop {
+        #[cfg(unix)]
+        let terminated = async {
+            match term.as_mut() {
+                Some(t) => t.recv().await,
+                None => std::future::pending().await,
+            }
+        };
+        #[cfg(not(unix))]
+        let terminated = std::future::pending::<Option<()>>();
+        let wake = tokio::select! {
+            ev = app.ap.recv() => Wake::Autopilot(ev),
+            ev = recv_link(&mut app.radio) => Wake::Radio(ev),
+            ev = recv_rf(&mut app.rf) => Wake::Rf(ev),
+            _ = tick.tick() => Wake::Tick,
+            _ = tokio::signal::ctrl_c() => Wake::Stop("interrupted"),
+            _ = terminated => Wake::Stop("terminated"),
+        };
+        match wake {
+            Wake::Autopilot(Some(ev)) => app.on_link_event(LinkKind::Autopilot, ev),
+            Wake::Radio(Some(ev)) => app.on_link_event(LinkKind::Radio, ev),
+            Wake::Rf(Some(ev)) => app.on_rf_event(ev),
+            // A link's task ended (it never should): stop listening to it.
+            Wake::Autopilot(None) => {
+                error!("autopilot link task ended; stopping");
+                break;
+            }
+            Wake::Radio(None) => {
+                error!("radio link task ended; going on without the radio");
+                app.radio = None;
+            }
+            Wake::Rf(None) => {
+                error!("RF link task ended; going on without the array");
+                app.rf = None;
+            }
+            Wake::Tick => app.on_tick(),
+            Wake::Stop(why) => {
+                info!("{why}: stopping");
+                break;
+            }
+        }
+        app.process_pending_if_ready(Instant::now());
+    }
+    app.shutdown();
+    Ok(())
+}
+
+impl App {
+    /// Load parameters, open telemetry and spawn the links.
+    pub fn start(cfg: Config) -> Result<App, AppError> {
+        let sysid = cfg.sysid;
+        let mut params = load_params(&cfg)?;
+        for (name, value) in &cfg.params.values {
+            params
+                .set(name, *value)
+                .map_err(|e| AppError::Params(format!("{name} = {value}: {e}")))?;
+        }
+        let geometry = cfg.array()?;
+        let telemetry = match &cfg.telemetry_dir {
+            Some(d) => Some(Telemetry::create(d, cfg.spectrum_at_s)?),
+            None => None,
+        };
+        let guidance_base = GuidanceConfig {
+            link_latency_s: cfg.link_latency_s,
+            carrier_hz: geometry.freq_hz,
+            ..GuidanceConfig::default()
+        };
+        let gcfg = params.guidance_config(&guidance_base);
+        let role = role_of(&params);
+        let signing = cfg.signing_key.clone().map(|key| SigningConfig {
+            key,
+            link_id: RADIO_LINK_ID,
+            sign_outgoing: true,
+            accept_unsigned: cfg.accept_unsigned_telemetry,
+        });
+        let policy = SigningPolicy {
+            keyed: signing.is_some(),
+            accept_unsigned_telemetry: cfg.accept_unsigned_telemetry,
+        };
+        let forward_signer = signing
+            .as_ref()
+            .map(|s| Signer::new(s.key.clone(), RADIO_LINK_ID + 1));
+        let ap = MavLink::spawn(LinkConfig {
+            name: "autopilot",
+            address: cfg.autopilot.clone(),
+            sysid,
+            compid: COMPANION_COMPID,
+            signing: None,
+        });
+        let radio = cfg.radio.clone().map(|address| {
+            MavLink::spawn(LinkConfig {
+                name: "radio",
+                address,
+                sysid,
+                compid: COMPANION_COMPID,
+                signing: signing.clone(),
+            })
+        });
+        let rf = cfg.rf.clone().map(RfLink::spawn);
+        info!(
+            "companion {} (sysid {sysid}) follows {}; autopilot {}, radio {}, rf {}, guidance {}, parameters in {}",
+            role.own,
+            role.leader.map_or("nobody".to_string(), |l| l.to_string()),
+            cfg.autopilot,
+            cfg.radio
+                .as_ref()
+                .map_or("none".to_string(), |a| a.to_string()),
+            cfg.rf
+                .as_ref()
+                .map_or("none".to_string(), |a| a.to_string()),
+            mode_name(gcfg.mode),
+            cfg.params_file.display()
+        );
+        let sp_rate = f64::from(params.get("FOLL_SP_RATE").unwrap_or(20.0));
+        let atcc_rate = f64::from(params.get("ATCC_RATE").unwrap_or(5.0));
+        let now = Instant::now();
+        let mut app = App {
+            sysid,
+            started: now,
+            ap,
+            radio,
+            rf,
+            server: ParamServer::new(sysid, COMPANION_COMPID),
+            params,
+            role,
+            guidance_base,
+            guidance: Guidance::new(gcfg),
+            vehicle: VehicleState::default(),
+            commands: Commands::default(),
+            clock: MissionClock::new(now),
+            geometry,
+            df: None,
+            df_key: None,
+            telemetry,
+            pending: None,
+            heartbeat_every: Every::hz(1.0),
+            atcc_every: Every::hz(atcc_rate),
+            gpi_forward_every: Every::hz(atcc_rate),
+            setpoint_every: Every::hz(sp_rate),
+            status_every: Every::hz(1.0),
+            drops_every: Every::new(10.0),
+            last_output: None,
+            last_fix: None,
+            last_range_m: None,
+            leader_heard_s: None,
+            followers: HashMap::new(),
+            beacon: None,
+            setpoint_times: VecDeque::new(),
+            drops: Drops::default(),
+            refusals: RefusalLog::default(),
+            policy,
+            forward_signer,
+            radio_heard: HashMap::new(),
+            radio_gcs_until_s: f64::NEG_INFINITY,
+            waiting_logged_s: None,
+            intervals_requested: false,
+            wrong_freq_warned: false,
+            frames_processed: 0,
+            cfg,
+        };
+        app.update_beacon(0.0);
+        Ok(app)
+    }
+
+    /// The role in force.
+    pub fn role(&self) -> Role {
+        self.role
+    }
+
+    // ------------------------------------------------------------ link events
+
+    fn on_link_event(&mut self, kind: LinkKind, ev: LinkEvent) {
+        let now = self.clock.now_s(Instant::now());
+        match ev {
+            LinkEvent::Connected { epoch } => {
+                info!("{} link connected (connection {epoch})", link_name(kind));
+                match kind {
+                    LinkKind::Autopilot => {
+                        // A new connection may be a restarted autopilot: ask again.
+                        self.vehicle.on_disconnect();
+                        self.commands.clear();
+                        self.intervals_requested = false;
+                        self.heartbeat_every.reset();
+                    }
+                    LinkKind::Radio => self.heartbeat_every.reset(),
+                }
+            }
+            LinkEvent::Disconnected { epoch, reason } => {
+                warn!(
+                    "{} link lost (connection {epoch}): {reason}; reconnecting",
+                    link_name(kind)
+                );
+                if kind == LinkKind::Autopilot {
+                    self.vehicle.on_disconnect();
+                    self.commands.clear();
+                    self.intervals_requested = false;
+                }
+            }
+            LinkEvent::Frame(inb) => match kind {
+                LinkKind::Autopilot => self.on_autopilot_frame(inb, now),
+                LinkKind::Radio => self.on_radio_frame(inb, now),
+            },
+        }
+    }
+
+    fn on_autopilot_frame(&mut self, inb: Inbound, now: f64) {
+        let h = inb.header;
+        let from_own_system = h.system_id == u32::from(self.sysid);
+        if from_own_system && h.component_id != COMPANION_COMPID {
+            let first = self.vehicle.on_message(h.component_id, &inb.msg, now);
+            if first {
+                info!(
+                    "autopilot heartbeat from {}.{} ({}, {})",
+                    h.system_id,
+                    h.component_id,
+                    self.vehicle.mode_name(),
+                    if self.vehicle.armed() {
+                        "armed"
+                    } else {
+                        "disarmed"
+                    }
+                );
+                self.request_streams();
+            }
+        } else if let MavMessage::HEARTBEAT(hb) = &inb.msg
+            && vehicle::is_autopilot_heartbeat(hb)
+            && self.vehicle.heartbeat.is_none()
+            && h.component_id == 1
+        {
+            warn!(
+                "autopilot heartbeat from system {} but this companion is --sysid {}; ignored",
+                h.system_id, self.sysid
+            );
+        }
+        match &inb.msg {
+            MavMessage::COMMAND_ACK(ack) if from_own_system => {
+                if let Some(outcome) = self.commands.on_ack(ack) {
+                    report_command(&outcome);
+                }
+            }
+            _ => {}
+        }
+        // Parameter protocol for component 191 (GCS via the autopilot's routing).
+        if radio::for_companion(&inb.msg, self.sysid, COMPANION_COMPID)
+            && self.handle_for_companion(&inb, Via::Autopilot, now)
+        {
+            return;
+        }
+        // Autopilot → radio: the vehicle's heartbeat (1 Hz) and position (ATCC rate)
+        // for every GCS on the radio; replies to systems heard on the radio.
+        if self.radio.is_none() || h.component_id == COMPANION_COMPID {
+            return;
+        }
+        let forward = if from_own_system {
+            match &inb.msg {
+                MavMessage::HEARTBEAT(_) => true,
+                MavMessage::GLOBAL_POSITION_INT(_) => self.gpi_forward_every.due(now),
+                msg => match mavlink::Message::target_system_id(msg) {
+                    Some(t) if t != self.sysid && t != 0 => self.radio_heard.contains_key(&t),
+                    // Untargeted replies (COMMAND_ACK, PARAM_VALUE, MISSION_*) go back
+                    // while a GCS on the radio is talking to the autopilot.
+                    _ => {
+                        now < self.radio_gcs_until_s
+                            && matches!(
+                                msg,
+                                MavMessage::COMMAND_ACK(_)
+                                    | MavMessage::PARAM_VALUE(_)
+                                    | MavMessage::STATUSTEXT(_)
+                                    | MavMessage::MISSION_ACK(_)
+                                    | MavMessage::MISSION_COUNT(_)
+                                    | MavMessage::MISSION_ITEM_INT(_)
+                                    | MavMessage::MISSION_REQUEST_INT(_)
+                            )
+                    }
+                },
+            }
+        } else {
+            false
+        };
+        if forward {
+            self.forward_to_radio(&inb);
+        }
+    }
+
+    /// Send an autopilot frame on the radio: unchanged, or re-signed with the radio
+    /// key (keeping the autopilot's header) so that everything on a keyed radio is
+    /// signed.
+    fn forward_to_radio(&mut self, inb: &Inbound) {
+        let Some(radio) = &self.radio else { return };
+        match self.forward_signer.as_mut() {
+            Some(signer) => {
+                let bytes = encode_v2(inb.header, &inb.msg, Some(signer));
+                radio.send_raw(Arc::from(bytes));
+            }
+            None => {
+                radio.send_raw(inb.raw.clone());
+            }
+        }
+    }
+
+    fn on_radio_frame(&mut self, inb: Inbound, now: f64) {
+        let sender = (inb.header.system_id as u8, inb.header.component_id);
+        if sender.0 == self.sysid && sender.1 == COMPANION_COMPID {
+            return; // our own frame echoed
+        }
+        if let Some(why) = self.policy.check(&inb.msg, inb.signature) {
+            self.drops.radio_refused += 1;
+            if self.refusals.record(sender, why, now) {
+                warn!(
+                    "radio: refused {} {} from {}.{} (signing is on; warned once per sender per 10 s)",
+                    why.describe(),
+                    mavlink::Message::message_name(&inb.msg),
+                    sender.0,
+                    sender.1
+                );
+            }
+            return;
+        }
+        if sender.0 != self.sysid {
+            self.radio_heard.insert(sender.0, now);
+        }
+        if let MavMessage::FOLLOW_TARGET(ft) = &inb.msg {
+            self.on_atcc(sender.0, ft, now);
+            return;
+        }
+        let mut handled = false;
+        if radio::for_companion(&inb.msg, self.sysid, COMPANION_COMPID) {
+            handled = self.handle_for_companion(&inb, Via::Radio, now);
+        }
+        if radio::radio_to_autopilot(&inb.msg, self.sysid, COMPANION_COMPID) {
+            self.ap.send_raw(inb.raw.clone());
+            self.radio_gcs_until_s = now + RADIO_GCS_WINDOW_S;
+        } else if !handled {
+            debug!(
+                "radio: {} from {}.{} not for us",
+                mavlink::Message::message_name(&inb.msg),
+                sender.0,
+                sender.1
+            );
+        }
+    }
+
+    /// A frame addressed to component 191; true when it was ours to handle.
+    fn handle_for_companion(&mut self, inb: &Inbound, via: Via, now: f64) -> bool {
+        let replies = self.server.handle(&inb.msg, &mut self.params, via);
+        let Some(replies) = replies else {
+            if let MavMessage::COMMAND_LONG(c) = &inb.msg
+                && c.target_component == COMPANION_COMPID
+            {
+                // Nothing is commanded on the companion by COMMAND_LONG (yet): say so.
+                let ack =
+                    MavMessage::COMMAND_ACK(mavlink::dialects::ardupilotmega::COMMAND_ACK_DATA {
+                        command: c.command,
+                        result: MavResult::MAV_RESULT_UNSUPPORTED,
+                    });
+                self.send_on(via, &ack);
+                return true;
+            }
+            return false;
+        };
+        for (dest, msg) in replies.messages {
+            match dest {
+                params_proto::Dest::Back => self.send_on(via, &msg),
+                params_proto::Dest::All => {
+                    self.ap.send(&msg);
+                    if let Some(r) = &self.radio {
+                        r.send(&msg);
+                    }
+                }
+            }
+        }
+        if let Some(change) = replies.changed {
+            info!(
+                "parameter {} = {} (by {} via {})",
+                change.0,
+                change.1,
+                inb.header.system_id,
+                via.name()
+            );
+            self.apply_params(now);
+            if let Err(e) = self.params.save(&self.cfg.params_file) {
+                warn!(
+                    "cannot persist parameters to {}: {e}",
+                    self.cfg.params_file.display()
+                );
+            }
+        }
+        if let Some(why) = replies.refused {
+            warn!(
+                "parameter set refused (from {} via {}): {why}",
+                inb.header.system_id,
+                via.name()
+            );
+        }
+        true
+    }
+
+    fn send_on(&self, via: Via, msg: &MavMessage) {
+        match via {
+            Via::Autopilot => {
+                self.ap.send(msg);
+            }
+            Via::Radio => {
+                if let Some(r) = &self.radio {
+                    r.send(msg);
+                }
+            }
+        }
+    }
+
+    fn on_atcc(
+        &mut self,
+        sysid: u8,
+        ft: &mavlink::dialects::ardupilotmega::FOLLOW_TARGET_DATA,
+        now: f64,
+    ) {
+        let atcc = match Atcc::from_follow_target(sysid, ft) {
+            Ok(a) => a,
+            Err(e) => {
+                self.drops.atcc_bad += 1;
+                debug!("radio: ATCC from {sysid} refused: {e}");
+                return;
+            }
+        };
+        if atcc.follow == Some(self.role.own) {
+            self.followers.insert(sysid, now);
+        }
+        if Some(atcc.ifc) == self.role.leader && sysid != self.sysid {
+            self.guidance.on_atcc(&atcc.leader_track(now), now);
+            self.leader_heard_s = Some(now);
+        } else {
+            self.guidance
+                .on_neighbour(sysid, atcc.pos, atcc.vel_ned_mps, now);
+        }
+    }
+
+    // ------------------------------------------------------------ RF events
+
+    fn on_rf_event(&mut self, ev: RfEvent) {
+        match ev {
+            RfEvent::Connected { epoch } => {
+                info!("RF front-end connected (connection {epoch})");
+            }
+            RfEvent::Disconnected { epoch, reason } => {
+                warn!("RF front-end lost (connection {epoch}): {reason}; reconnecting");
+                self.pending = None;
+            }
+            RfEvent::Refused(e) => {
+                self.drops.rf_refused += 1;
+                debug!("RF frame refused: {e}");
+            }
+            RfEvent::Frame(frame) => {
+                let wall = Instant::now();
+                // A frame still waiting (no lockstep) is superseded: process it now.
+                if let Some((old, decoded, _)) = self.pending.take() {
+                    self.process_frame(old, decoded);
+                }
+                self.pending = Some((frame, wall, wall + SYNC_TIMEOUT));
+            }
+        }
+    }
+
+    /// Process the waiting frame once the MAVLink frames it announces have arrived
+    /// (lockstep), or at once without lockstep, or after [`SYNC_TIMEOUT`].
+    fn process_pending_if_ready(&mut self, wall: Instant) {
+        let Some((frame, _, deadline)) = &self.pending else {
+            return;
+        };
+        // Counts of frames handled (returned by recv), not merely read off the socket.
+        let ap_read = self.ap.read_handled_this_epoch();
+        let radio_read = self.radio.as_ref().map_or(0, |r| r.read_handled_this_epoch());
+        let ready = !frame.lockstep
+            || (ap_read >= frame.sent.autopilot
+                && (self.radio.is_none() || radio_read >= frame.sent.radio));
+        if !ready && wall < *deadline {
+            return;
+        }
+        if !ready {
+            self.drops.sync_timeouts += 1;
+            warn!(
+                "lockstep frame {}: {} of {} autopilot and {} of {} radio frames after 1 s; processing anyway",
+                frame.seq,
+                ap_read,
+                frame.sent.autopilot,
+                radio_read,
+                frame.sent.radio
+            );
+        }
+        if let Some((frame, decoded, _)) = self.pending.take() {
+            self.process_frame(frame, decoded);
+        }
+    }
+
+    fn ensure_df(&mut self, frame: &ArrayFrame) -> Option<&mut DfPipeline> {
+        let spc = frame.sample_rate_hz / self.cfg.chip_rate_hz;
+        let key = (self.role.leader, spc.to_bits(), frame.freq_hz.to_bits());
+        if self.df_key != Some(key) || self.df.is_none() {
+            if (frame.freq_hz - self.geometry.freq_hz).abs() > 1.0 {
+                if !self.wrong_freq_warned {
+                    warn!(
+                        "array frames at {:.6} GHz but the airframe's array is for {:.6} GHz; steering at the frames' frequency",
+                        frame.freq_hz / 1e9,
+                        self.geometry.freq_hz / 1e9
+                    );
+                    self.wrong_freq_warned = true;
+                }
+                self.geometry.freq_hz = frame.freq_hz;
+            }
+            let d = &self.cfg.df;
+            let cfg = DfConfig {
+                sources: d
+                    .sources
+                    .map_or(SourceCount::Auto(Criterion::Mdl), SourceCount::Fixed),
+                music: MusicConfig {
+                    el_min_deg: d.el_min_deg,
+                    el_max_deg: d.el_max_deg,
+                    ..MusicConfig::default()
+                },
+                loading_rel: d.loading_rel,
+                forward_backward: d.forward_backward,
+                expected_ifc: self.role.leader,
+                samples_per_chip: spc.max(1.0),
+                false_alarm_prob: d.false_alarm_prob,
+                ..DfConfig::default()
+            };
+            match DfPipeline::new(&self.geometry, cfg) {
+                Ok(p) => {
+                    self.df = Some(p);
+                    self.df_key = Some(key);
+                }
+                Err(e) => {
+                    self.drops.df_refused += 1;
+                    warn!("direction finding cannot start: {e}");
+                    self.df = None;
+                    return None;
+                }
+            }
+        }
+        self.df.as_mut()
+    }
+
+    fn process_frame(&mut self, frame: ArrayFrame, decoded: Instant) {
+        let frame_s = frame.time_us as f64 / 1e6;
+        self.clock.on_frame(frame_s, decoded);
+        let now = self.clock.now_s(decoded);
+        let result: Option<FrameResult> = if frame.samples.nrows() != self.geometry.len() {
+            self.drops.df_refused += 1;
+            debug!(
+                "array frame {} has {} channels, the array {}",
+                frame.seq,
+                frame.samples.nrows(),
+                self.geometry.len()
+            );
+            None
+        } else {
+            match self.ensure_df(&frame) {
+                Some(df) => match df.process(&frame.samples) {
+                    Ok(r) => Some(r),
+                    Err(e) => {
+                        self.drops.df_refused += 1;
+                        debug!("array frame {}: {e}", frame.seq);
+                        None
+                    }
+                },
+                None => None,
+            }
+        };
+        let own = self.own_state(now);
+        let fix = result.as_ref().and_then(|r| DoaFix::from_frame(r, now));
+        if let Some(own) = &own {
+            self.guidance.on_doa(fix, own, now);
+        }
+        if fix.is_some() {
+            self.last_fix = fix;
+        }
+        let sent_setpoint = self.periodic(now);
+        let latency_us = decoded.elapsed().as_micros() as u64;
+        self.frames_processed += 1;
+        if self.telemetry.is_some() {
+            self.write_telemetry(
+                &frame,
+                result.as_ref(),
+                own.as_ref(),
+                now,
+                latency_us,
+                sent_setpoint,
+            );
+        }
+        if frame.lockstep
+            && let Some(rf) = &self.rf
+        {
+            let sent = LinkCounts {
+                autopilot: self.ap.stats().written_this_epoch,
+                radio: self
+                    .radio
+                    .as_ref()
+                    .map_or(0, |r| r.stats().written_this_epoch),
+            };
+            rf.send_ack(frame.seq, sent);
+        }
+    }
+
+    fn write_telemetry(
+        &mut self,
+        frame: &ArrayFrame,
+        result: Option<&FrameResult>,
+        own: Option<&OwnState>,
+        now: f64,
+        latency_us: u64,
+        setpoint: bool,
+    ) {
+        let sources: Vec<SourceRecord> = result.map_or_else(Vec::new, |r| {
+            r.sources
+                .iter()
+                .map(|s| SourceRecord {
+                    az_deg: s.dir.az_deg,
+                    el_deg: s.dir.el_deg,
+                    power_dbm: s.power_dbm,
+                })
+                .collect()
+        });
+        let leader = result.and_then(|r| r.leader.as_ref()).map(|l| {
+            let ned = own.map(|o| {
+                Direction::from_vector(&rotate_body_to_ned(
+                    &l.dir.unit_vector(),
+                    o.roll_rad,
+                    o.pitch_rad,
+                    o.yaw_rad,
+                ))
+            });
+            LeaderRecord {
+                az_deg: l.dir.az_deg,
+                el_deg: l.dir.el_deg,
+                az_ned_deg: ned.map(|d| d.az_deg),
+                el_ned_deg: ned.map(|d| d.el_deg),
+                ifc: l.ifc.to_string(),
+                sinr_db: l.sinr_db,
+                correlation: l.correlation,
+                range_m: self.last_range_m,
+            }
+        });
+        let rec = FrameRecord {
+            t_s: frame.time_us as f64 / 1e6,
+            seq: frame.seq,
+            latency_us,
+            num_sources: sources.len(),
+            sources: sources.clone(),
+            leader,
+            expected_ifc: self.role.leader.map(|l| l.to_string()),
+            state: self.last_output.map_or("idle", |o| o.state.name()),
+            guidance: mode_name(self.guidance_mode()),
+            setpoint,
+            ifc: self.role.own.to_string(),
+        };
+        let spectrum = match (result, self.telemetry.as_ref()) {
+            (Some(r), Some(t)) if t.wants_spectrum(rec.t_s) => r
+                .leader
+                .as_ref()
+                .zip(r.leader_weights.as_ref())
+                .zip(self.df.as_ref())
+                .map(|((l, w), df)| {
+                    telemetry::spectrum_record(
+                        df.geometry(),
+                        df.covariance(),
+                        r.detected_sources,
+                        rec.t_s,
+                        sources,
+                        l.source_index,
+                        w,
+                    )
+                }),
+            _ => None,
+        };
+        let _ = now;
+        let Some(t) = self.telemetry.as_mut() else {
+            return;
+        };
+        if let Err(e) = t.frame(&rec) {
+            warn!("{e}; telemetry off");
+            self.telemetry = None;
+            return;
+        }
+        match spectrum {
+            Some(Ok(s)) => {
+                if let Err(e) = t.spectrum(&s) {
+                    warn!("{e}");
+                }
+            }
+            Some(Err(e)) => warn!("{e}"),
+            None => {}
+        }
+    }
+
+    // ------------------------------------------------------------ timers
+
+    fn on_tick(&mut self) {
+        let wall = Instant::now();
+        // While frames flow, periodic work is driven by frame time (lockstep).
+        if !self.clock.frames_flowing(wall) {
+            let now = self.clock.now_s(wall);
+            let own = self.own_state(now);
+            if let Some(own) = &own
+                && self.guidance_mode() == GuidanceMode::Doa
+                && self.rf.is_none()
+            {
+                // No array at all: tell guidance each tick so leader loss is timed.
+                self.guidance.on_doa(None, own, now);
+            }
+            self.periodic(now);
+        }
+    }
+
+    /// Everything periodic at mission time `now`; true when a setpoint was sent.
+    fn periodic(&mut self, now: f64) -> bool {
+        let (send, failed) = self.commands.poll(now);
+        for m in send {
+            self.ap.send(&m);
+        }
+        for f in failed {
+            report_command(&f);
+        }
+        if self.heartbeat_every.due(now) {
+            let hb = own_heartbeat();
+            self.ap.send(&hb);
+            if let Some(r) = &self.radio {
+                r.send(&hb);
+            }
+            if self.vehicle.heartbeat.is_none()
+                && self
+                    .waiting_logged_s
+                    .is_none_or(|t| now - t >= WAITING_LOG_INTERVAL_S)
+            {
+                info!("waiting for autopilot heartbeat on {}", self.cfg.autopilot);
+                self.waiting_logged_s = Some(now);
+            }
+        }
+        for (dest, msg) in self.server.poll_with(&self.params) {
+            self.send_on(dest, &msg);
+        }
+        self.followers.retain(|_, t| now - *t <= FOLLOWER_WINDOW_S);
+        self.update_beacon(now);
+        if self.atcc_every.due(now) {
+            self.send_atcc(now);
+        }
+        let mut sent = false;
+        if let Some(own) = self.own_state(now) {
+            let out = self.guidance.update(&own, now);
+            if let Some(action) = out.action {
+                self.command_failsafe(action);
+            }
+            if self.last_output.is_none_or(|o| o.state != out.state) {
+                info!("follow state: {}", out.state.name());
+            }
+            self.last_output = Some(out);
+            if self.setpoint_every.due(now) {
+                sent = self.send_setpoint(&out, now);
+            }
+        }
+        self.setpoint_times.retain(|t| now - t < 1.0);
+        if self.status_every.due(now) {
+            self.log_status(now);
+            if let Some(t) = self.telemetry.as_mut() {
+                t.flush();
+            }
+        }
+        if self.drops_every.due(now) {
+            self.collect_link_drops();
+            if self.drops.any() {
+                info!("{}", self.drops.line());
+            }
+        }
+        sent
+    }
+
+    fn blocked_reason(&self) -> Option<&'static str> {
+        if self.vehicle.heartbeat.is_none() {
+            Some("no autopilot heartbeat")
+        } else if self.role.leader.is_none() {
+            Some("no leader")
+        } else if !self.vehicle.armed() {
+            Some("not armed")
+        } else if !self.vehicle.airborne() {
+            Some("on the ground")
+        } else if !self.vehicle.guided() {
+            Some("not in GUIDED")
+        } else {
+            None
+        }
+    }
+
+    fn send_setpoint(&mut self, out: &GuidanceOutput, now: f64) -> bool {
+        if self.blocked_reason().is_some() {
+            return false;
+        }
+        let Some(sp) = out.setpoint else { return false };
+        let target_comp = self.vehicle.heartbeat.map_or(1, |h| h.compid);
+        let time_boot_ms = (now * 1000.0) as u32;
+        match setpoint_message(&sp, self.sysid, target_comp, time_boot_ms) {
+            Some(m) => {
+                self.ap.send(&MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m));
+                self.setpoint_times.push_back(now);
+                true
+            }
+            None => {
+                self.drops.setpoint_nonfinite += 1;
+                false
+            }
+        }
+    }
+
+    fn command_failsafe(&mut self, action: FsAction) {
+        let target = self.vehicle.heartbeat.map_or(1, |h| h.compid);
+        let (mode, name) = match action {
+            FsAction::Rtl => (COPTER_RTL, "RTL"),
+            FsAction::Land => (COPTER_LAND, "LAND"),
+            FsAction::Hold => return,
+        };
+        warn!("leader lost: failsafe {name}");
+        self.commands.submit(
+            format!("failsafe {name}"),
+            vehicle::set_mode(self.sysid, target, mode),
+        );
+        self.statustext(
+            MavSeverity::MAV_SEVERITY_WARNING,
+            &format!("Follow: leader lost, {name}"),
+        );
+    }
+
+    fn statustext(&self, severity: MavSeverity, text: &str) {
+        let msg = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+            severity,
+            text: text.into(),
+            ..Default::default()
+        });
+        self.ap.send(&msg);
+        if let Some(r) = &self.radio {
+            r.send(&msg);
+        }
+    }
+
+    fn request_streams(&mut self) {
+        if self.intervals_requested {
+            return;
+        }
+        self.intervals_requested = true;
+        let target = self.vehicle.heartbeat.map_or(1, |h| h.compid);
+        for (what, id, rate) in [
+            ("GLOBAL_POSITION_INT interval", 33u32, STREAM_RATE_HZ),
+            ("ATTITUDE interval", 30, STREAM_RATE_HZ),
+            ("EXTENDED_SYS_STATE interval", 245, 5.0),
+            ("HOME_POSITION interval", 242, 1.0),
+        ] {
+            self.commands.submit(
+                what,
+                vehicle::set_message_interval(self.sysid, target, id, rate),
+            );
+        }
+    }
+
+    fn own_state(&self, now: f64) -> Option<OwnState> {
+        let (p, a) = self.vehicle.fresh(now)?;
+        Some(OwnState {
+            pos: GeoPoint::new(
+                f64::from(p.lat) / 1e7,
+                f64::from(p.lon) / 1e7,
+                f64::from(p.alt) / 1000.0,
+            ),
+            vel_ned_mps: Vector3::new(
+                f64::from(p.vx) / 100.0,
+                f64::from(p.vy) / 100.0,
+                f64::from(p.vz) / 100.0,
+            ),
+            roll_rad: f64::from(a.roll),
+            pitch_rad: f64::from(a.pitch),
+            yaw_rad: f64::from(a.yaw),
+            time_s: now,
+        })
+    }
+
+    fn guidance_mode(&self) -> GuidanceMode {
+        if self.params.get("FOLL_GUIDANCE") == Some(1.0) {
+            GuidanceMode::GpsOnly
+        } else {
+            GuidanceMode::Doa
+        }
+    }
+
+    fn send_atcc(&mut self, now: f64) {
+        let Some(radio) = &self.radio else { return };
+        let Some((p, a)) = self.vehicle.fresh(now) else {
+            return;
+        };
+        let out = self.last_output;
+        let state = out.map(|o| o.state);
+        let atcc = Atcc {
+            sysid: self.sysid,
+            ifc: self.role.own,
+            follow: self.role.leader,
+            flags: AtccFlags {
+                beacon_on: self.beacon.is_some_and(|b| b.enabled),
+                gps_only: self.guidance_mode() == GuidanceMode::GpsOnly,
+                leader_seen: self
+                    .last_fix
+                    .is_some_and(|f| now - f.time_s <= SEEN_WINDOW_S),
+                following: state == Some(FollowState::Follow),
+                holding: state == Some(FollowState::Hold),
+                failsafe: matches!(state, Some(FollowState::Failsafe(_))),
+            },
+            beacon_power_dbm: self.params.get("BCN_POWER").unwrap_or(0.0).round() as i8,
+            pos: GeoPoint::new(
+                f64::from(p.lat) / 1e7,
+                f64::from(p.lon) / 1e7,
+                f64::from(p.alt) / 1000.0,
+            ),
+            vel_ned_mps: Vector3::new(
+                f64::from(p.vx) / 100.0,
+                f64::from(p.vy) / 100.0,
+                f64::from(p.vz) / 100.0,
+            ),
+            attitude_q: quaternion_of_euler(
+                f64::from(a.roll),
+                f64::from(a.pitch),
+                f64::from(a.yaw),
+            ),
+            rates: [a.rollspeed, a.pitchspeed, a.yawspeed],
+            pos_var: [0.0; 3],
+            time_ms: (now * 1000.0).round() as u64,
+        };
+        radio.send(&MavMessage::FOLLOW_TARGET(atcc.to_follow_target()));
+    }
+
+    fn update_beacon(&mut self, _now: f64) {
+        let mode = self
+            .params
+            .get("BCN_ENABLE")
+            .and_then(BeaconMode::from_param)
+            .unwrap_or_default();
+        let settings = BeaconSettings {
+            ifc: self.role.own,
+            enabled: beacon_wanted(mode, self.role.own, self.followers.len()),
+            power_dbm: self.params.get("BCN_POWER").unwrap_or(0.0),
+        };
+        if self.beacon != Some(settings) {
+            info!(
+                "beacon {} {} at {} dBm",
+                settings.ifc,
+                if settings.enabled { "on" } else { "off" },
+                settings.power_dbm
+            );
+            if let Some(rf) = &self.rf {
+                rf.send_beacon(settings);
+            }
+            self.beacon = Some(settings);
+        }
+    }
+
+    /// Parameters changed: role, guidance, rates and beacon follow at once.
+    fn apply_params(&mut self, now: f64) {
+        let role = role_of(&self.params);
+        if role != self.role {
+            info!(
+                "role {} (was {}), following {}",
+                role.own,
+                self.role.own,
+                role.leader.map_or("nobody".to_string(), |l| l.to_string())
+            );
+            if role.leader != self.role.leader {
+                self.guidance.reset_leader();
+                self.leader_heard_s = None;
+                self.last_fix = None;
+            }
+            if role.own != self.role.own {
+                self.followers.clear();
+            }
+            self.role = role;
+        }
+        self.guidance
+            .set_config(self.params.guidance_config(&self.guidance_base));
+        self.setpoint_every
+            .set_hz(f64::from(self.params.get("FOLL_SP_RATE").unwrap_or(20.0)));
+        let atcc = f64::from(self.params.get("ATCC_RATE").unwrap_or(5.0));
+        self.atcc_every.set_hz(atcc);
+        self.gpi_forward_every.set_hz(atcc);
+        self.update_beacon(now);
+    }
+
+    fn collect_link_drops(&mut self) {
+        self.drops.autopilot_bad = self.ap.stats().bad_frames;
+        self.drops.radio_bad = self.radio.as_ref().map_or(0, |r| r.stats().bad_frames);
+    }
+
+    fn log_status(&mut self, now: f64) {
+        let seen = self
+            .last_fix
+            .filter(|f| now - f.time_s <= SEEN_WINDOW_S)
+            .map(|f| (f.dir.az_deg, f.dir.el_deg, f.sinr_db));
+        let timeout = f64::from(self.params.get("FOLL_TIMEOUT").unwrap_or(3.0));
+        let inputs = StatusInputs {
+            leader: self.role.leader.map(|l| l.to_string()),
+            seen,
+            heard: self.leader_heard_s.is_some_and(|t| now - t <= timeout),
+            offset_err_m: self.last_output.map(|o| o.est_offset_error_m),
+            setpoint_hz: self.setpoint_times.len() as f64,
+            state: self.last_output.map_or("idle", |o| o.state.name()),
+            blocked: self.blocked_reason(),
+            autopilot: if self.vehicle.heartbeat.is_none() {
+                Some(format!(
+                    "waiting for autopilot heartbeat on {}",
+                    self.cfg.autopilot
+                ))
+            } else {
+                None
+            },
+        };
+        info!("{}", status::status_line(&inputs));
+    }
+
+    fn shutdown(&mut self) {
+        if let Some(t) = self.telemetry.as_mut() {
+            t.flush();
+        }
+        info!(
+            "stopped after {:.1} s ({} array frames processed)",
+            self.started.elapsed().as_secs_f64(),
+            self.frames_processed
+        );
+    }
+}
+
+fn link_name(kind: LinkKind) -> &'static str {
+    match kind {
+        LinkKind::Autopilot => "autopilot",
+        LinkKind::Radio => "radio",
+    }
+}
+
+fn mode_name(m: GuidanceMode) -> &'static str {
+    match m {
+        GuidanceMode::Doa => "doa",
+        GuidanceMode::GpsOnly => "gps-only",
+    }
+}
+
+fn own_heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
+fn report_command(outcome: &CommandOutcome) {
+    match outcome {
+        CommandOutcome::Acked { what, result, .. } if *result == MavResult::MAV_RESULT_ACCEPTED => {
+            debug!("{what}: accepted");
+        }
+        CommandOutcome::Acked { what, result, .. } => {
+            warn!("{what}: refused by the autopilot ({result:?})")
+        }
+        CommandOutcome::TimedOut { what, .. } => warn!("{what}: no COMMAND_ACK after 3 retries"),
+    }
+}
+
+fn role_of(params: &Params) -> Role {
+    let own = params.own_ifc();
+    let follow_override = params.follow_override();
+    Role {
+        own,
+        follow_override,
+        leader: leader_of(own, follow_override),
+    }
+}
+
+fn load_params(cfg: &Config) -> Result<Params, AppError> {
+    if cfg.params_file.exists() {
+        let p = Params::load(&cfg.params_file).map_err(|e| AppError::Params(e.to_string()))?;
+        info!("parameters loaded from {}", cfg.params_file.display());
+        Ok(p)
+    } else {
+        Ok(Params::default())
+    }
+}

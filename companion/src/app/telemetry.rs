@@ -1,0 +1,191 @@
+//! `--telemetry DIR`: one JSON line per processed array frame (`frames.jsonl`) and one
+//! MUSIC spectrum with the leader's beam cuts (`spectrum.json`), as v4-contracts.md
+//! describes; the scenario report reads them.
+
+use std::fs::File;
+use std::io::{LineWriter, Write};
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::df::{BeamPattern, CVector, HermitianEigen, Music2d, MusicConfig};
+use rf_model::ArrayGeometry;
+
+/// One source in a frame line.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SourceRecord {
+    pub az_deg: f64,
+    pub el_deg: f64,
+    pub power_dbm: f64,
+}
+
+/// The leader in a frame line.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LeaderRecord {
+    /// Body frame.
+    pub az_deg: f64,
+    pub el_deg: f64,
+    /// Rotated into NED by the vehicle's attitude at the frame.
+    pub az_ned_deg: Option<f64>,
+    pub el_ned_deg: Option<f64>,
+    pub ifc: String,
+    pub sinr_db: f64,
+    pub correlation: f64,
+    /// Range the guidance used (RSSI / GPS fusion), m.
+    pub range_m: Option<f64>,
+}
+
+/// One line of frames.jsonl.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FrameRecord {
+    pub t_s: f64,
+    pub seq: u32,
+    pub latency_us: u64,
+    pub num_sources: usize,
+    pub sources: Vec<SourceRecord>,
+    pub leader: Option<LeaderRecord>,
+    pub expected_ifc: Option<String>,
+    pub state: &'static str,
+    pub guidance: &'static str,
+    pub setpoint: bool,
+    pub ifc: String,
+}
+
+/// spectrum.json.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SpectrumRecord {
+    pub t_s: f64,
+    pub az_deg: Vec<f64>,
+    pub el_deg: Vec<f64>,
+    /// `[el row][az column]`.
+    pub music_db: Vec<Vec<f64>>,
+    pub sources: Vec<SourceRecord>,
+    pub leader_index: usize,
+    pub beam_az_cut_db: Vec<f64>,
+    pub beam_el_cut_db: Vec<f64>,
+}
+
+/// Why telemetry could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum TelemetryError {
+    #[error("telemetry {path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("telemetry spectrum: {0}")]
+    Df(#[from] crate::df::DfError),
+}
+
+/// The writer of `DIR/frames.jsonl` and `DIR/spectrum.json`.
+pub struct Telemetry {
+    dir: PathBuf,
+    frames: LineWriter<File>,
+    spectrum_at_s: f64,
+    spectrum_written: bool,
+}
+
+impl Telemetry {
+    /// Create DIR (and parents) and frames.jsonl (truncated).
+    pub fn create(dir: &Path, spectrum_at_s: f64) -> Result<Self, TelemetryError> {
+        let io = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| TelemetryError::Io { path, source }
+        };
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        let path = dir.join("frames.jsonl");
+        let f = File::create(&path).map_err(io(&path))?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            frames: LineWriter::new(f),
+            spectrum_at_s,
+            spectrum_written: false,
+        })
+    }
+
+    /// Append one frame line (a whole line per write, so a killed process leaves
+    /// complete lines).
+    pub fn frame(&mut self, rec: &FrameRecord) -> Result<(), TelemetryError> {
+        let mut line = serde_json::to_vec(rec).map_err(|e| TelemetryError::Io {
+            path: self.dir.join("frames.jsonl"),
+            source: e.into(),
+        })?;
+        line.push(b'\n');
+        self.frames
+            .write_all(&line)
+            .map_err(|source| TelemetryError::Io {
+                path: self.dir.join("frames.jsonl"),
+                source,
+            })
+    }
+
+    /// Whether a frame at `t_s` with a leader should produce spectrum.json.
+    pub fn wants_spectrum(&self, t_s: f64) -> bool {
+        !self.spectrum_written && t_s >= self.spectrum_at_s
+    }
+
+    /// Write spectrum.json (once).
+    pub fn spectrum(&mut self, rec: &SpectrumRecord) -> Result<(), TelemetryError> {
+        let path = self.dir.join("spectrum.json");
+        let tmp = self.dir.join("spectrum.json.tmp");
+        let text = serde_json::to_vec(rec).map_err(|e| TelemetryError::Io {
+            path: path.clone(),
+            source: e.into(),
+        })?;
+        std::fs::write(&tmp, text)
+            .and_then(|_| std::fs::rename(&tmp, &path))
+            .map_err(|source| TelemetryError::Io { path, source })?;
+        self.spectrum_written = true;
+        Ok(())
+    }
+
+    /// Flush what is buffered.
+    pub fn flush(&mut self) {
+        let _ = self.frames.flush();
+    }
+}
+
+/// The spectrum of one frame on the contract's grid (azimuth 0..360 step 1°,
+/// elevation −90..90 step 2°) and the leader beam's cuts through the leader.
+pub fn spectrum_record(
+    geometry: &ArrayGeometry,
+    covariance: &crate::df::CMatrix,
+    signal_dim: usize,
+    t_s: f64,
+    sources: Vec<SourceRecord>,
+    leader_index: usize,
+    leader_weights: &CVector,
+) -> Result<SpectrumRecord, TelemetryError> {
+    let cfg = MusicConfig {
+        az_min_deg: 0.0,
+        az_max_deg: 360.0,
+        el_min_deg: -90.0,
+        el_max_deg: 90.0,
+        az_step_deg: 1.0,
+        el_step_deg: 2.0,
+        ..MusicConfig::default()
+    };
+    let mut music = Music2d::new(geometry, cfg)?;
+    let eig = HermitianEigen::new(covariance)?;
+    let p = signal_dim.clamp(1, geometry.len().saturating_sub(1).max(1));
+    let es = eig.vectors.columns(0, p).into_owned();
+    let flat = music.grid_spectrum_db(&es);
+    let (az, el) = music.grid_axes();
+    let (az, el) = (az.to_vec(), el.to_vec());
+    let music_db = flat.chunks(az.len()).map(|row| row.to_vec()).collect();
+    let leader = sources.get(leader_index).copied();
+    let (laz, lel) = leader.map_or((0.0, 0.0), |s| (s.az_deg, s.el_deg));
+    let az_cut = BeamPattern::azimuth_cut(geometry, leader_weights, lel, 1.0);
+    let el_cut = BeamPattern::elevation_cut(geometry, leader_weights, laz, 1.0);
+    Ok(SpectrumRecord {
+        t_s,
+        az_deg: az,
+        el_deg: el,
+        music_db,
+        sources,
+        leader_index,
+        beam_az_cut_db: az_cut.gain_db.into_iter().next().unwrap_or_default(),
+        beam_el_cut_db: el_cut.gain_db.into_iter().flatten().collect(),
+    })
+}

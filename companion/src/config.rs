@@ -1,0 +1,1046 @@
+//! `companion run`'s configuration: a TOML file (`--config FILE`) with the command
+//! line on top (an option given on the command line wins over the file).
+//!
+//! Every option has a TOML key (sections `[autopilot]`, `[radio]`, `[rf]`,
+//! `[follow]`, `[beacon]`, `[df]`, `[log]`); every key is optional and falls back to
+//! its default. Unknown keys, wrong types and out-of-range values are errors naming
+//! the file, the key, the line and what is accepted.
+//!
+//! Settings that are also companion parameters (IFC_TG, FOLL_*, BCN_*, ATCC_RATE) are
+//! kept as [`ParamOverrides`]: the run loop starts from the parameter defaults, loads
+//! the persisted parameter file and then applies these, so what the operator gives
+//! explicitly wins over what a ground station persisted earlier.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+use clap::Args;
+use rf_model::IfcId;
+use serde::Deserialize;
+use toml::Spanned;
+
+use crate::guidance::{FsAction, GuidanceMode, Offset};
+use crate::link::{ADDRESS_FORMS, Address, SigningKey};
+use crate::params::{ParamSpec, Params};
+use crate::roles::{BeaconMode, follow_tg_param, tg_param};
+
+/// Default IFC chip rate of the SITL RF feed, chips/s (v4 contracts: 2 samples/chip
+/// at 2.0e6 S/s).
+pub const DEFAULT_CHIP_RATE_HZ: f64 = 1.0e6;
+/// Default frame time after which `spectrum.json` is written, s.
+pub const DEFAULT_SPECTRUM_AT_S: f64 = 20.0;
+/// The companion's MAVLink component id (MAV_COMP_ID_ONBOARD_COMPUTER).
+pub const COMPANION_COMPID: u8 = 191;
+
+/// `companion run`'s command line. Every option is also a TOML key (shown in
+/// brackets); the command line wins.
+#[derive(Args, Debug, Clone, Default)]
+pub struct RunArgs {
+    /// TOML configuration file; command-line options override its keys.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+
+    /// SITL instance I (as ArduPilot's -I): autopilot tcp:127.0.0.1:5762+10I, RF
+    /// tcp:127.0.0.1:5766+10I, radio tcp:127.0.0.1:5768+10I, system id I+1
+    /// [autopilot.instance; default 0].
+    #[arg(long, short = 'I', value_name = "I")]
+    pub instance: Option<u16>,
+
+    /// MAVLink system id of the vehicle (the autopilot's), 1..=254
+    /// [autopilot.sysid; default instance + 1].
+    #[arg(long, value_name = "ID")]
+    pub sysid: Option<u8>,
+
+    /// Autopilot link: tcp:HOST:PORT, udpin:IP:PORT, udpout:IP:PORT or
+    /// serial:DEVICE:BAUD [autopilot.address].
+    #[arg(long, value_name = "ADDR")]
+    pub autopilot: Option<String>,
+
+    /// Radio modem link (an XBee in transparent mode is serial:DEVICE:BAUD), or
+    /// `none` [radio.address].
+    #[arg(long, value_name = "ADDR|none")]
+    pub radio: Option<String>,
+
+    /// RF front-end link (tcp:HOST:PORT or serial:DEVICE:BAUD), or `none`
+    /// [rf.address].
+    #[arg(long, value_name = "ADDR|none")]
+    pub rf: Option<String>,
+
+    /// The robot's own code T.G: 1.0 swarm leader, 2.G group leaders, 3.G.. followers
+    /// [follow.ifc; parameter IFC_TG].
+    #[arg(long, value_name = "T.G")]
+    pub ifc: Option<IfcId>,
+
+    /// Follow this code instead of the one the tier rule gives (T ≥ 3 follows
+    /// (T−1).G, tier 2 follows 1.0, tier 1 follows nobody) [follow.follow; FOLL_TG].
+    #[arg(long, value_name = "T.G")]
+    pub follow: Option<IfcId>,
+
+    /// Offset from the leader, metres, in the leader's heading frame: +X ahead,
+    /// +Y right, +Z down (FOLL_OFS_X/Y/Z) [follow.offset_m].
+    #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true, value_parser = parse_triple, conflicts_with = "preset")]
+    pub offset: Option<[f64; 3]>,
+
+    /// The paper's form of the offset: distance D (m) and the preset angles AZ, EL
+    /// (degrees) of the direction from the follower to the leader in the leader's
+    /// heading frame (az clockwise from its heading, el above horizontal)
+    /// [follow.preset = {distance_m, az_deg, el_deg}].
+    #[arg(long, value_name = "D,AZ,EL", allow_hyphen_values = true, value_parser = parse_triple)]
+    pub preset: Option<[f64; 3]>,
+
+    /// Airframe TOML whose [array] section is the antenna array [rf.airframe;
+    /// default: the built-in default airframe's array].
+    #[arg(long, value_name = "FILE")]
+    pub airframe: Option<PathBuf>,
+
+    /// Guidance: `doa` (array direction fused with GPS) or `gps-only` (the array is
+    /// ignored; the baseline) [follow.guidance; FOLL_GUIDANCE].
+    #[arg(long, value_name = "doa|gps-only", value_parser = parse_guidance)]
+    pub guidance: Option<GuidanceMode>,
+
+    /// MAVLink 2 signing key for the radio: 64 hex digits, or passphrase:TEXT
+    /// (SHA-256 of TEXT, as MAVProxy's `signing setup`) [radio.signing_key].
+    #[arg(long, value_name = "HEX|passphrase:TEXT")]
+    pub signing_key: Option<String>,
+
+    /// With a signing key: still accept unsigned telemetry (ATCC) from the radio;
+    /// commands are refused either way [radio.accept_unsigned_telemetry].
+    #[arg(long)]
+    pub accept_unsigned_telemetry: bool,
+
+    /// Where parameters changed in flight are persisted (TOML) [follow.params_file;
+    /// default companion-<sysid>.params.toml in the working directory].
+    #[arg(long, value_name = "FILE")]
+    pub params_file: Option<PathBuf>,
+
+    /// Write per-frame telemetry (frames.jsonl, spectrum.json) into DIR
+    /// [log.telemetry_dir].
+    #[arg(long, value_name = "DIR")]
+    pub telemetry: Option<PathBuf>,
+
+    /// Frame time (s) at or after which spectrum.json is written, for the first frame
+    /// with a leader [log.spectrum_at_s; default 20].
+    #[arg(long, value_name = "S")]
+    pub spectrum_at: Option<f64>,
+
+    /// IFC chip rate of the beacons, chips/s [rf.chip_rate_hz; default 1e6].
+    #[arg(long, value_name = "HZ")]
+    pub rf_chip_rate: Option<f64>,
+
+    /// Log level: error, warn, info, debug or trace; RUST_LOG (e.g.
+    /// `companion=debug`) wins when set [log.level; default info].
+    #[arg(long, value_name = "LEVEL")]
+    pub log_level: Option<LogLevel>,
+}
+
+/// `--guidance`'s parser.
+fn parse_guidance(s: &str) -> Result<GuidanceMode, String> {
+    match s {
+        "doa" => Ok(GuidanceMode::Doa),
+        "gps-only" => Ok(GuidanceMode::GpsOnly),
+        _ => Err(format!("`{s}`: expected `doa` or `gps-only`")),
+    }
+}
+
+/// Log verbosity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogLevel {
+    Error,
+    Warn,
+    Info,
+    Debug,
+    Trace,
+}
+
+impl FromStr for LogLevel {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Ok(match s.to_ascii_lowercase().as_str() {
+            "error" => Self::Error,
+            "warn" => Self::Warn,
+            "info" => Self::Info,
+            "debug" => Self::Debug,
+            "trace" => Self::Trace,
+            _ => {
+                return Err(format!("`{s}`: expected error, warn, info, debug or trace"));
+            }
+        })
+    }
+}
+
+impl LogLevel {
+    /// The tracing level.
+    pub fn level(self) -> tracing::Level {
+        match self {
+            Self::Error => tracing::Level::ERROR,
+            Self::Warn => tracing::Level::WARN,
+            Self::Info => tracing::Level::INFO,
+            Self::Debug => tracing::Level::DEBUG,
+            Self::Trace => tracing::Level::TRACE,
+        }
+    }
+}
+
+/// A formation offset as configured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum OffsetSpec {
+    /// Metres, leader heading frame FRD.
+    Frd([f64; 3]),
+    /// The paper's distance (m) and preset angles (degrees).
+    Preset {
+        distance_m: f64,
+        az_deg: f64,
+        el_deg: f64,
+    },
+}
+
+/// Companion parameters given explicitly in the file or on the command line, as
+/// (name, value) in the parameter protocol's units; applied after the persisted file.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ParamOverrides {
+    pub values: Vec<(&'static str, f32)>,
+}
+
+impl ParamOverrides {
+    fn set(&mut self, name: &'static str, value: f32) {
+        self.values.retain(|(n, _)| *n != name);
+        self.values.push((name, value));
+    }
+
+    /// The value given for `name`, if any.
+    pub fn get(&self, name: &str) -> Option<f32> {
+        self.values.iter().find(|(n, _)| *n == name).map(|p| p.1)
+    }
+}
+
+/// Direction-finding settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DfSettings {
+    /// Fixed number of sources, or None for the MDL estimate.
+    pub sources: Option<usize>,
+    /// Lowest elevation searched, degrees.
+    pub el_min_deg: f64,
+    /// Highest elevation searched, degrees.
+    pub el_max_deg: f64,
+    /// Diagonal loading, fraction of the mean element power.
+    pub loading_rel: f64,
+    /// Forward–backward averaging (centro-symmetric arrays only).
+    pub forward_backward: bool,
+    /// False-alarm probability of leader detection.
+    pub false_alarm_prob: f64,
+}
+
+impl Default for DfSettings {
+    fn default() -> Self {
+        let d = crate::df::DfConfig::default();
+        Self {
+            sources: None,
+            el_min_deg: d.music.el_min_deg,
+            el_max_deg: d.music.el_max_deg,
+            loading_rel: d.loading_rel,
+            forward_backward: d.forward_backward,
+            false_alarm_prob: d.false_alarm_prob,
+        }
+    }
+}
+
+/// The resolved configuration of `companion run`.
+#[derive(Debug, Clone)]
+pub struct Config {
+    /// SITL instance whose default endpoints were used.
+    pub instance: u16,
+    /// The vehicle's MAVLink system id.
+    pub sysid: u8,
+    /// Autopilot link.
+    pub autopilot: Address,
+    /// Radio modem link, if any.
+    pub radio: Option<Address>,
+    /// RF front-end link, if any.
+    pub rf: Option<Address>,
+    /// Airframe file for the array (None: the built-in default airframe's array).
+    pub airframe: Option<PathBuf>,
+    /// Radio signing key.
+    pub signing_key: Option<SigningKey>,
+    /// With a key: accept unsigned ATCC telemetry.
+    pub accept_unsigned_telemetry: bool,
+    /// Persisted parameter file.
+    pub params_file: PathBuf,
+    /// Telemetry directory.
+    pub telemetry_dir: Option<PathBuf>,
+    /// spectrum.json trigger time (frame time), s.
+    pub spectrum_at_s: f64,
+    /// IFC chip rate, chips/s.
+    pub chip_rate_hz: f64,
+    /// Expected one-way radio latency used to extrapolate the leader's ATCC, s.
+    pub link_latency_s: f64,
+    /// Log level (RUST_LOG wins).
+    pub log_level: LogLevel,
+    /// Direction finding.
+    pub df: DfSettings,
+    /// The formation offset as given (also in `params` as FOLL_OFS_*).
+    pub offset: Option<OffsetSpec>,
+    /// Companion parameters given explicitly.
+    pub params: ParamOverrides,
+}
+
+/// What is wrong with the configuration.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: cannot read: {reason}")]
+    Read { path: String, reason: String },
+    /// TOML syntax, an unknown key or a wrong type (toml's message names the line).
+    #[error("{path}: {message}")]
+    Parse { path: String, message: String },
+    /// A value out of its accepted range or of the wrong form.
+    #[error("{path}:{line}: {key} = {value}: expected {expected}")]
+    Value {
+        path: String,
+        key: String,
+        line: usize,
+        value: String,
+        expected: String,
+    },
+    /// A command-line value out of range or of the wrong form.
+    #[error("--{option} {value}: expected {expected}")]
+    Option {
+        option: &'static str,
+        value: String,
+        expected: String,
+    },
+}
+
+// ---------------------------------------------------------------- the TOML file
+
+type Num = Spanned<f64>;
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileConfig {
+    #[serde(default)]
+    autopilot: AutopilotSection,
+    #[serde(default)]
+    radio: RadioSection,
+    #[serde(default)]
+    rf: RfSection,
+    #[serde(default)]
+    follow: FollowSection,
+    #[serde(default)]
+    beacon: BeaconSection,
+    #[serde(default)]
+    df: DfSection,
+    #[serde(default)]
+    log: LogSection,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct AutopilotSection {
+    /// Link address.
+    address: Option<Spanned<String>>,
+    /// SITL instance.
+    instance: Option<Num>,
+    /// System id.
+    sysid: Option<Num>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RadioSection {
+    address: Option<Spanned<String>>,
+    signing_key: Option<Spanned<String>>,
+    accept_unsigned_telemetry: Option<bool>,
+    /// ATCC broadcast rate, Hz.
+    atcc_rate_hz: Option<Num>,
+    /// Expected one-way latency, s.
+    latency_s: Option<Num>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RfSection {
+    address: Option<Spanned<String>>,
+    airframe: Option<PathBuf>,
+    chip_rate_hz: Option<Num>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PresetToml {
+    distance_m: Num,
+    az_deg: Num,
+    el_deg: Num,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FollowSection {
+    ifc: Option<Spanned<String>>,
+    follow: Option<Spanned<String>>,
+    offset_m: Option<Spanned<[f64; 3]>>,
+    preset: Option<Spanned<PresetToml>>,
+    guidance: Option<GuidanceMode>,
+    setpoint_rate_hz: Option<Num>,
+    timeout_s: Option<Num>,
+    fs_timeout_s: Option<Num>,
+    fs_action: Option<FsAction>,
+    min_separation_m: Option<Num>,
+    range_weight: Option<Num>,
+    params_file: Option<PathBuf>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BeaconSection {
+    mode: Option<BeaconMode>,
+    power_dbm: Option<Num>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DfSection {
+    /// Fixed count, or absent for MDL.
+    sources: Option<Num>,
+    el_min_deg: Option<Num>,
+    el_max_deg: Option<Num>,
+    loading_rel: Option<Num>,
+    forward_backward: Option<bool>,
+    false_alarm_prob: Option<Num>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LogSection {
+    level: Option<LogLevel>,
+    telemetry_dir: Option<PathBuf>,
+    spectrum_at_s: Option<Num>,
+}
+
+/// Reads values out of the file with their lines for errors.
+struct FileCx<'a> {
+    path: &'a str,
+    text: &'a str,
+}
+
+impl FileCx<'_> {
+    fn line(&self, offset: usize) -> usize {
+        self.text[..offset.min(self.text.len())]
+            .bytes()
+            .filter(|&b| b == b'\n')
+            .count()
+            + 1
+    }
+
+    fn err(&self, key: &str, offset: usize, value: String, expected: &str) -> ConfigError {
+        ConfigError::Value {
+            path: self.path.to_string(),
+            key: key.to_string(),
+            line: self.line(offset),
+            value,
+            expected: expected.to_string(),
+        }
+    }
+
+    /// A number in [lo, hi].
+    fn num(
+        &self,
+        key: &str,
+        v: &Option<Num>,
+        lo: f64,
+        hi: f64,
+        unit: &str,
+    ) -> Result<Option<f64>, ConfigError> {
+        let Some(v) = v else { return Ok(None) };
+        let x = *v.get_ref();
+        if x.is_finite() && x >= lo && x <= hi {
+            Ok(Some(x))
+        } else {
+            Err(self.err(
+                key,
+                v.span().start,
+                x.to_string(),
+                &format!("{lo} ..= {hi} {unit}"),
+            ))
+        }
+    }
+
+    /// A companion parameter's value, checked against the parameter table's range.
+    fn param(
+        &self,
+        key: &str,
+        name: &'static str,
+        v: &Option<Num>,
+        params: &mut ParamOverrides,
+    ) -> Result<(), ConfigError> {
+        let spec = param_spec(name);
+        if let Some(x) = self.num(key, v, f64::from(spec.min), f64::from(spec.max), spec.unit)? {
+            params.set(name, x as f32);
+        }
+        Ok(())
+    }
+
+    /// A whole number in [lo, hi].
+    fn int(
+        &self,
+        key: &str,
+        v: &Option<Num>,
+        lo: u32,
+        hi: u32,
+    ) -> Result<Option<u32>, ConfigError> {
+        let Some(v) = v else { return Ok(None) };
+        let x = *v.get_ref();
+        if x.fract() == 0.0 && x >= lo as f64 && x <= hi as f64 {
+            Ok(Some(x as u32))
+        } else {
+            Err(self.err(
+                key,
+                v.span().start,
+                x.to_string(),
+                &format!("a whole number {lo} ..= {hi}"),
+            ))
+        }
+    }
+
+    fn parsed<T: FromStr>(
+        &self,
+        key: &str,
+        v: &Option<Spanned<String>>,
+        expected: &str,
+    ) -> Result<Option<T>, ConfigError>
+    where
+        T::Err: fmt::Display,
+    {
+        let Some(v) = v else { return Ok(None) };
+        v.get_ref().parse::<T>().map(Some).map_err(|e| {
+            self.err(
+                key,
+                v.span().start,
+                format!("\"{}\"", v.get_ref()),
+                &format!("{expected} ({e})"),
+            )
+        })
+    }
+}
+
+/// An endpoint option: an address, or explicitly none.
+#[derive(Debug, Clone, PartialEq)]
+enum Endpoint {
+    None,
+    At(Address),
+}
+
+impl FromStr for Endpoint {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s == "none" {
+            Ok(Self::None)
+        } else {
+            s.parse::<Address>()
+                .map(Self::At)
+                .map_err(|e| e.to_string())
+        }
+    }
+}
+
+/// A signing key: 64 hex digits or passphrase:TEXT.
+fn parse_key(s: &str) -> Result<SigningKey, String> {
+    match s.strip_prefix("passphrase:") {
+        Some("") => Err("passphrase: is empty; expected passphrase:TEXT".into()),
+        Some(text) => Ok(SigningKey::from_passphrase(text)),
+        None => SigningKey::from_hex(s).map_err(|e| format!("{e}; or passphrase:TEXT")),
+    }
+}
+
+fn parse_triple(s: &str) -> Result<[f64; 3], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 3 {
+        return Err(format!("`{s}`: expected three numbers separated by commas"));
+    }
+    let mut out = [0.0; 3];
+    for (o, p) in out.iter_mut().zip(&parts) {
+        *o = p
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| format!("`{p}` in `{s}` is not a finite number"))?;
+    }
+    Ok(out)
+}
+
+fn opt_err(
+    option: &'static str,
+    value: impl fmt::Display,
+    expected: impl Into<String>,
+) -> ConfigError {
+    ConfigError::Option {
+        option,
+        value: value.to_string(),
+        expected: expected.into(),
+    }
+}
+
+/// Checks a command-line number against a range.
+fn cli_num(option: &'static str, x: f64, lo: f64, hi: f64, unit: &str) -> Result<f64, ConfigError> {
+    if x.is_finite() && x >= lo && x <= hi {
+        Ok(x)
+    } else {
+        Err(opt_err(option, x, format!("{lo} ..= {hi} {unit}")))
+    }
+}
+
+/// The parameter table's entry (every name used here is in it).
+fn param_spec(name: &'static str) -> &'static ParamSpec {
+    static FALLBACK: ParamSpec = ParamSpec {
+        name: "",
+        default: 0.0,
+        min: f32::MIN,
+        max: f32::MAX,
+        unit: "",
+        description: "",
+        param_type: mavlink::dialects::ardupilotmega::MavParamType::MAV_PARAM_TYPE_REAL32,
+    };
+    Params::spec(name).unwrap_or(&FALLBACK)
+}
+
+/// Each offset component within FOLL_OFS_*'s range.
+fn check_offset(o: &Offset) -> Result<(), String> {
+    let ok = [
+        ("FOLL_OFS_X", o.x_m),
+        ("FOLL_OFS_Y", o.y_m),
+        ("FOLL_OFS_Z", o.z_m),
+    ]
+    .iter()
+    .all(|&(name, v)| {
+        let s = param_spec(name);
+        v.is_finite() && v >= f64::from(s.min) && v <= f64::from(s.max)
+    });
+    if ok {
+        Ok(())
+    } else {
+        let s = param_spec("FOLL_OFS_X");
+        Err(format!("each of X, Y, Z in {} ..= {} m", s.min, s.max))
+    }
+}
+
+fn check_preset(d: f64, az: f64, el: f64) -> Result<(), String> {
+    let angles_ok = d.is_finite()
+        && d > 0.0
+        && az.is_finite()
+        && (-360.0..=360.0).contains(&az)
+        && (-90.0..=90.0).contains(&el);
+    if !angles_ok {
+        return Err(
+            "a distance above 0 m, azimuth in -360 ..= 360°, elevation in -90 ..= 90°".into(),
+        );
+    }
+    check_offset(&Offset::from_preset(d, az, el)).map_err(|e| format!("an offset with {e}"))
+}
+
+impl Config {
+    /// Resolve the configuration from the command line (reading `--config` if given).
+    pub fn from_args(args: &RunArgs) -> Result<Config, ConfigError> {
+        let (text, path) = match &args.config {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|e| ConfigError::Read {
+                    path: p.display().to_string(),
+                    reason: e.to_string(),
+                })?;
+                (text, p.display().to_string())
+            }
+            None => (String::new(), String::from("(no config file)")),
+        };
+        Self::from_text_and_args(&text, &path, args)
+    }
+
+    /// Resolve from TOML text (named `path` in errors) and the command line.
+    pub fn from_text_and_args(
+        text: &str,
+        path: &str,
+        args: &RunArgs,
+    ) -> Result<Config, ConfigError> {
+        let file: FileConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.to_string(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        let cx = FileCx { path, text };
+        let mut params = ParamOverrides::default();
+
+        // [autopilot]
+        let instance = match args.instance {
+            Some(i) if i > 999 => return Err(opt_err("instance", i, "0 ..= 999")),
+            Some(i) => i,
+            None => cx
+                .int("autopilot.instance", &file.autopilot.instance, 0, 999)?
+                .unwrap_or(0) as u16,
+        };
+        let sysid = match args.sysid {
+            Some(s) if s == 0 || s == 255 => return Err(opt_err("sysid", s, "1 ..= 254")),
+            Some(s) => s,
+            None => match cx.int("autopilot.sysid", &file.autopilot.sysid, 1, 254)? {
+                Some(s) => s as u8,
+                None => {
+                    let s = instance + 1;
+                    if s > 254 {
+                        return Err(opt_err(
+                            "instance",
+                            instance,
+                            "an instance below 254 (system id instance+1), or give --sysid",
+                        ));
+                    }
+                    s as u8
+                }
+            },
+        };
+        let sitl = |offset: u16| -> Address {
+            Address::Tcp {
+                host: "127.0.0.1".to_string(),
+                port: 5760 + offset + 10 * instance,
+            }
+        };
+        const ADDR_FORMS: &str = ADDRESS_FORMS;
+        let endpoint = |option: &'static str,
+                        key: &str,
+                        cli: &Option<String>,
+                        file_v: &Option<Spanned<String>>,
+                        default: u16,
+                        none_ok: bool|
+         -> Result<Option<Address>, ConfigError> {
+            let expected = if none_ok {
+                format!("{ADDR_FORMS}, or none")
+            } else {
+                ADDR_FORMS.to_string()
+            };
+            let e = match cli {
+                Some(s) => Some(
+                    s.parse::<Endpoint>()
+                        .map_err(|e| opt_err(option, s, format!("{expected} ({e})")))?,
+                ),
+                None => cx.parsed::<Endpoint>(key, file_v, &expected)?,
+            };
+            match e {
+                None => Ok(Some(sitl(default))),
+                Some(Endpoint::At(a)) => Ok(Some(a)),
+                Some(Endpoint::None) if none_ok => Ok(None),
+                Some(Endpoint::None) => Err(match cli {
+                    Some(s) => opt_err(option, s, ADDR_FORMS),
+                    None => cx.err(
+                        key,
+                        file_v.as_ref().map_or(0, |v| v.span().start),
+                        "\"none\"".into(),
+                        ADDR_FORMS,
+                    ),
+                }),
+            }
+        };
+        let autopilot = endpoint(
+            "autopilot",
+            "autopilot.address",
+            &args.autopilot,
+            &file.autopilot.address,
+            2,
+            false,
+        )?
+        .unwrap_or_else(|| sitl(2));
+        let radio = endpoint(
+            "radio",
+            "radio.address",
+            &args.radio,
+            &file.radio.address,
+            8,
+            true,
+        )?;
+        let rf = endpoint("rf", "rf.address", &args.rf, &file.rf.address, 6, true)?;
+
+        // [radio]
+        let signing_key = match &args.signing_key {
+            Some(s) => {
+                Some(parse_key(s).map_err(|e| opt_err("signing-key", "(key not shown)", e))?)
+            }
+            None => match &file.radio.signing_key {
+                Some(v) => Some(parse_key(v.get_ref()).map_err(|e| {
+                    cx.err(
+                        "radio.signing_key",
+                        v.span().start,
+                        "(key not shown)".into(),
+                        &e,
+                    )
+                })?),
+                None => None,
+            },
+        };
+        let accept_unsigned_telemetry =
+            args.accept_unsigned_telemetry || file.radio.accept_unsigned_telemetry.unwrap_or(false);
+        cx.param(
+            "radio.atcc_rate_hz",
+            "ATCC_RATE",
+            &file.radio.atcc_rate_hz,
+            &mut params,
+        )?;
+        let link_latency_s = cx
+            .num("radio.latency_s", &file.radio.latency_s, 0.0, 2.0, "s")?
+            .unwrap_or(0.02);
+
+        // [rf]
+        let airframe = args.airframe.clone().or(file.rf.airframe.clone());
+        let chip_rate_hz = match args.rf_chip_rate {
+            Some(x) => cli_num("rf-chip-rate", x, 1.0, 1.0e9, "chips/s")?,
+            None => cx
+                .num(
+                    "rf.chip_rate_hz",
+                    &file.rf.chip_rate_hz,
+                    1.0,
+                    1.0e9,
+                    "chips/s",
+                )?
+                .unwrap_or(DEFAULT_CHIP_RATE_HZ),
+        };
+
+        // [follow]
+        let f = &file.follow;
+        let ifc = match args.ifc {
+            Some(i) => Some(i),
+            None => cx.parsed::<IfcId>("follow.ifc", &f.ifc, "T.G such as \"1.0\" or \"2.1\"")?,
+        };
+        if let Some(i) = ifc {
+            params.set("IFC_TG", tg_param(i));
+        }
+        let follow = match args.follow {
+            Some(i) => Some(i),
+            None => {
+                cx.parsed::<IfcId>("follow.follow", &f.follow, "T.G such as \"1.0\" or \"2.1\"")?
+            }
+        };
+        if let Some(i) = follow {
+            params.set("FOLL_TG", follow_tg_param(Some(i)));
+        }
+        let offset = match (args.offset, args.preset) {
+            (Some(o), _) => {
+                check_offset(&Offset::new(o[0], o[1], o[2]))
+                    .map_err(|e| opt_err("offset", format!("{},{},{}", o[0], o[1], o[2]), e))?;
+                Some(OffsetSpec::Frd(o))
+            }
+            (None, Some([d, az, el])) => {
+                check_preset(d, az, el)
+                    .map_err(|e| opt_err("preset", format!("{d},{az},{el}"), e))?;
+                Some(OffsetSpec::Preset {
+                    distance_m: d,
+                    az_deg: az,
+                    el_deg: el,
+                })
+            }
+            (None, None) => match (&f.offset_m, &f.preset) {
+                (Some(o), Some(_)) => {
+                    return Err(cx.err(
+                        "follow.offset_m",
+                        o.span().start,
+                        format!("{:?}", o.get_ref()),
+                        "either follow.offset_m or follow.preset, not both",
+                    ));
+                }
+                (Some(o), None) => {
+                    let v = *o.get_ref();
+                    check_offset(&Offset::new(v[0], v[1], v[2])).map_err(|e| {
+                        cx.err("follow.offset_m", o.span().start, format!("{v:?}"), &e)
+                    })?;
+                    Some(OffsetSpec::Frd(v))
+                }
+                (None, Some(p)) => {
+                    let q = p.get_ref();
+                    let (d, az, el) = (
+                        *q.distance_m.get_ref(),
+                        *q.az_deg.get_ref(),
+                        *q.el_deg.get_ref(),
+                    );
+                    check_preset(d, az, el).map_err(|e| {
+                        cx.err(
+                            "follow.preset",
+                            p.span().start,
+                            format!("{{distance_m = {d}, az_deg = {az}, el_deg = {el}}}"),
+                            &e,
+                        )
+                    })?;
+                    Some(OffsetSpec::Preset {
+                        distance_m: d,
+                        az_deg: az,
+                        el_deg: el,
+                    })
+                }
+                (None, None) => None,
+            },
+        };
+        let guidance = args.guidance.or(f.guidance);
+        if let Some(g) = guidance {
+            params.set(
+                "FOLL_GUIDANCE",
+                if g == GuidanceMode::GpsOnly { 1.0 } else { 0.0 },
+            );
+        }
+        cx.param(
+            "follow.setpoint_rate_hz",
+            "FOLL_SP_RATE",
+            &f.setpoint_rate_hz,
+            &mut params,
+        )?;
+        cx.param(
+            "follow.timeout_s",
+            "FOLL_TIMEOUT",
+            &f.timeout_s,
+            &mut params,
+        )?;
+        cx.param(
+            "follow.fs_timeout_s",
+            "FOLL_FS_TIMEOUT",
+            &f.fs_timeout_s,
+            &mut params,
+        )?;
+        if let Some(a) = f.fs_action {
+            params.set("FOLL_FS_ACTION", a.param());
+        }
+        cx.param(
+            "follow.min_separation_m",
+            "FOLL_MIN_SEP",
+            &f.min_separation_m,
+            &mut params,
+        )?;
+        cx.param(
+            "follow.range_weight",
+            "FOLL_RANGE_W",
+            &f.range_weight,
+            &mut params,
+        )?;
+        let params_file = args
+            .params_file
+            .clone()
+            .or(f.params_file.clone())
+            .unwrap_or_else(|| PathBuf::from(format!("companion-{sysid}.params.toml")));
+
+        // [beacon]
+        if let Some(m) = file.beacon.mode {
+            params.set("BCN_ENABLE", m.param());
+        }
+        cx.param(
+            "beacon.power_dbm",
+            "BCN_POWER",
+            &file.beacon.power_dbm,
+            &mut params,
+        )?;
+
+        // [df]
+        let d = &file.df;
+        let mut df = DfSettings::default();
+        if let Some(n) = cx.int("df.sources", &d.sources, 1, 63)? {
+            df.sources = Some(n as usize);
+        }
+        if let Some(x) = cx.num("df.el_min_deg", &d.el_min_deg, -90.0, 90.0, "deg")? {
+            df.el_min_deg = x;
+        }
+        if let Some(x) = cx.num("df.el_max_deg", &d.el_max_deg, -90.0, 90.0, "deg")? {
+            df.el_max_deg = x;
+        }
+        if df.el_min_deg >= df.el_max_deg {
+            let (key, v) = (&"df.el_max_deg", &d.el_max_deg);
+            return Err(cx.err(
+                key,
+                v.as_ref()
+                    .or(d.el_min_deg.as_ref())
+                    .map_or(0, |v| v.span().start),
+                df.el_max_deg.to_string(),
+                &format!("df.el_max_deg above df.el_min_deg ({})", df.el_min_deg),
+            ));
+        }
+        if let Some(x) = cx.num(
+            "df.loading_rel",
+            &d.loading_rel,
+            0.0,
+            10.0,
+            "(fraction of the mean element power)",
+        )? {
+            df.loading_rel = x;
+        }
+        if let Some(b) = d.forward_backward {
+            df.forward_backward = b;
+        }
+        if let Some(x) = cx.num(
+            "df.false_alarm_prob",
+            &d.false_alarm_prob,
+            1e-12,
+            0.1,
+            "(probability)",
+        )? {
+            df.false_alarm_prob = x;
+        }
+
+        // [log]
+        let log_level = args.log_level.or(file.log.level).unwrap_or(LogLevel::Info);
+        let telemetry_dir = args.telemetry.clone().or(file.log.telemetry_dir.clone());
+        let spectrum_at_s = match args.spectrum_at {
+            Some(x) => cli_num("spectrum-at", x, 0.0, 1.0e7, "s")?,
+            None => cx
+                .num(
+                    "log.spectrum_at_s",
+                    &file.log.spectrum_at_s,
+                    0.0,
+                    1.0e7,
+                    "s",
+                )?
+                .unwrap_or(DEFAULT_SPECTRUM_AT_S),
+        };
+
+        // Offsets as parameters, so a GCS sees and can change them.
+        if let Some(o) = offset {
+            let off = offset_of(o);
+            params.set("FOLL_OFS_X", off.x_m as f32);
+            params.set("FOLL_OFS_Y", off.y_m as f32);
+            params.set("FOLL_OFS_Z", off.z_m as f32);
+        }
+
+        Ok(Config {
+            instance,
+            sysid,
+            autopilot,
+            radio,
+            rf,
+            airframe,
+            signing_key,
+            accept_unsigned_telemetry,
+            params_file,
+            telemetry_dir,
+            spectrum_at_s,
+            chip_rate_hz,
+            link_latency_s,
+            log_level,
+            df,
+            offset,
+            params,
+        })
+    }
+
+    /// The airframe's array (or the built-in default airframe's).
+    pub fn array(&self) -> Result<rf_model::ArrayGeometry, ConfigError> {
+        match &self.airframe {
+            Some(p) => rf_model::load_airframe_array(p).map_err(|e| ConfigError::Read {
+                path: p.display().to_string(),
+                reason: e.to_string(),
+            }),
+            None => Ok(rf_model::ArrayGeometry::default_airframe()),
+        }
+    }
+
+    /// Where the parameter file lives, for messages.
+    pub fn params_path(&self) -> &Path {
+        &self.params_file
+    }
+}
+
+/// The offset in the leader's heading frame FRD.
+pub fn offset_of(o: OffsetSpec) -> Offset {
+    match o {
+        OffsetSpec::Frd([x, y, z]) => Offset::new(x, y, z),
+        OffsetSpec::Preset {
+            distance_m,
+            az_deg,
+            el_deg,
+        } => Offset::from_preset(distance_m, az_deg, el_deg),
+    }
+}
