@@ -8,9 +8,12 @@
 //! - [`plots`]: trajectories, MUSIC spectrum, MVDR beam pattern, errors over
 //!   time (PNG and SVG).
 
+pub mod cli;
 pub mod metrics;
 pub mod plots;
 pub mod report;
+pub mod runner;
+pub mod script;
 pub mod spec;
 
 pub use spec::{Scenario, ScenarioError};

@@ -299,7 +299,7 @@ impl Preset {
     pub fn of_offset(offset: &OffsetFrd) -> Self {
         let d = -offset;
         let distance_m = d.norm();
-        let az_deg = d.y.atan2(d.x).to_degrees().rem_euclid(360.0);
+        let az_deg = (d.y.atan2(d.x).to_degrees() + 360.0) % 360.0;
         let el_deg = if distance_m > 0.0 {
             (-d.z / distance_m).clamp(-1.0, 1.0).asin().to_degrees()
         } else {
