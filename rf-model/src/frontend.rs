@@ -211,6 +211,12 @@ impl Decoder {
         self.stats
     }
 
+    /// Bytes received but not yet decoded (a frame still arriving, or the
+    /// start of one a stream that ended cut short).
+    pub fn buffered(&self) -> usize {
+        self.buf.len()
+    }
+
     /// The next complete frame: `Some(Ok(msg))`, `Some(Err(why))` for a refused
     /// frame (already counted; decoding goes on after it), or `None` when more bytes
     /// are needed.

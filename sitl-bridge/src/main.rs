@@ -12,6 +12,8 @@ use clap::{Args, Parser, Subcommand};
 use sitl_bridge::clock::ClockMode;
 use sitl_bridge::net::bridge::{Bridge, BridgeConfig};
 use sitl_bridge::net::endpoint::{DEFAULT_BASE_PORT, EndpointConfig};
+use sitl_bridge::net::radio::{DEFAULT_RADIO_BASE_PORT, RadioConfig}; // radio:
+use sitl_bridge::rf::{DEFAULT_RF_BASE_PORT, RfConfig};
 use sitl_bridge::sim::Airframe;
 use sitl_bridge::world::{Home, MAX_VEHICLES, World, WorldConfig};
 
@@ -35,8 +37,13 @@ enum Command {
     ///
     /// Vehicle i (0-based, system id i+1) serves its GCS side on TCP
     /// BASE+10·i and its companion side on BASE+10·i+2, one client at a time
-    /// per port. Connect e.g. `mavproxy.py --master tcp:127.0.0.1:5760`.
+    /// per port; its antenna array's RF front-end (array frames for the
+    /// companion) on RF_BASE+10·i. Connect e.g.
+    /// `mavproxy.py --master tcp:127.0.0.1:5760`.
     Serve(ServeArgs),
+    /// Run a scenario end to end (world, companions, ground-station script)
+    /// and write its report: summary.json, summary.md, plots, tlogs.
+    Run(sitl_bridge::scenario::cli::RunArgs),
 }
 
 #[derive(Args, Debug)]
@@ -72,6 +79,34 @@ struct ServeArgs {
     /// Stop after this much simulated time, seconds.
     #[arg(long, value_name = "SECONDS", value_parser = parse_duration)]
     duration: Option<f64>,
+    #[command(flatten)]
+    radio: RadioArgs, // radio:
+    #[command(flatten)]
+    rf: RfArgs,
+}
+
+/// The `serve` options of the RF feed.
+#[derive(Args, Debug)]
+struct RfArgs {
+    /// Vehicle 0's RF front-end port (array frames out, beacon settings in);
+    /// vehicle i uses P + 10·i. With --base-port 0 the system chooses these too.
+    #[arg(long, value_name = "P", default_value_t = DEFAULT_RF_BASE_PORT)]
+    rf_base_port: u16,
+    /// Array frames per simulated second, in (0, 1000].
+    #[arg(long, value_name = "HZ", default_value_t = 50.0, value_parser = parse_rf_hz)]
+    rf_hz: f64,
+    /// No RF feed (no RF ports, no array frames).
+    #[arg(long)]
+    no_rf: bool,
+}
+
+fn parse_rf_hz(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if v.is_finite() && v > 0.0 && v <= 1000.0 {
+        Ok(v)
+    } else {
+        Err(format!("{v} is out of range; expected (0, 1000] frames/s"))
+    }
 }
 
 fn parse_vehicles(s: &str) -> Result<usize, String> {
@@ -109,6 +144,7 @@ fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     match cli.command {
+        Command::Run(args) => sitl_bridge::scenario::cli::main(args),
         Command::Serve(args) => match serve(args) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
@@ -120,11 +156,29 @@ fn main() -> ExitCode {
 }
 
 fn serve(args: ServeArgs) -> Result<(), String> {
-    let airframe = match &args.airframe {
-        Some(path) => Airframe::from_file(path).map_err(|e| e.to_string())?,
-        None => Airframe::from_toml_str(DEFAULT_AIRFRAME, "config/airframes/default.toml")
-            .map_err(|e| e.to_string())?,
+    let (airframe_text, airframe_name) = match &args.airframe {
+        Some(path) => (
+            std::fs::read_to_string(path)
+                .map_err(|e| format!("cannot read the airframe {}: {e}", path.display()))?,
+            path.display().to_string(),
+        ),
+        None => (
+            DEFAULT_AIRFRAME.to_string(),
+            "config/airframes/default.toml".to_string(),
+        ),
     };
+    let airframe =
+        Airframe::from_toml_str(&airframe_text, &airframe_name).map_err(|e| e.to_string())?;
+    // The array (with its element errors) every vehicle's RF feed receives on.
+    let array = rf_model::parse_airframe_array(&airframe_text, &airframe_name)
+        .map_err(|e| e.to_string())?;
+    let rf = RfConfig {
+        enabled: !args.rf.no_rf,
+        base_port: args.rf.rf_base_port,
+        frame_hz: args.rf.rf_hz,
+        ..RfConfig::new(array)
+    };
+    rf.validate().map_err(|e| e.to_string())?;
     let clock = if args.lockstep {
         ClockMode::Lockstep
     } else {
@@ -135,6 +189,8 @@ fn serve(args: ServeArgs) -> Result<(), String> {
     let cfg = BridgeConfig {
         logs_dir: Some(args.logs.clone()),
         duration_s: args.duration,
+        radio: args.radio.config(args.bind), // radio:
+        rf,
         ..BridgeConfig::new(
             EndpointConfig {
                 bind: args.bind,
@@ -146,13 +202,23 @@ fn serve(args: ServeArgs) -> Result<(), String> {
     };
     let bridge = Bridge::start(world, &cfg).map_err(|e| e.to_string())?;
     for (i, p) in bridge.ports().iter().enumerate() {
-        println!(
+        print!(
             "vehicle {} sysid {} gcs tcp:{} companion tcp:{}",
             i,
             i + 1,
             p.gcs,
             p.companion
         );
+        if let Some(r) = bridge.radio_ports().get(i) {
+            print!(" radio tcp:{r}"); // radio:
+        }
+        if let Some(r) = bridge.rf_ports().get(i) {
+            print!(" rf tcp:{r}");
+        }
+        println!();
+    }
+    if let (Some(local), Some(gcs)) = (bridge.radio_gcs_local_addr(), cfg.radio.gcs_udp) {
+        println!("radio ground station udp:{gcs} from udp:{local}"); // radio:
     }
     println!(
         "serving; telemetry logs in {}; Ctrl-C to stop",
@@ -173,6 +239,20 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         summary.frames_dropped,
         summary.bad_frames
     );
+    if !args.rf.no_rf {
+        let rf = &summary.rf;
+        println!(
+            "rf: array frames out {}, dropped {}; from companions {} messages, {} refused, {} bytes skipped, {} cut short, {} unexpected; lockstep timeouts {}",
+            rf.frames_sent,
+            rf.frames_dropped,
+            rf.messages_in,
+            rf.refused,
+            rf.skipped_bytes,
+            rf.truncated,
+            rf.unexpected,
+            rf.ack_timeouts
+        );
+    }
     Ok(())
 }
 
@@ -202,4 +282,78 @@ fn wait_for_signal_or_end(bridge: &Bridge) -> Result<(), String> {
             }
         }
     })
+}
+
+// radio: the `serve` options of the radio medium.
+#[derive(Args, Debug)]
+struct RadioArgs {
+    /// Vehicle 0's radio modem port (the companion's radio link); vehicle i
+    /// uses P + 10·i. With --base-port 0 the system chooses these too.
+    #[arg(long, value_name = "P", default_value_t = DEFAULT_RADIO_BASE_PORT)]
+    radio_base_port: u16,
+    /// Where the radio's ground-station side sends every frame by UDP (a GCS
+    /// listening there hears the whole swarm and can answer), or `none`.
+    #[arg(long, value_name = "ADDR|none", default_value = "127.0.0.1:14550", value_parser = parse_gcs_udp)]
+    gcs_udp: GcsUdp,
+    /// Radio range between vehicles, metres (true distance), > 0.
+    #[arg(long, value_name = "M", default_value_t = 1000.0, value_parser = parse_radio_range)]
+    radio_range: f64,
+    /// Radio latency, milliseconds of simulated time, 0 ..= 10000.
+    #[arg(long, value_name = "MS", default_value_t = 20.0, value_parser = parse_radio_latency_ms)]
+    radio_latency_ms: f64,
+    /// Probability that a radio frame is lost on a link, 0 ..= 1.
+    #[arg(long, value_name = "P", default_value_t = 0.0, value_parser = parse_radio_loss)]
+    radio_loss: f64,
+    /// No radio medium (no modem ports, nothing on UDP).
+    #[arg(long)]
+    no_radio: bool,
+}
+
+/// `--gcs-udp`: an address or `none`.
+#[derive(Debug, Clone, Copy)]
+struct GcsUdp(Option<std::net::SocketAddr>);
+
+impl RadioArgs {
+    fn config(&self, bind: IpAddr) -> RadioConfig {
+        RadioConfig {
+            enabled: !self.no_radio,
+            bind,
+            base_port: self.radio_base_port,
+            gcs_udp: self.gcs_udp.0,
+            range_m: self.radio_range,
+            latency_s: self.radio_latency_ms / 1000.0,
+            loss: self.radio_loss,
+            ..RadioConfig::default()
+        }
+    }
+}
+
+fn parse_gcs_udp(s: &str) -> Result<GcsUdp, String> {
+    if s == "none" {
+        return Ok(GcsUdp(None));
+    }
+    s.parse()
+        .map(|a| GcsUdp(Some(a)))
+        .map_err(|_| format!("`{s}` is not an address; expected IP:PORT or none"))
+}
+
+fn parse_number_in(s: &str, ok: impl Fn(f64) -> bool, expected: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if ok(v) {
+        Ok(v)
+    } else {
+        Err(format!("{v} is out of range; expected {expected}"))
+    }
+}
+
+fn parse_radio_range(s: &str) -> Result<f64, String> {
+    parse_number_in(s, |v| v > 0.0, "more than 0 m")
+}
+
+fn parse_radio_latency_ms(s: &str) -> Result<f64, String> {
+    parse_number_in(s, |v| (0.0..=10_000.0).contains(&v), "0 ..= 10000 ms")
+}
+
+fn parse_radio_loss(s: &str) -> Result<f64, String> {
+    parse_number_in(s, |v| (0.0..=1.0).contains(&v), "a probability, 0 ..= 1")
 }

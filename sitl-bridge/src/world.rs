@@ -23,6 +23,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::MavMessage;
 use nalgebra::Vector3;
+use rf_model::frontend::BeaconSettings;
 use rf_model::geo::{self, LocalFrame};
 
 use crate::autopilot::{
@@ -31,6 +32,7 @@ use crate::autopilot::{
 };
 use crate::control::{ControlParams, ControlTarget, FlightController};
 use crate::net::endpoint::NUM_CHANS;
+use crate::rf::{Interferer, RfConfigError};
 use crate::sim::{
     Airframe, GpsFix, GpsGlitch, GpsSetup, Gust, NavSource, SimEnvironment, SimVehicle, WindConfig,
 };
@@ -163,6 +165,11 @@ pub struct WorldConfig {
     pub seed: u64,
     /// Unix time at simulated time 0, seconds (GPS time, SYSTEM_TIME, tlogs).
     pub start_unix_s: f64,
+    /// Fixed transmitters the RF feed adds to every receiver's frames.
+    pub interferers: Vec<Interferer>,
+    /// Each vehicle's spawn point, world NED from home, metres (a scenario's
+    /// layout); `None`: the grid of `spacing_m`.
+    pub spawn_ned_m: Option<Vec<Vector3<f64>>>,
 }
 
 /// Vehicles a world can hold: system ids 1 ..= 254 (255 is the usual GCS id).
@@ -189,6 +196,8 @@ impl WorldConfig {
             start_unix_s: SystemTime::now()
                 .duration_since(UNIX_EPOCH)
                 .map_or(0.0, |d| d.as_secs_f64()),
+            interferers: Vec::new(),
+            spawn_ned_m: None,
         }
     }
 }
@@ -206,6 +215,8 @@ pub enum WorldError {
     Spacing(f64),
     #[error("the parameter table cannot be built: {0}")]
     Params(String),
+    #[error(transparent)]
+    Interferer(#[from] RfConfigError),
 }
 
 /// One simulated vehicle.
@@ -362,6 +373,9 @@ pub struct World {
     autopilot_divisor: u64,
     steps: u64,
     start_unix_s: f64,
+    interferers: Vec<Interferer>,
+    /// Each vehicle's beacon as its companion last set it over the RF port.
+    beacons: Vec<Option<BeaconSettings>>,
 }
 
 impl World {
@@ -378,6 +392,9 @@ impl World {
         if !(cfg.spacing_m.is_finite() && (0.5..=1000.0).contains(&cfg.spacing_m)) {
             return Err(WorldError::Spacing(cfg.spacing_m));
         }
+        for (i, intf) in cfg.interferers.iter().enumerate() {
+            intf.validate(i)?;
+        }
         let af = &cfg.airframe;
         let world_frame = LocalFrame::new(geo::GeoPoint::new(
             cfg.home.lat_deg,
@@ -391,11 +408,16 @@ impl World {
             .map_err(|e| WorldError::Params(e.to_string()))?;
         let vehicles = (0..cfg.vehicles)
             .map(|i| {
-                let spawn_ned_m = Vector3::new(
+                let grid = Vector3::new(
                     -((i / SPAWN_ROW) as f64) * cfg.spacing_m,
                     (i % SPAWN_ROW) as f64 * cfg.spacing_m,
                     0.0,
                 );
+                let spawn_ned_m = cfg
+                    .spawn_ned_m
+                    .as_ref()
+                    .and_then(|s| s.get(i).copied())
+                    .unwrap_or(grid);
                 let home = world_frame.geo_of(&spawn_ned_m);
                 let seed = cfg.seed ^ ((i as u64 + 1) << 32);
                 let sim = SimVehicle::new(
@@ -448,7 +470,40 @@ impl World {
             autopilot_divisor: u64::from(cfg.autopilot_divisor),
             steps: 0,
             start_unix_s: cfg.start_unix_s,
+            interferers: cfg.interferers.clone(),
+            beacons: vec![None; cfg.vehicles],
         })
+    }
+
+    /// Vehicle i's beacon as its companion last set it (over the RF port, or
+    /// [`World::set_beacon`]); `None` before any setting. It keeps its last
+    /// setting when the companion disconnects, as the radio hardware would.
+    pub fn beacon(&self, i: usize) -> Option<BeaconSettings> {
+        self.beacons.get(i).copied().flatten()
+    }
+
+    /// Sets (or with `None` forgets) vehicle i's beacon.
+    pub fn set_beacon(&mut self, i: usize, beacon: Option<BeaconSettings>) {
+        if let Some(b) = self.beacons.get_mut(i) {
+            *b = beacon;
+        }
+    }
+
+    /// The fixed interferers.
+    pub fn interferers(&self) -> &[Interferer] {
+        &self.interferers
+    }
+
+    /// Adds a fixed interferer (e.g. switched on by a scenario at a given time).
+    pub fn add_interferer(&mut self, interferer: Interferer) -> Result<(), RfConfigError> {
+        interferer.validate(self.interferers.len())?;
+        self.interferers.push(interferer);
+        Ok(())
+    }
+
+    /// Removes every fixed interferer.
+    pub fn clear_interferers(&mut self) {
+        self.interferers.clear();
     }
 
     pub fn num_vehicles(&self) -> usize {

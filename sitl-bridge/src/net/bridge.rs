@@ -11,12 +11,21 @@
 //! Outgoing frames are MAVLink 2 from (system i + 1, component 1), with a
 //! sequence number per port as ArduPilot keeps one per channel.
 //!
+//! The RF feed ([`crate::rf`]): every 1/frame_hz of simulated time, after the
+//! step, each vehicle whose companion is on its RF port gets an array frame.
+//! Lockstep: the frame carries the MAVLink frames written to that companion
+//! so far; the next step waits until the companion's acknowledgement came and
+//! as many frames as it says it wrote have been read from its links (5 s
+//! wall-clock timeout, then it goes on, counted and logged). In real time
+//! nothing waits.
+//!
 //! A [`WorldHook`] (the scenario runner's ground-station script) runs on the
 //! world thread after every step: it may change the world (faults, wind) and
 //! queue frames in its [`HookIo`], which are routed before the next step as
 //! if a GCS had sent them. It sees every frame the bridge sends on a
 //! vehicle's GCS port, whether or not a GCS client is connected.
 
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -27,19 +36,29 @@ use mavlink::dialects::ardupilotmega::MavMessage;
 use mavlink::{MavHeader, MavlinkVersion, Message};
 
 use super::endpoint::{
-    CHAN_GCS, EndpointConfig, EndpointError, Endpoints, NUM_CHANS, PortEvent, VehiclePorts,
+    CHAN_COMPANION, CHAN_GCS, EndpointConfig, EndpointError, Endpoints, NUM_CHANS, PortEvent,
+    VehiclePorts,
 };
 use super::frame::{Frame, encode_v2, encode_v2_command_ack};
+use super::radio::{RadioConfig, RadioError, RadioMedium, RadioStats}; // radio:
 use super::routing::Router;
 use super::tlog::{TlogError, TlogWriter};
 use crate::autopilot::{Dest, Outbox};
 use crate::clock::{Clock, ClockMode, StepGate};
+use crate::rf::{RfConfig, RfError, RfFeed, RfStats};
 use crate::world::World;
+use rf_model::frontend::LinkCounts;
 
 /// The autopilot's component id (MAV_COMP_ID_AUTOPILOT1).
 pub const AUTOPILOT_COMPID: u8 = 1;
 /// How often the telemetry logs are flushed while running (wall clock).
 const TLOG_FLUSH_INTERVAL: Duration = Duration::from_secs(1);
+/// Lockstep: how long the world waits for a companion's acknowledgement of an
+/// array frame (wall clock) before going on without it.
+pub const ACK_TIMEOUT: Duration = Duration::from_secs(5);
+/// Lockstep: how long one wait for network events lasts before the world
+/// looks at the RF port and its stop flag again.
+const ACK_POLL: Duration = Duration::from_micros(200);
 
 /// System id the hook's ground-station frames carry (the usual GCS id).
 pub const HOOK_GCS_SYSID: u8 = 255;
@@ -64,6 +83,7 @@ pub struct HookIo {
     gcs: Vec<(usize, MavMessage)>,
     radio_raw: Vec<Vec<u8>>,
     radio_outage: Option<bool>,
+    member_outages: Vec<(usize, bool)>, // scenario: leader-loss fault
 }
 
 impl HookIo {
@@ -88,6 +108,17 @@ impl HookIo {
         self.radio_outage = Some(on);
     }
 
+    /// Vehicle `vehicle`'s radio modem silent (nothing sent or heard) while
+    /// on: a leader-loss fault. // scenario:
+    pub fn set_member_radio_outage(&mut self, vehicle: usize, on: bool) {
+        self.member_outages.push((vehicle, on));
+    }
+
+    /// The member outages asked for since the previous call, oldest first. // scenario:
+    pub fn take_member_radio_outages(&mut self) -> Vec<(usize, bool)> {
+        std::mem::take(&mut self.member_outages)
+    }
+
     /// The queued GCS-port frames, oldest first (the bridge routes them).
     pub fn take_gcs(&mut self) -> Vec<(usize, MavMessage)> {
         std::mem::take(&mut self.gcs)
@@ -106,7 +137,10 @@ impl HookIo {
 
     /// True when nothing is queued.
     pub fn is_empty(&self) -> bool {
-        self.gcs.is_empty() && self.radio_raw.is_empty() && self.radio_outage.is_none()
+        self.gcs.is_empty()
+            && self.radio_raw.is_empty()
+            && self.radio_outage.is_none()
+            && self.member_outages.is_empty() // scenario:
     }
 }
 
@@ -124,6 +158,12 @@ pub struct BridgeConfig {
     /// must be given to [`Bridge::start`] by value (the hook moves into the
     /// world thread); [`Bridge::join_with_hook`] gives it back.
     pub hook: Option<Box<dyn WorldHook>>,
+    /// The RF feed. Its ports listen on the endpoints' bind address; with the
+    /// endpoints' `base_port` 0 every RF port is system-chosen too.
+    pub rf: RfConfig,
+    // radio: the radio medium; with the endpoints' base_port 0 its modem
+    // radio: ports are system-chosen too.
+    pub radio: RadioConfig,
 }
 
 impl BridgeConfig {
@@ -135,6 +175,8 @@ impl BridgeConfig {
             logs_dir: None,
             duration_s: None,
             hook: None,
+            rf: RfConfig::default(),
+            radio: RadioConfig::default(), // radio:
         }
     }
 }
@@ -147,6 +189,8 @@ impl std::fmt::Debug for BridgeConfig {
             .field("logs_dir", &self.logs_dir)
             .field("duration_s", &self.duration_s)
             .field("hook", &self.hook.as_ref().map(|_| "WorldHook"))
+            .field("rf", &self.rf)
+            .field("radio", &self.radio) // radio:
             .finish()
     }
 }
@@ -174,6 +218,8 @@ impl IntoBridgeConfig for &BridgeConfig {
             logs_dir: self.logs_dir.clone(),
             duration_s: self.duration_s,
             hook: None,
+            rf: self.rf.clone(),
+            radio: self.radio.clone(), // radio:
         })
     }
 }
@@ -185,6 +231,10 @@ pub enum BridgeError {
     Endpoint(#[from] EndpointError),
     #[error(transparent)]
     Tlog(#[from] TlogError),
+    #[error(transparent)]
+    Rf(#[from] RfError),
+    #[error(transparent)] // radio:
+    Radio(#[from] RadioError), // radio:
     #[error("the world has {world} vehicles but {ports} were given ports")]
     VehicleCount { world: usize, ports: usize },
     #[error("cannot create the log directory {path}: {source}")]
@@ -218,6 +268,10 @@ pub struct BridgeSummary {
     /// connections that have ended.
     pub bad_frames: u64,
     pub tlogs: Vec<PathBuf>,
+    /// The RF feed's counts (frames out, refusals, lockstep timeouts).
+    pub rf: RfStats,
+    /// The radio medium's counts (deliveries, losses by cause, bad bytes).
+    pub radio: RadioStats, // radio:
 }
 
 /// What the world thread hands back: the run's result and the hook.
@@ -230,6 +284,9 @@ type RunOutcome = (
 #[derive(Debug)]
 pub struct Bridge {
     ports: Vec<VehiclePorts>,
+    rf_ports: Vec<SocketAddr>,
+    radio_ports: Vec<SocketAddr>,  // radio:
+    radio_gcs: Option<SocketAddr>, // radio:
     stop: Arc<AtomicBool>,
     gate: Arc<StepGate>,
     thread: Option<JoinHandle<RunOutcome>>,
@@ -251,6 +308,26 @@ impl Bridge {
             Some(dir) => open_tlogs(dir, world.num_vehicles())?,
             None => Vec::new(),
         };
+        let rf = if cfg.rf.enabled {
+            let mut rf_cfg = cfg.rf.clone();
+            if cfg.endpoints.base_port == 0 {
+                rf_cfg.base_port = 0;
+            }
+            Some(RfFeed::start(
+                &rf_cfg,
+                cfg.endpoints.bind,
+                world.num_vehicles(),
+            )?)
+        } else {
+            None
+        };
+        let rf_ports = rf.as_ref().map_or_else(Vec::new, |r| r.addrs().to_vec());
+        let mut radio_cfg = cfg.radio.clone(); // radio:
+        if cfg.endpoints.base_port == 0 {
+            radio_cfg.base_port = 0; // radio: system-chosen, as the endpoints
+        }
+        let radio = RadioMedium::bind(&radio_cfg, world.num_vehicles())?; // radio:
+        let (radio_ports, radio_gcs) = (radio.ports().to_vec(), radio.gcs_local_addr()); // radio:
         let clock = Clock::new(cfg.clock, world.dt_s());
         let gate = clock.gate();
         let ports = endpoints.ports().to_vec();
@@ -263,6 +340,10 @@ impl Bridge {
             hook: cfg.hook.take(),
             hook_io: HookIo::new(),
             hook_seq: vec![0; world.num_vehicles()],
+            rf,
+            companion: vec![LinkCount::default(); world.num_vehicles()],
+            radio,                 // radio:
+            radio_pos: Vec::new(), // radio:
             outboxes: vec![Outbox::new(); world.num_vehicles()],
             world,
             endpoints,
@@ -278,6 +359,8 @@ impl Bridge {
                 frames_dropped: 0,
                 bad_frames: 0,
                 tlogs: Vec::new(),
+                rf: RfStats::default(),
+                radio: RadioStats::default(), // radio:
             },
         };
         let thread = std::thread::Builder::new()
@@ -286,6 +369,9 @@ impl Bridge {
             .map_err(BridgeError::Thread)?;
         Ok(Self {
             ports,
+            rf_ports,
+            radio_ports, // radio:
+            radio_gcs,   // radio:
             stop,
             gate,
             thread: Some(thread),
@@ -295,6 +381,21 @@ impl Bridge {
     /// The bound addresses, by vehicle (useful with port 0).
     pub fn ports(&self) -> &[VehiclePorts] {
         &self.ports
+    }
+
+    /// Each vehicle's RF front-end address (empty with the RF feed off).
+    pub fn rf_ports(&self) -> &[SocketAddr] {
+        &self.rf_ports
+    }
+
+    // radio: each vehicle's radio modem address (empty with the radio off),
+    // radio: and the ground-station UDP socket's local address.
+    pub fn radio_ports(&self) -> &[SocketAddr] {
+        &self.radio_ports
+    }
+
+    pub fn radio_gcs_local_addr(&self) -> Option<SocketAddr> {
+        self.radio_gcs
     }
 
     /// The lockstep gate: participants joining it hold each step until they
@@ -354,6 +455,14 @@ fn open_tlogs(dir: &Path, vehicles: usize) -> Result<Vec<TlogWriter>, BridgeErro
         .collect()
 }
 
+/// MAVLink frames written to and read from one connection since it opened.
+#[derive(Debug, Clone, Copy, Default)]
+struct LinkCount {
+    connected: bool,
+    written: u32,
+    read: u32,
+}
+
 struct Runner {
     world: World,
     endpoints: Endpoints,
@@ -364,6 +473,12 @@ struct Runner {
     hook_io: HookIo,
     /// Next sequence number of the hook's GCS frames, per vehicle.
     hook_seq: Vec<u8>,
+    rf: Option<RfFeed>,
+    radio: RadioMedium, // radio:
+    // radio: true positions handed to the radio medium, world NED, metres.
+    radio_pos: Vec<nalgebra::Vector3<f64>>,
+    /// Per vehicle: MAVLink frames on the companion port's connection.
+    companion: Vec<LinkCount>,
     outboxes: Vec<Outbox>,
     tlogs: Vec<TlogWriter>,
     clock: Clock,
@@ -392,6 +507,11 @@ impl Runner {
         self.summary.sim_time_s = self.world.time_s();
         self.summary.steps = self.world.steps();
         self.summary.tlogs = self.tlogs.iter().map(|t| t.path().to_path_buf()).collect();
+        if let Some(rf) = self.rf.as_mut() {
+            rf.poll(&mut self.world);
+            self.summary.rf = rf.stats();
+        }
+        self.summary.radio = self.radio.stats(); // radio:
         result?;
         flushed?;
         Ok(self.summary.clone())
@@ -423,11 +543,16 @@ impl Runner {
             while let Some(ev) = self.endpoints.try_recv() {
                 self.handle_event(ev)?;
             }
+            if let Some(rf) = self.rf.as_mut() {
+                rf.poll(&mut self.world);
+            }
             self.world.step(&mut self.outboxes);
             for v in 0..self.outboxes.len() {
                 self.flush_outbox(v)?;
             }
+            self.step_radio(); // radio:
             self.run_hook()?;
+            self.emit_rf()?;
             self.clock.finish_step(step);
         }
     }
@@ -448,9 +573,28 @@ impl Runner {
 
     fn handle_event(&mut self, ev: PortEvent) -> Result<(), BridgeError> {
         match ev {
-            PortEvent::Connected { .. } => {}
-            PortEvent::Disconnected { stats, .. } => {
+            PortEvent::Connected { vehicle, chan, .. } => {
+                if chan == CHAN_COMPANION
+                    && let Some(c) = self.companion.get_mut(vehicle)
+                {
+                    *c = LinkCount {
+                        connected: true,
+                        ..LinkCount::default()
+                    };
+                }
+            }
+            PortEvent::Disconnected {
+                vehicle,
+                chan,
+                stats,
+                ..
+            } => {
                 self.summary.bad_frames += stats.bad_frames();
+                if chan == CHAN_COMPANION
+                    && let Some(c) = self.companion.get_mut(vehicle)
+                {
+                    *c = LinkCount::default();
+                }
             }
             PortEvent::Frame {
                 vehicle,
@@ -458,6 +602,11 @@ impl Runner {
                 frame,
             } => {
                 self.summary.frames_in += 1;
+                if chan == CHAN_COMPANION
+                    && let Some(c) = self.companion.get_mut(vehicle)
+                {
+                    c.read = c.read.wrapping_add(1);
+                }
                 self.handle_frame(vehicle, chan, &frame)?;
             }
         }
@@ -537,27 +686,48 @@ impl Runner {
             };
             self.handle_frame(vehicle, CHAN_GCS, &frame)?;
         }
-        // radio: the radio medium takes these; until it is wired they go nowhere.
+        // radio: the radio medium takes these.
         let raw = self.hook_io.take_radio_raw();
         let outage = self.hook_io.take_radio_outage();
         self.hook_radio(raw, outage);
+        for (v, on) in self.hook_io.take_member_radio_outages() {
+            self.radio
+                .set_member_outage(super::radio::Member::Vehicle(v), on); // scenario:
+        }
         Ok(())
     }
 
     /// The ground station's radio frames and outage setting from the hook.
     fn hook_radio(&mut self, raw: Vec<Vec<u8>>, outage: Option<bool>) {
-        if !raw.is_empty() || outage.is_some() {
-            tracing::debug!(
-                frames = raw.len(),
-                ?outage,
-                "no radio medium in this bridge: the hook's radio requests are dropped"
-            );
+        // radio: sent now, delivered after the links' latency.
+        if let Some(on) = outage {
+            self.radio.set_outage(on); // radio:
+        }
+        let now_s = self.world.time_s(); // radio:
+        for bytes in raw {
+            self.radio.inject_from_gcs(now_s, &bytes); // radio:
+        }
+    }
+
+    // radio: hands the medium the true positions, serves its sockets, and
+    // radio: shows the hook what reached the ground station.
+    fn step_radio(&mut self) {
+        self.radio_pos.clear();
+        let pos = self.world.vehicles().iter().map(|v| v.world_pos_ned_m());
+        self.radio_pos.extend(pos);
+        self.radio.step(self.world.time_s(), &self.radio_pos);
+        self.radio_to_hook();
+    }
+
+    // radio: frames delivered to the ground station, to the hook.
+    fn radio_to_hook(&mut self) {
+        for f in self.radio.take_gcs_frames() {
+            self.radio_frame_to_hook(&f.header, &f.message);
         }
     }
 
     /// Hands a frame the radio medium delivered to the ground station to the
     /// hook (for the radio medium to call).
-    #[allow(dead_code)]
     fn radio_frame_to_hook(&mut self, header: &MavHeader, msg: &MavMessage) {
         if let Some(hook) = self.hook.as_mut() {
             hook.on_radio_frame(header, msg);
@@ -568,6 +738,122 @@ impl Runner {
         self.summary.frames_out += 1;
         if !self.endpoints.send(vehicle, chan, bytes) {
             self.summary.frames_dropped += 1;
+        } else if chan == CHAN_COMPANION
+            && let Some(c) = self.companion.get_mut(vehicle)
+            && c.connected
+        {
+            // Counted only once the connection is known, so the count never
+            // exceeds what this client gets (frames queued just before the
+            // news of a new client may reach it uncounted: harmless).
+            c.written = c.written.wrapping_add(1);
+        }
+    }
+
+    /// radio: MAVLink frames written to vehicle `v`'s radio modem connection
+    /// since it opened (0 without a radio medium).
+    fn radio_written(&self, v: usize) -> u32 {
+        self.radio.frames_written(v) // radio:
+    }
+
+    /// radio: MAVLink frames read from vehicle `v`'s radio modem connection
+    /// since it opened; `None` when there is no such connection (nothing to
+    /// wait for).
+    fn radio_read(&self, v: usize) -> Option<u32> {
+        // radio:
+        self.radio
+            .is_connected(v)
+            .then(|| self.radio.frames_read(v))
+    }
+
+    /// radio: takes what arrived on the radio medium's sockets while waiting.
+    fn poll_radio(&mut self) {
+        self.radio.poll(self.world.time_s()); // radio: at the same simulated time
+        self.radio_to_hook(); // radio:
+    }
+
+    /// Sends the array frames due after this step and, in lockstep, waits
+    /// for their acknowledgements.
+    fn emit_rf(&mut self) -> Result<(), BridgeError> {
+        let lockstep = matches!(self.clock.mode(), ClockMode::Lockstep);
+        let counts: Vec<LinkCounts> = match &self.rf {
+            Some(rf) if rf.due(self.world.time_s()) => (0..self.companion.len())
+                .map(|v| LinkCounts {
+                    autopilot: self.companion[v].written,
+                    radio: self.radio_written(v),
+                })
+                .collect(),
+            _ => return Ok(()),
+        };
+        if let Some(rf) = self.rf.as_mut() {
+            rf.emit(&self.world, lockstep, |v| {
+                counts.get(v).copied().unwrap_or_default()
+            });
+        }
+        if lockstep {
+            self.wait_for_acks()?;
+        }
+        Ok(())
+    }
+
+    /// True when vehicle `v`'s links have carried what its acknowledgement
+    /// says the companion wrote (links that are not connected are not
+    /// waited for).
+    fn links_caught_up(&self, v: usize, ack: &LinkCounts) -> bool {
+        let c = &self.companion[v];
+        let autopilot = !c.connected || c.read >= ack.autopilot;
+        let radio = self.radio_read(v).is_none_or(|r| r >= ack.radio);
+        autopilot && radio
+    }
+
+    /// Lockstep: holds the world until every awaited companion has answered
+    /// the last frame and its MAVLink frames are in, or [`ACK_TIMEOUT`].
+    fn wait_for_acks(&mut self) -> Result<(), BridgeError> {
+        let deadline = Instant::now() + ACK_TIMEOUT;
+        loop {
+            while let Some(ev) = self.endpoints.try_recv() {
+                self.handle_event(ev)?;
+            }
+            self.poll_radio();
+            let Some(rf) = self.rf.as_mut() else {
+                return Ok(());
+            };
+            rf.poll(&mut self.world);
+            let ready: Vec<usize> = self.rf.as_ref().map_or_else(Vec::new, |rf| {
+                rf.awaiting()
+                    .filter(|(v, ack)| ack.is_some_and(|a| self.links_caught_up(*v, &a)))
+                    .map(|(v, _)| v)
+                    .collect()
+            });
+            let Some(rf) = self.rf.as_mut() else {
+                return Ok(());
+            };
+            for v in ready {
+                rf.release(v);
+            }
+            if rf.awaiting().next().is_none() || self.stop.load(Ordering::Relaxed) {
+                return Ok(());
+            }
+            if Instant::now() >= deadline {
+                let waiting: Vec<(usize, Option<LinkCounts>)> = rf.awaiting().collect();
+                rf.time_out();
+                for (v, ack) in waiting {
+                    let c = self.companion[v];
+                    tracing::warn!(
+                        vehicle = v,
+                        acknowledged = ack.is_some(),
+                        autopilot_read = c.read,
+                        autopilot_expected = ack.map(|a| a.autopilot),
+                        radio_read = self.radio_read(v),
+                        radio_expected = ack.map(|a| a.radio),
+                        "lockstep: no complete answer to the array frame within {} s; going on",
+                        ACK_TIMEOUT.as_secs()
+                    );
+                }
+                return Ok(());
+            }
+            if let Some(ev) = self.endpoints.recv_timeout(ACK_POLL) {
+                self.handle_event(ev)?;
+            }
         }
     }
 
