@@ -335,18 +335,18 @@ mod tests {
     #[test]
     fn refusals() {
         let good = sample().to_follow_target();
-        let mut m = good;
+        let mut m = good.clone();
         m.custom_state = (m.custom_state & !0xFFFF) | 0x11_01; // 1.17
         let e = Atcc::from_follow_target(3, &m).unwrap_err();
         assert!(matches!(e, AtccError::BadIfc { sysid: 3, .. }), "{e}");
         assert!(e.to_string().contains("IFC 1.17 has no code"), "{e}");
-        let mut m = good;
+        let mut m = good.clone();
         m.custom_state = (m.custom_state & !0xFFFF_0000) | 0x00FF_0000; // follow 255.0
         assert!(matches!(
             Atcc::from_follow_target(3, &m),
             Err(AtccError::BadFollow { .. })
         ));
-        let mut m = good;
+        let mut m = good.clone();
         m.vel[1] = f32::NAN;
         let e = Atcc::from_follow_target(3, &m).unwrap_err();
         assert_eq!(
@@ -360,19 +360,19 @@ mod tests {
             e.to_string(),
             "FOLLOW_TARGET from system 3: vel is not finite"
         );
-        let mut m = good;
+        let mut m = good.clone();
         m.alt = f32::INFINITY;
         assert!(matches!(
             Atcc::from_follow_target(3, &m),
             Err(AtccError::NotFinite { field: "alt", .. })
         ));
-        let mut m = good;
+        let mut m = good.clone();
         m.lat = 900_000_001;
         assert!(matches!(
             Atcc::from_follow_target(3, &m),
             Err(AtccError::OffGlobe { .. })
         ));
-        let mut m = good;
+        let mut m = good.clone();
         m.est_capabilities = 0;
         assert!(matches!(
             Atcc::from_follow_target(3, &m),

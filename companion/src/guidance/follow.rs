@@ -194,7 +194,7 @@ impl Guidance {
         }
         if let Some(prev) = &self.leader {
             let back = prev.sender_time_s - track.sender_time_s;
-            if back >= 0.0 && back < SENDER_RESTART_S {
+            if (0.0..SENDER_RESTART_S).contains(&back) {
                 self.counters.atcc_out_of_order += 1;
                 return;
             }
@@ -610,7 +610,7 @@ impl Guidance {
         obstacles: &[(Vector3<f64>, Vector3<f64>)],
     ) -> (Vector3<f64>, Vector3<f64>) {
         let min = self.cfg.min_separation_m;
-        if !(min > 0.0) || obstacles.is_empty() {
+        if min.is_nan() || min <= 0.0 || obstacles.is_empty() {
             return (p, vel);
         }
         // Slightly beyond, so that rounding in the global conversion stays outside.

@@ -81,7 +81,7 @@ mod tests {
     fn the_type_mask_uses_position_velocity_and_yaw_only() {
         // Bits: 0-2 position, 3-5 velocity, 6-8 acceleration, 9 force, 10 yaw,
         // 11 yaw rate (MAVLink POSITION_TARGET_TYPEMASK).
-        assert_eq!(SETPOINT_TYPE_MASK.bits(), 0b1000_1100_0000);
+        assert_eq!(SETPOINT_TYPE_MASK.bits(), 0b1001_1100_0000);
         assert_eq!(SETPOINT_TYPE_MASK.bits(), 2496);
         let m = setpoint_message(&sp(), 2, 1, 1234).expect("valid");
         for used in [

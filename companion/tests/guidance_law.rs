@@ -1,0 +1,574 @@
+//! The guidance law flown in a small closed loop: two GPS receivers with independent
+//! constant biases, an exact array bearing and a free-space beacon, a follower whose
+//! autopilot tracks the setpoint in its own (biased) GPS frame. Errors are measured
+//! on the simulated truth, as a user of the formation would.
+
+use companion::guidance::frames::free_space_rx_dbm;
+use companion::guidance::{
+    DoaFix, FollowState, FsAction, Guidance, GuidanceConfig, GuidanceMode, LeaderTrack, Offset,
+    OwnState, RelSource, Setpoint,
+};
+use nalgebra::{Rotation3, Vector3};
+use rf_model::Direction;
+use rf_model::geo::{GeoPoint, LocalFrame};
+
+const HOME: GeoPoint = GeoPoint {
+    lat_deg: -35.363_261,
+    lon_deg: 149.165_230,
+    alt_m: 584.0,
+};
+const FRAME_DT_S: f64 = 0.02; // 50 Hz array frames
+const SP_EVERY: usize = 2; // setpoints at 25 Hz
+const ATCC_EVERY: usize = 10; // ATCC at 5 Hz
+const RADIO_LATENCY_S: f64 = 0.04;
+/// The leader's ATCC position is this old at its timestamp (its GPS/EKF pipeline).
+const PIPELINE_LAG_S: f64 = 0.1;
+const BEACON_DBM: f64 = 0.0;
+
+/// Leader truth: north at 5 m/s for 12 s, then east at 5 m/s, 10 m up.
+fn leader_truth(t: f64) -> (Vector3<f64>, Vector3<f64>, f64) {
+    let turn = 12.0;
+    if t < turn {
+        (
+            Vector3::new(5.0 * t, 0.0, -10.0),
+            Vector3::new(5.0, 0.0, 0.0),
+            0.0,
+        )
+    } else {
+        (
+            Vector3::new(5.0 * turn, 5.0 * (t - turn), -10.0),
+            Vector3::new(0.0, 5.0, 0.0),
+            90.0,
+        )
+    }
+}
+
+fn desired(t: f64, offset: &Offset) -> Vector3<f64> {
+    let (l, _, yaw_deg) = leader_truth(t);
+    l + Rotation3::from_euler_angles(0.0, 0.0, yaw_deg.to_radians()) * offset.as_vector()
+}
+
+struct Run {
+    /// Truth error |follower − desired| at t = 11 s (end of the north leg) and over
+    /// the last 5 s of the east leg (max), m.
+    err_north: Vector3<f64>,
+    err_east_max_m: f64,
+    err_east: Vector3<f64>,
+    out: Vec<(f64, RelSource, FollowState)>,
+}
+
+/// Flies 24 s. `b_l`, `b_f`: the leader's and the follower's GPS biases (NED, m).
+fn fly(cfg: GuidanceConfig, b_l: Vector3<f64>, b_f: Vector3<f64>) -> Run {
+    let frame = LocalFrame::new(HOME);
+    let mut g = Guidance::new(cfg);
+    // The follower starts 3 m off its place; its autopilot holds GPS position.
+    let mut f_gps = desired(0.0, &cfg.offset) + Vector3::new(3.0, -2.0, 1.0) + b_f;
+    let mut yaw_rad = 0.0f64;
+    let mut sp: Option<(Vector3<f64>, Vector3<f64>, f64)> = None;
+    let mut inbox: Vec<(f64, LeaderTrack)> = Vec::new();
+    let mut run = Run {
+        err_north: Vector3::zeros(),
+        err_east_max_m: 0.0,
+        err_east: Vector3::zeros(),
+        out: Vec::new(),
+    };
+    let steps = (24.0 / FRAME_DT_S) as usize;
+    for k in 0..=steps {
+        let t = k as f64 * FRAME_DT_S;
+        let f_true = f_gps - b_f;
+        let (l_true, l_vel, _) = leader_truth(t);
+        // A forward-flying copter pitches nose down a little; the array rotates with it.
+        let (roll, pitch) = (0.03, -0.08);
+        let own = OwnState {
+            pos: frame.geo_of(&f_gps),
+            vel_ned_mps: l_vel,
+            roll_rad: roll,
+            pitch_rad: pitch,
+            yaw_rad,
+            time_s: t,
+        };
+        if k % ATCC_EVERY == 0 {
+            let (l_then, v_then, yaw_then) = leader_truth(t - PIPELINE_LAG_S);
+            inbox.push((
+                t + RADIO_LATENCY_S,
+                LeaderTrack {
+                    pos: frame.geo_of(&(l_then + b_l)),
+                    vel_ned_mps: v_then,
+                    yaw_deg: yaw_then,
+                    sender_time_s: t,
+                    receive_time_s: t + RADIO_LATENCY_S,
+                    beacon_power_dbm: BEACON_DBM,
+                },
+            ));
+        }
+        for (_, track) in inbox.iter().filter(|(at, _)| *at <= t + 1e-9) {
+            g.on_atcc(track, t);
+        }
+        inbox.retain(|(at, _)| *at > t + 1e-9);
+        // The exact bearing of the leader in the follower's body frame.
+        let r_true = l_true - f_true;
+        let body = Rotation3::from_euler_angles(roll, pitch, yaw_rad).inverse() * r_true;
+        let fix = DoaFix {
+            dir: Direction::from_vector(&body),
+            power_dbm: free_space_rx_dbm(BEACON_DBM, r_true.norm(), 0.0, 2.4e9),
+            sinr_db: 20.0,
+            time_s: t,
+        };
+        g.on_doa(Some(fix), &own, t);
+        if k % SP_EVERY == 0 {
+            let o = g.update(&own, t);
+            run.out.push((t, o.rel_source, o.state));
+            if let Some(s) = o.setpoint {
+                sp = Some((frame.ned_of(&s.pos), s.vel_ned_mps, s.yaw_deg.to_radians()));
+            }
+        }
+        // Truth error at t, before the step.
+        let err = (f_gps - b_f) - desired(t, &cfg.offset);
+        if (t - 11.0).abs() < 1e-9 {
+            run.err_north = err;
+        }
+        if t >= 19.0 {
+            run.err_east_max_m = run.err_east_max_m.max(err.norm());
+            run.err_east = err;
+        }
+        // The autopilot: position target moving with its velocity, P gain 2/s,
+        // yaw with a 0.3 s lag.
+        if let Some((p, v, y)) = sp.as_mut() {
+            f_gps += (*v + 2.0 * (*p - f_gps)) * FRAME_DT_S;
+            *p += *v * FRAME_DT_S;
+            let dy = (*y - yaw_rad + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
+            yaw_rad += dy * FRAME_DT_S / 0.3;
+        }
+    }
+    run
+}
+
+fn biases() -> (Vector3<f64>, Vector3<f64>) {
+    // Independent biases of about 2 m each (what a non-RTK receiver carries for
+    // minutes); their difference is 2.6 m horizontally.
+    (Vector3::new(1.2, 1.5, -0.4), Vector3::new(-1.1, 0.4, 0.5))
+}
+
+fn config(mode: GuidanceMode, range_weight: f64) -> GuidanceConfig {
+    GuidanceConfig {
+        offset: Offset::new(-2.0, 2.0, 0.0),
+        mode,
+        range_weight,
+        link_latency_s: PIPELINE_LAG_S,
+        ..GuidanceConfig::default()
+    }
+}
+
+#[test]
+fn doa_aiding_cancels_the_gps_bias_difference() {
+    let (b_l, b_f) = biases();
+    // Exact bearing, exact beacon range (free space, RSSI weight 1).
+    let doa = fly(config(GuidanceMode::Doa, 1.0), b_l, b_f);
+    assert!(doa.err_north.norm() < 0.2, "north leg: {}", doa.err_north);
+    assert!(doa.err_east_max_m < 0.2, "east leg: {}", doa.err_east_max_m);
+    assert!(
+        doa.out
+            .iter()
+            .rev()
+            .take(50)
+            .all(|o| o.1 == RelSource::Doa && o.2 == FollowState::Follow)
+    );
+
+    // gps-only sits off by the bias difference (the follower flies the leader's
+    // GPS error and the negative of its own).
+    let gps = fly(config(GuidanceMode::GpsOnly, 1.0), b_l, b_f);
+    let diff = b_f - b_l;
+    eprintln!(
+        "truth offset error: doa north {:.3} m, east max {:.3} m; gps-only {:.3} m (bias difference {:.3} m)",
+        doa.err_north.norm(),
+        doa.err_east_max_m,
+        gps.err_east.norm(),
+        diff.norm()
+    );
+    assert!(
+        (gps.err_north + diff).norm() < 0.1,
+        "{} vs {}",
+        gps.err_north,
+        -diff
+    );
+    assert!(
+        (gps.err_east + diff).norm() < 0.1,
+        "{} vs {}",
+        gps.err_east,
+        -diff
+    );
+    assert!(gps.out.iter().all(|o| o.1 == RelSource::Gps));
+}
+
+#[test]
+fn without_rssi_only_the_part_across_the_line_of_sight_cancels() {
+    let (b_l, b_f) = biases();
+    let d = b_l - b_f; // error of r_gps
+    for w in [0.0, 0.5] {
+        let run = fly(config(GuidanceMode::Doa, w), b_l, b_f);
+        // North leg: the leader is at the preset bearing from the follower.
+        let u = -Offset::new(-2.0, 2.0, 0.0).as_vector().normalize();
+        let along = run.err_north.dot(&u);
+        let across = (run.err_north - along * u).norm();
+        // The range along u is w·|r| + (1 − w)·u·(r + d), so the follower ends where
+        // r_true = r_des − (1 − w)(d·u)u: off by (1 − w)(d·u) along the line of sight
+        // (towards the leader), and nothing across it.
+        let expected = (1.0 - w) * d.dot(&u);
+        assert!(across < 0.1, "w = {w}: across {across}");
+        assert!(
+            (along - expected).abs() < 0.1,
+            "w = {w}: along {along}, expected {expected}"
+        );
+    }
+}
+
+fn track(t: f64, north_m: f64) -> LeaderTrack {
+    let frame = LocalFrame::new(HOME);
+    LeaderTrack {
+        pos: frame.geo_of(&Vector3::new(north_m, 0.0, -10.0)),
+        vel_ned_mps: Vector3::new(5.0, 0.0, 0.0),
+        yaw_deg: 0.0,
+        sender_time_s: t,
+        receive_time_s: t,
+        beacon_power_dbm: 0.0,
+    }
+}
+
+fn own_at(north_m: f64, t: f64) -> OwnState {
+    OwnState {
+        pos: LocalFrame::new(HOME).geo_of(&Vector3::new(north_m, 0.0, -10.0)),
+        vel_ned_mps: Vector3::zeros(),
+        roll_rad: 0.0,
+        pitch_rad: 0.0,
+        yaw_rad: 0.0,
+        time_s: t,
+    }
+}
+
+fn ned(sp: &Setpoint) -> Vector3<f64> {
+    LocalFrame::new(HOME).ned_of(&sp.pos)
+}
+
+#[test]
+fn the_leader_is_extrapolated_over_its_age_and_the_latency() {
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, 0.0),
+        mode: GuidanceMode::GpsOnly,
+        link_latency_s: 0.1,
+        ..GuidanceConfig::default()
+    };
+    let mut g = Guidance::new(cfg);
+    // Stamped at 10.0 s at 50 m north, moving north at 5 m/s; used at 10.3 s:
+    // 0.3 s old + 0.1 s latency = 2.0 m further on.
+    g.on_atcc(&track(10.0, 50.0), 10.05);
+    let out = g.update(&own_at(40.0, 10.3), 10.3);
+    let sp = out.setpoint.expect("following");
+    let p = ned(&sp);
+    assert!(
+        (p - Vector3::new(52.0 - 3.0, 0.0, -10.0)).norm() < 0.01,
+        "{p}"
+    );
+    assert_eq!(sp.vel_ned_mps, Vector3::new(5.0, 0.0, 0.0));
+    assert_eq!(sp.yaw_deg, 0.0);
+    // est_offset_error: the follower at 40 m is 9 m short of 49 m.
+    assert!(
+        (out.est_offset_error_m - 9.0).abs() < 0.01,
+        "{}",
+        out.est_offset_error_m
+    );
+
+    // Without a shared clock the age runs from the receive time (10.05 s).
+    let mut g = Guidance::new(GuidanceConfig {
+        sender_clock_shared: false,
+        ..cfg
+    });
+    let mut t = track(10.0, 50.0);
+    t.receive_time_s = 10.05;
+    g.on_atcc(&t, 10.05);
+    let p = ned(&g
+        .update(&own_at(40.0, 10.3), 10.3)
+        .setpoint
+        .expect("following"));
+    assert!((p.x - (50.0 + 5.0 * 0.35 - 3.0)).abs() < 0.01, "{p}");
+
+    // A wildly old stamp is extrapolated at most max_extrapolation_s (1 s).
+    let mut g = Guidance::new(cfg);
+    g.on_atcc(&track(0.0, 50.0), 2.5);
+    let p = ned(&g
+        .update(&own_at(40.0, 2.5), 2.5)
+        .setpoint
+        .expect("following"));
+    assert!((p.x - (55.0 - 3.0)).abs() < 0.01, "{p}");
+    assert!(g.counters().extrapolation_clamped >= 1);
+}
+
+#[test]
+fn leader_loss_hold_then_rtl_once_then_resume() {
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, 0.0),
+        follow_timeout_s: 3.0,
+        fs_timeout_s: 10.0,
+        fs_action: FsAction::Rtl,
+        ..GuidanceConfig::default()
+    };
+    let mut g = Guidance::new(cfg);
+    let idle = g.update(&own_at(0.0, 0.0), 0.0);
+    assert_eq!((idle.state, idle.setpoint), (FollowState::Idle, None));
+
+    let mut actions = Vec::new();
+    let mut hold_sp = None;
+    let mut states = Vec::new();
+    for k in 0..=400 {
+        let t = k as f64 * 0.1;
+        // The leader is heard until 5.0 s, silent until 25.0 s, heard again after.
+        if k % 2 == 0 && (t <= 5.0 + 1e-9 || t >= 25.0 - 1e-9) {
+            g.on_atcc(&track(t, 5.0 * t), t);
+        }
+        // The follower drifts on at 1 m/s so the hold point is visible.
+        let own = own_at(t, t);
+        let out = g.update(&own, t);
+        if let Some(a) = out.action {
+            actions.push((t, a));
+        }
+        states.push((t, out.state));
+        match out.state {
+            FollowState::Hold if hold_sp.is_none() => {
+                hold_sp = out.setpoint;
+                assert!((t - 8.1).abs() < 1e-6, "hold began at {t}");
+            }
+            FollowState::Hold => {
+                assert_eq!(out.setpoint, hold_sp, "the hold point stays put");
+            }
+            FollowState::Failsafe(a) => {
+                assert_eq!(a, FsAction::Rtl);
+                assert_eq!(out.setpoint, None, "RTL flies itself");
+            }
+            _ => {}
+        }
+    }
+    let state_at = |t: f64| {
+        states
+            .iter()
+            .find(|(s, _)| (s - t).abs() < 1e-6)
+            .map(|s| s.1)
+            .expect("sampled")
+    };
+    assert_eq!(state_at(4.0), FollowState::Follow);
+    assert_eq!(state_at(8.0), FollowState::Follow);
+    assert_eq!(state_at(8.1), FollowState::Hold);
+    assert_eq!(state_at(18.0), FollowState::Hold);
+    assert_eq!(state_at(18.1), FollowState::Failsafe(FsAction::Rtl));
+    assert_eq!(state_at(24.9), FollowState::Failsafe(FsAction::Rtl));
+    assert_eq!(state_at(25.0), FollowState::Follow);
+    assert_eq!(state_at(40.0), FollowState::Follow);
+    // One RTL request, on the edge.
+    assert_eq!(actions.len(), 1, "{actions:?}");
+    assert!((actions[0].0 - 18.1).abs() < 1e-6 && actions[0].1 == FsAction::Rtl);
+    // The hold point is where the follower was when the hold began (8.1 m north),
+    // with zero velocity.
+    let hold = hold_sp.expect("held");
+    assert!((ned(&hold) - Vector3::new(8.1, 0.0, -10.0)).norm() < 0.01);
+    assert_eq!(hold.vel_ned_mps, Vector3::zeros());
+
+    // A second loss asks again.
+    for k in 401..=600 {
+        let t = k as f64 * 0.1;
+        if let Some(a) = g.update(&own_at(0.0, t), t).action {
+            actions.push((t, a));
+        }
+    }
+    assert_eq!(actions.len(), 2, "{actions:?}");
+    assert!((actions[1].0 - 53.1).abs() < 1e-6, "{actions:?}");
+}
+
+fn fix_towards(r_ned: Vector3<f64>, t: f64) -> DoaFix {
+    DoaFix {
+        dir: Direction::from_vector(&r_ned),
+        power_dbm: free_space_rx_dbm(0.0, r_ned.norm(), 0.0, 2.4e9),
+        sinr_db: 15.0,
+        time_s: t,
+    }
+}
+
+#[test]
+fn the_array_alone_keeps_following_in_a_radio_outage() {
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, 0.0),
+        ..GuidanceConfig::default()
+    };
+    for mode in [GuidanceMode::Doa, GuidanceMode::GpsOnly] {
+        let mut g = Guidance::new(GuidanceConfig { mode, ..cfg });
+        let mut last = None;
+        for k in 0..=320 {
+            let t = k as f64 * 0.05;
+            // Leader hovering 3 m north of the follower; radio only for 2 s.
+            if t <= 2.0 && k % 4 == 0 {
+                let mut tr = track(t, 3.0);
+                tr.vel_ned_mps = Vector3::zeros();
+                g.on_atcc(&tr, t);
+            }
+            let own = own_at(0.0, t);
+            g.on_doa(Some(fix_towards(Vector3::new(3.0, 0.0, 0.0), t)), &own, t);
+            last = Some(g.update(&own, t));
+        }
+        let out = last.expect("ran");
+        match mode {
+            GuidanceMode::Doa => {
+                assert_eq!(out.state, FollowState::Follow);
+                assert_eq!(out.rel_source, RelSource::Doa);
+                let p = ned(&out.setpoint.expect("following"));
+                // The leader at 3 m (from the bearing and the beacon), 3 m behind it.
+                assert!((p - Vector3::new(0.0, 0.0, -10.0)).norm() < 0.05, "{p}");
+            }
+            GuidanceMode::GpsOnly => {
+                // The array is ignored: 16 s − 2 s > FOLL_TIMEOUT + FOLL_FS_TIMEOUT.
+                assert_eq!(out.state, FollowState::Failsafe(FsAction::Rtl));
+            }
+        }
+    }
+}
+
+#[test]
+fn bad_fixes_are_counted_not_flown() {
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, 0.0),
+        min_doa_sinr_db: 3.0,
+        ..GuidanceConfig::default()
+    };
+    let mut g = Guidance::new(cfg);
+    let own = own_at(0.0, 1.0);
+    let mut tr = track(1.0, 3.0);
+    tr.vel_ned_mps = Vector3::zeros();
+    g.on_atcc(&tr, 1.0);
+    // A fix pointing south (a wrong source): 6 m from the GPS vector, over 3σ = 6 m?
+    // GPS says 3 m north; the fix says 10 m south → 13 m off: refused.
+    g.on_doa(
+        Some(fix_towards(Vector3::new(-10.0, 0.0, 0.0), 1.0)),
+        &own,
+        1.0,
+    );
+    assert_eq!(g.counters().doa_outliers, 1);
+    let mut weak = fix_towards(Vector3::new(3.0, 0.5, 0.0), 1.02);
+    weak.sinr_db = 1.0;
+    g.on_doa(Some(weak), &own, 1.02);
+    assert_eq!(g.counters().doa_low_sinr, 1);
+    let mut nan = fix_towards(Vector3::new(3.0, 0.5, 0.0), 1.04);
+    nan.power_dbm = f64::NAN;
+    g.on_doa(Some(nan), &own, 1.04);
+    assert_eq!(g.counters().doa_refused, 1);
+    let out = g.update(&own, 1.05);
+    assert_eq!(out.rel_source, RelSource::Gps, "no fix was used");
+    assert!((ned(&out.setpoint.expect("following")) - Vector3::new(0.0, 0.0, -10.0)).norm() < 0.3);
+    // Bad ATCC values are refused too.
+    let mut bad = track(2.0, 3.0);
+    bad.vel_ned_mps.x = f64::INFINITY;
+    g.on_atcc(&bad, 2.0);
+    let older = track(0.5, 3.0);
+    g.on_atcc(&older, 2.0);
+    assert_eq!(
+        (g.counters().atcc_refused, g.counters().atcc_out_of_order),
+        (1, 1)
+    );
+}
+
+#[test]
+fn setpoints_never_land_inside_the_minimum_separation() {
+    let frame = LocalFrame::new(HOME);
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, 0.0),
+        mode: GuidanceMode::GpsOnly,
+        min_separation_m: 1.0,
+        ..GuidanceConfig::default()
+    };
+    let mut g = Guidance::new(cfg);
+    let mut tr = track(1.0, 20.0);
+    tr.vel_ned_mps = Vector3::zeros();
+    g.on_atcc(&tr, 1.0);
+    // A neighbour hovering 0.4 m from where the follower wants to be (17 m north).
+    let nb = Vector3::new(17.0, 0.4, -10.0);
+    g.on_neighbour(7, frame.geo_of(&nb), Vector3::zeros(), 1.0);
+    let out = g.update(&own_at(10.0, 1.0), 1.0);
+    let p = ned(&out.setpoint.expect("following"));
+    let d = (p - nb).norm();
+    assert!((1.0..1.001).contains(&d), "{d} m from the neighbour: {p}");
+    // Moved radially: straight away from the neighbour (to the left, y < 0).
+    assert!((p - Vector3::new(17.0, -0.6, -10.0)).norm() < 1e-3, "{p}");
+    assert_eq!(g.counters().separation_pushes, 1);
+
+    // An offset shorter than the minimum separation is pushed out from the leader.
+    let mut g = Guidance::new(GuidanceConfig {
+        offset: Offset::new(-0.5, 0.0, 0.0),
+        ..cfg
+    });
+    g.on_atcc(&tr, 1.0);
+    let p = ned(&g
+        .update(&own_at(10.0, 1.0), 1.0)
+        .setpoint
+        .expect("following"));
+    assert!(
+        ((p - Vector3::new(20.0, 0.0, -10.0)).norm() - 1.0).abs() < 1e-3,
+        "{p}"
+    );
+
+    // Two neighbours 1.2 m apart straddling the desired point: a point clear of both
+    // is found (never inside either's 1 m).
+    let mut g = Guidance::new(cfg);
+    g.on_atcc(&tr, 1.0);
+    let a = Vector3::new(17.0, -0.6, -10.0);
+    let b = Vector3::new(17.0, 0.6, -10.0);
+    g.on_neighbour(7, frame.geo_of(&a), Vector3::zeros(), 1.0);
+    g.on_neighbour(8, frame.geo_of(&b), Vector3::zeros(), 1.0);
+    let p = ned(&g
+        .update(&own_at(10.0, 1.0), 1.0)
+        .setpoint
+        .expect("following"));
+    assert!((p - a).norm() >= 1.0 && (p - b).norm() >= 1.0, "{p}");
+    assert_eq!(g.counters().separation_unresolved, 0);
+
+    // Neighbours are forgotten after neighbour_timeout_s: no push any more.
+    let mut g = Guidance::new(cfg);
+    g.on_neighbour(7, frame.geo_of(&nb), Vector3::zeros(), 1.0);
+    let mut tr2 = track(5.0, 20.0);
+    tr2.vel_ned_mps = Vector3::zeros();
+    g.on_atcc(&tr2, 5.0);
+    let p = ned(&g
+        .update(&own_at(10.0, 5.0), 5.0)
+        .setpoint
+        .expect("following"));
+    assert!((p - Vector3::new(17.0, 0.0, -10.0)).norm() < 1e-3, "{p}");
+}
+
+#[test]
+fn config_changes_act_at_once_and_reset_forgets_the_leader() {
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, 0.0),
+        mode: GuidanceMode::GpsOnly,
+        ..GuidanceConfig::default()
+    };
+    let mut g = Guidance::new(cfg);
+    let mut tr = track(1.0, 20.0);
+    tr.vel_ned_mps = Vector3::zeros();
+    tr.yaw_deg = 90.0; // leader heading east
+    g.on_atcc(&tr, 1.0);
+    let p = ned(&g
+        .update(&own_at(10.0, 1.0), 1.0)
+        .setpoint
+        .expect("following"));
+    // 3 m behind an east-heading leader is 3 m west of it.
+    assert!((p - Vector3::new(20.0, -3.0, -10.0)).norm() < 1e-3, "{p}");
+    g.set_config(GuidanceConfig {
+        offset: Offset::from_preset(2.0, 90.0, 0.0),
+        ..cfg
+    });
+    // Leader seen at az 90° (to the right of its heading) from 2 m: the follower is
+    // 2 m to its left, i.e. north of it.
+    let p = ned(&g
+        .update(&own_at(10.0, 1.1), 1.1)
+        .setpoint
+        .expect("following"));
+    assert!((p - Vector3::new(22.0, 0.0, -10.0)).norm() < 1e-3, "{p}");
+    g.reset_leader();
+    let out = g.update(&own_at(10.0, 1.2), 1.2);
+    assert_eq!((out.state, out.setpoint), (FollowState::Idle, None));
+}
