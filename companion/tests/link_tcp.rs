@@ -273,6 +273,66 @@ async fn a_valid_frame_the_dialect_cannot_decode_counts_as_read_not_delivered() 
 }
 
 #[tokio::test]
+async fn a_peer_that_never_reads_fills_the_queue_and_send_refuses_without_blocking() {
+    let (l, port) = listener().await;
+    let mut link = MavLink::spawn(config(port));
+    let (mut sock, _) = tokio::time::timeout(WAIT, l.accept())
+        .await
+        .unwrap()
+        .unwrap();
+    next_event(&mut link, "connect").await;
+    // Socket buffers take a few MB; the queue takes OUT_QUEUE_FRAMES more.
+    let mut accepted = 0u32;
+    let mut refused = 0u64;
+    for i in 0..400_000u32 {
+        if link.send(&heartbeat(i)) {
+            accepted += 1;
+        } else {
+            refused += 1;
+            if refused > 1000 {
+                break;
+            }
+            tokio::task::yield_now().await;
+        }
+    }
+    assert!(
+        refused > 1000,
+        "the queue never filled: {accepted} accepted"
+    );
+    let s = link.stats();
+    assert_eq!(s.dropped_out, refused);
+    assert_eq!(
+        s.written_this_epoch, accepted,
+        "only accepted frames are counted"
+    );
+    assert!(s.connected, "a full queue is not a disconnect");
+    // The peer catches up: frames come out in order, nothing accepted is lost.
+    let got = read_frames(&mut sock, accepted as usize).await;
+    assert!(
+        got.windows(2)
+            .all(|w| w[1].header.sequence == w[0].header.sequence.wrapping_add(1))
+    );
+}
+
+#[tokio::test]
+async fn dropping_the_link_closes_the_connection() {
+    let (l, port) = listener().await;
+    let mut link = MavLink::spawn(config(port));
+    let (mut sock, _) = tokio::time::timeout(WAIT, l.accept())
+        .await
+        .unwrap()
+        .unwrap();
+    next_event(&mut link, "connect").await;
+    drop(link);
+    let mut buf = [0u8; 16];
+    let n = tokio::time::timeout(WAIT, tokio::io::AsyncReadExt::read(&mut sock, &mut buf))
+        .await
+        .expect("the socket closes in time")
+        .expect("read");
+    assert_eq!(n, 0, "EOF once the link is dropped");
+}
+
+#[tokio::test]
 async fn an_unreachable_server_is_retried_without_events() {
     let (l, port) = listener().await;
     drop(l);
