@@ -227,6 +227,30 @@ async fn reconnects_after_the_server_drops_and_after_it_goes_away() {
 }
 
 #[tokio::test]
+async fn a_frame_behind_an_unfinished_false_start_arrives_when_the_line_goes_quiet() {
+    let (l, port) = listener().await;
+    let mut link = MavLink::spawn(config(port));
+    let (mut sock, _) = tokio::time::timeout(WAIT, l.accept())
+        .await
+        .unwrap()
+        .unwrap();
+    next_event(&mut link, "connect").await;
+    // Line noise that looks like a MAVLink 2 start announcing 250 bytes, then the
+    // last frame before a quiet spell.
+    let mut bytes = vec![0xFD, 250, 0x01, 0x00];
+    bytes.extend(autopilot_frame(42, &heartbeat(0)));
+    sock.write_all(&bytes).await.unwrap();
+    let t0 = std::time::Instant::now();
+    match next_event(&mut link, "the frame behind the false start").await {
+        LinkEvent::Frame(f) => assert_eq!(f.header.sequence, 42),
+        other => panic!("expected the frame, got {other:?}"),
+    }
+    // Given up after the 0.5 s idle time, not held until more traffic.
+    assert!(t0.elapsed() < std::time::Duration::from_secs(2));
+    assert_eq!(link.stats().skipped_bytes, 4);
+}
+
+#[tokio::test]
 async fn a_valid_frame_the_dialect_cannot_decode_counts_as_read_not_delivered() {
     let (l, port) = listener().await;
     let mut link = MavLink::spawn(config(port));

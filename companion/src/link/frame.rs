@@ -120,6 +120,20 @@ impl Parser {
         out
     }
 
+    /// Gives up on an incomplete frame at the head of the buffer (the line went
+    /// quiet before its announced length arrived: a false start in garbage, or a
+    /// frame cut short): skips its start byte, so the bytes after it are searched
+    /// again. True if there was one.
+    pub fn abandon_partial(&mut self) -> bool {
+        match self.buf.get(self.pos) {
+            Some(&b) if b == STX_V2 || b == STX_V1 => {
+                self.skip_start_byte();
+                true
+            }
+            _ => false,
+        }
+    }
+
     /// The next frame, a dropped one, or `None` when more bytes are needed.
     pub fn next_frame(&mut self) -> Option<Result<Frame, BadFrame>> {
         loop {
@@ -409,6 +423,21 @@ mod tests {
         assert_eq!(got, n);
         assert_eq!(p.stats().frames, n as u64);
         assert!(p.stats().bad_crc > 50, "{:?}", p.stats());
+    }
+
+    #[test]
+    fn a_frame_behind_an_unfinished_false_start_is_found_when_abandoned() {
+        // A false MAVLink 2 start announcing 200 bytes, then a real frame, then quiet.
+        let mut bytes = vec![STX_V2, 200, 0];
+        bytes.extend(encode_v2(hdr(3), &heartbeat(), None));
+        let mut p = Parser::new();
+        p.push(&bytes);
+        assert!(p.next_frame().is_none(), "waiting for the announced length");
+        assert!(p.abandon_partial());
+        let f = p.next_frame().unwrap().unwrap();
+        assert_eq!(f.header.sequence, 3);
+        assert!(!p.abandon_partial());
+        assert_eq!(p.stats().skipped_bytes, 3);
     }
 
     impl PartialEq for Frame {

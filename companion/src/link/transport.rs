@@ -21,6 +21,11 @@ use super::{Address, Inbound, LinkEvent, OutItem, Shared};
 pub(crate) const BACKOFF_MIN: Duration = Duration::from_millis(500);
 /// Longest delay between connection attempts.
 pub(crate) const BACKOFF_MAX: Duration = Duration::from_secs(5);
+/// A partial frame left this long with no new bytes is given up (see
+/// [`Parser::abandon_partial`]): a false start in line noise must not hold back the
+/// real frames behind it until more traffic comes. Longer than a 280-byte frame
+/// takes at 9600 baud.
+const IDLE_ABANDON: Duration = Duration::from_millis(500);
 /// A TCP connect that neither succeeds nor fails by then is abandoned and retried.
 const CONNECT_TIMEOUT: Duration = Duration::from_secs(5);
 
@@ -152,6 +157,9 @@ async fn run_stream(
                 }
                 Err(e) => break format!("read error: {e}"),
             },
+            _ = tokio::time::sleep(IDLE_ABANDON), if io.parser.pending() > 0 => {
+                abandon_partials(io, epoch).await?;
+            }
             w = &mut writer.0 => break match w {
                 Ok(Ok(())) => "writer ended".to_string(),
                 Ok(Err(e)) => format!("write error: {e}"),
@@ -302,6 +310,24 @@ fn count_bad(io: &Io, bad: &BadFrame) {
         BadFrame::Undecodable { .. } => c.undecodable.fetch_add(1, Ordering::Relaxed),
     };
     debug!(link = io.shared.name, "dropped frame: {bad}");
+}
+
+/// The line went quiet with a partial frame buffered: search past it.
+async fn abandon_partials(io: &mut Io, epoch: u32) -> Result<(), Closed> {
+    let mut abandoned = 0;
+    while io.parser.abandon_partial() {
+        abandoned += 1;
+        drain_frames(io, epoch).await?;
+    }
+    // What is left is not a frame start: count it as skipped.
+    finish_parser(io);
+    if abandoned > 0 {
+        debug!(
+            link = io.shared.name,
+            abandoned, "line idle: partial frames given up"
+        );
+    }
+    Ok(())
 }
 
 fn finish_parser(io: &mut Io) {
