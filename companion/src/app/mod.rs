@@ -352,9 +352,10 @@ impl App {
                         self.vehicle.on_disconnect();
                         self.commands.clear();
                         self.intervals_requested = false;
-                        self.heartbeat_every.reset();
                     }
-                    LinkKind::Radio => self.heartbeat_every.reset(),
+                    // Heartbeats keep their 1 Hz schedule across links and
+                    // reconnects (a reset here would double them on the other link).
+                    LinkKind::Radio => {}
                 }
             }
             LinkEvent::Disconnected { epoch, reason } => {
