@@ -9,6 +9,8 @@ use companion::guidance::{
     OwnState, RelSource, Setpoint,
 };
 use nalgebra::{Rotation3, Vector3};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use rf_model::Direction;
 use rf_model::geo::{GeoPoint, LocalFrame};
 
@@ -49,20 +51,51 @@ fn desired(t: f64, offset: &Offset) -> Vector3<f64> {
 }
 
 struct Run {
-    /// Truth error |follower − desired| at t = 11 s (end of the north leg) and over
-    /// the last 5 s of the east leg (max), m.
+    /// Truth error follower − desired at t = 11 s (end of the north leg), m.
     err_north: Vector3<f64>,
+    /// Largest truth error over the last 5 s of the east leg, and the last one, m.
     err_east_max_m: f64,
     err_east: Vector3<f64>,
+    /// RMS of the truth error over 5–12 s and 16–24 s (steady flight), m.
+    rms_m: f64,
     out: Vec<(f64, RelSource, FollowState)>,
 }
 
+/// Measurement noise on top of the constant GPS biases (all 1-σ).
+#[derive(Clone, Copy)]
+struct Noise {
+    seed: u64,
+    /// Per receiver and axis, white, a new draw at each 5 Hz GPS update, m.
+    gps_m: f64,
+    /// On the array's azimuth and elevation, per frame, degrees.
+    doa_deg: f64,
+    /// On the leader's received power (multipath, fading), per frame, dB.
+    rssi_db: f64,
+}
+
+struct Gauss(ChaCha8Rng);
+
+impl Gauss {
+    /// A standard normal draw (Box–Muller).
+    fn draw(&mut self) -> f64 {
+        let u1: f64 = 1.0 - self.0.random::<f64>();
+        let u2: f64 = self.0.random::<f64>();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+    fn vec3(&mut self, sigma: f64) -> Vector3<f64> {
+        Vector3::new(self.draw(), self.draw(), self.draw()) * sigma
+    }
+}
+
 /// Flies 24 s. `b_l`, `b_f`: the leader's and the follower's GPS biases (NED, m).
-fn fly(cfg: GuidanceConfig, b_l: Vector3<f64>, b_f: Vector3<f64>) -> Run {
+fn fly(cfg: GuidanceConfig, b_l: Vector3<f64>, b_f: Vector3<f64>, noise: Option<Noise>) -> Run {
     let frame = LocalFrame::new(HOME);
     let mut g = Guidance::new(cfg);
-    // The follower starts 3 m off its place; its autopilot holds GPS position.
-    let mut f_gps = desired(0.0, &cfg.offset) + Vector3::new(3.0, -2.0, 1.0) + b_f;
+    let mut rng = Gauss(ChaCha8Rng::seed_from_u64(noise.map_or(0, |n| n.seed)));
+    let gps_sigma = noise.map_or(0.0, |n| n.gps_m);
+    let (mut n_l, mut n_f) = (Vector3::zeros(), Vector3::zeros());
+    // The follower starts 3 m off its place; its autopilot flies on its own GPS.
+    let mut f_true = desired(0.0, &cfg.offset) + Vector3::new(3.0, -2.0, 1.0);
     let mut yaw_rad = 0.0f64;
     let mut sp: Option<(Vector3<f64>, Vector3<f64>, f64)> = None;
     let mut inbox: Vec<(f64, LeaderTrack)> = Vec::new();
@@ -70,12 +103,18 @@ fn fly(cfg: GuidanceConfig, b_l: Vector3<f64>, b_f: Vector3<f64>) -> Run {
         err_north: Vector3::zeros(),
         err_east_max_m: 0.0,
         err_east: Vector3::zeros(),
+        rms_m: 0.0,
         out: Vec::new(),
     };
+    let (mut sq, mut n_sq) = (0.0, 0usize);
     let steps = (24.0 / FRAME_DT_S) as usize;
     for k in 0..=steps {
         let t = k as f64 * FRAME_DT_S;
-        let f_true = f_gps - b_f;
+        if k % ATCC_EVERY == 0 && gps_sigma > 0.0 {
+            n_l = rng.vec3(gps_sigma);
+            n_f = rng.vec3(gps_sigma);
+        }
+        let f_gps = f_true + b_f + n_f;
         let (l_true, l_vel, _) = leader_truth(t);
         // A forward-flying copter pitches nose down a little; the array rotates with it.
         let (roll, pitch) = (0.03, -0.08);
@@ -92,7 +131,7 @@ fn fly(cfg: GuidanceConfig, b_l: Vector3<f64>, b_f: Vector3<f64>) -> Run {
             inbox.push((
                 t + RADIO_LATENCY_S,
                 LeaderTrack {
-                    pos: frame.geo_of(&(l_then + b_l)),
+                    pos: frame.geo_of(&(l_then + b_l + n_l)),
                     vel_ned_mps: v_then,
                     yaw_deg: yaw_then,
                     sender_time_s: t,
@@ -105,12 +144,21 @@ fn fly(cfg: GuidanceConfig, b_l: Vector3<f64>, b_f: Vector3<f64>) -> Run {
             g.on_atcc(track, t);
         }
         inbox.retain(|(at, _)| *at > t + 1e-9);
-        // The exact bearing of the leader in the follower's body frame.
+        // The bearing of the leader in the follower's body frame (exact, or noisy).
         let r_true = l_true - f_true;
         let body = Rotation3::from_euler_angles(roll, pitch, yaw_rad).inverse() * r_true;
+        let mut dir = Direction::from_vector(&body);
+        let mut power_dbm = free_space_rx_dbm(BEACON_DBM, r_true.norm(), 0.0, 2.4e9);
+        if let Some(n) = noise {
+            dir = Direction::new(
+                dir.az_deg + n.doa_deg * rng.draw(),
+                dir.el_deg + n.doa_deg * rng.draw(),
+            );
+            power_dbm += n.rssi_db * rng.draw();
+        }
         let fix = DoaFix {
-            dir: Direction::from_vector(&body),
-            power_dbm: free_space_rx_dbm(BEACON_DBM, r_true.norm(), 0.0, 2.4e9),
+            dir,
+            power_dbm,
             sinr_db: 20.0,
             time_s: t,
         };
@@ -123,7 +171,7 @@ fn fly(cfg: GuidanceConfig, b_l: Vector3<f64>, b_f: Vector3<f64>) -> Run {
             }
         }
         // Truth error at t, before the step.
-        let err = (f_gps - b_f) - desired(t, &cfg.offset);
+        let err = f_true - desired(t, &cfg.offset);
         if (t - 11.0).abs() < 1e-9 {
             run.err_north = err;
         }
@@ -131,16 +179,23 @@ fn fly(cfg: GuidanceConfig, b_l: Vector3<f64>, b_f: Vector3<f64>) -> Run {
             run.err_east_max_m = run.err_east_max_m.max(err.norm());
             run.err_east = err;
         }
-        // The autopilot: position target moving with its velocity, P gain 2/s,
-        // yaw with a 0.3 s lag.
+        // Steady flight only: the 90° turn at 12 s swings the desired place round and
+        // takes the follower a few seconds, whatever the guidance.
+        if (5.0..12.0).contains(&t) || t >= 16.0 {
+            sq += err.norm_squared();
+            n_sq += 1;
+        }
+        // The autopilot: position target moving with its velocity, P gain 2/s on
+        // its own GPS estimate, yaw with a 0.3 s lag.
         if let Some((p, v, y)) = sp.as_mut() {
-            f_gps += (*v + 2.0 * (*p - f_gps)) * FRAME_DT_S;
+            f_true += (*v + 2.0 * (*p - f_gps)) * FRAME_DT_S;
             *p += *v * FRAME_DT_S;
             let dy = (*y - yaw_rad + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
                 - std::f64::consts::PI;
             yaw_rad += dy * FRAME_DT_S / 0.3;
         }
     }
+    run.rms_m = (sq / n_sq.max(1) as f64).sqrt();
     run
 }
 
@@ -164,7 +219,7 @@ fn config(mode: GuidanceMode, range_weight: f64) -> GuidanceConfig {
 fn doa_aiding_cancels_the_gps_bias_difference() {
     let (b_l, b_f) = biases();
     // Exact bearing, exact beacon range (free space, RSSI weight 1).
-    let doa = fly(config(GuidanceMode::Doa, 1.0), b_l, b_f);
+    let doa = fly(config(GuidanceMode::Doa, 1.0), b_l, b_f, None);
     assert!(doa.err_north.norm() < 0.2, "north leg: {}", doa.err_north);
     assert!(doa.err_east_max_m < 0.2, "east leg: {}", doa.err_east_max_m);
     assert!(
@@ -177,7 +232,7 @@ fn doa_aiding_cancels_the_gps_bias_difference() {
 
     // gps-only sits off by the bias difference (the follower flies the leader's
     // GPS error and the negative of its own).
-    let gps = fly(config(GuidanceMode::GpsOnly, 1.0), b_l, b_f);
+    let gps = fly(config(GuidanceMode::GpsOnly, 1.0), b_l, b_f, None);
     let diff = b_f - b_l;
     eprintln!(
         "truth offset error: doa north {:.3} m, east max {:.3} m; gps-only {:.3} m (bias difference {:.3} m)",
@@ -206,7 +261,7 @@ fn without_rssi_only_the_part_across_the_line_of_sight_cancels() {
     let (b_l, b_f) = biases();
     let d = b_l - b_f; // error of r_gps
     for w in [0.0, 0.5] {
-        let run = fly(config(GuidanceMode::Doa, w), b_l, b_f);
+        let run = fly(config(GuidanceMode::Doa, w), b_l, b_f, None);
         // North leg: the leader is at the preset bearing from the follower.
         let u = -Offset::new(-2.0, 2.0, 0.0).as_vector().normalize();
         let along = run.err_north.dot(&u);
@@ -221,6 +276,35 @@ fn without_rssi_only_the_part_across_the_line_of_sight_cancels() {
             "w = {w}: along {along}, expected {expected}"
         );
     }
+}
+
+#[test]
+fn with_noisy_gps_bearing_and_rssi_doa_still_beats_gps_only() {
+    let (b_l, b_f) = biases();
+    let noise = Noise {
+        seed: 7,
+        gps_m: 0.3,
+        doa_deg: 1.0,
+        rssi_db: 1.0,
+    };
+    let gps = fly(config(GuidanceMode::GpsOnly, 0.5), b_l, b_f, Some(noise));
+    let mut report = format!("gps-only RMS {:.3} m", gps.rms_m);
+    for w in [0.5, 1.0] {
+        let doa = fly(config(GuidanceMode::Doa, w), b_l, b_f, Some(noise));
+        report += &format!(
+            "; doa w={w} RMS {:.3} m ({:.2}×)",
+            doa.rms_m,
+            doa.rms_m / gps.rms_m
+        );
+        // Seed 7; bounds leave a margin of about 2× over the measured values.
+        assert!(doa.rms_m < 0.7 * gps.rms_m, "w = {w}: {report}");
+        if w == 1.0 {
+            assert!(doa.rms_m < 0.3, "{report}");
+        }
+    }
+    eprintln!("noisy run: {report}");
+    // gps-only carries the whole bias difference (2.7 m) plus the white noise.
+    assert!(gps.rms_m > 2.5, "{report}");
 }
 
 fn track(t: f64, north_m: f64) -> LeaderTrack {

@@ -51,7 +51,18 @@ struct OwnSample {
     att: UnitQuaternion<f64>,
 }
 
-/// The low-passed DoA correction of the GPS relative vector (NED, m).
+/// The low-passed relative vector leader − follower from the array (NED, m), at the
+/// time of the last fix folded in.
+#[derive(Debug, Clone, Copy)]
+struct RelFilter {
+    r_ned_m: Vector3<f64>,
+    fix_time_s: f64,
+    /// Our clock when it was folded in.
+    at_s: f64,
+}
+
+/// The slowly low-passed difference array − GPS relative vector (NED, m): the two
+/// receivers' bias difference, remembered for when the array loses the leader.
 #[derive(Debug, Clone, Copy)]
 struct Correction {
     c_ned_m: Vector3<f64>,
@@ -91,7 +102,9 @@ pub struct Guidance {
     leader: Option<LeaderTrack>,
     atcc_heard_s: Option<f64>,
     doa_seen_s: Option<f64>,
+    rel: Option<RelFilter>,
     corr: Option<Correction>,
+    last_fix_s: Option<f64>,
     doa_leader: Option<DoaLeader>,
     hold: Option<HoldPoint>,
     state: FollowState,
@@ -110,7 +123,9 @@ impl Guidance {
             leader: None,
             atcc_heard_s: None,
             doa_seen_s: None,
+            rel: None,
             corr: None,
+            last_fix_s: None,
             doa_leader: None,
             hold: None,
             state: FollowState::Idle,
@@ -130,7 +145,9 @@ impl Guidance {
     pub fn set_config(&mut self, cfg: GuidanceConfig) {
         if cfg.mode == GuidanceMode::GpsOnly {
             // The array is ignored: its correction must not come back stale later.
+            self.rel = None;
             self.corr = None;
+            self.last_fix_s = None;
             self.doa_leader = None;
             self.doa_seen_s = None;
         }
@@ -142,7 +159,9 @@ impl Guidance {
         self.leader = None;
         self.atcc_heard_s = None;
         self.doa_seen_s = None;
+        self.rel = None;
         self.corr = None;
+        self.last_fix_s = None;
         self.doa_leader = None;
         self.hold = None;
         self.state = FollowState::Idle;
@@ -164,10 +183,10 @@ impl Guidance {
         self.leader.as_ref()
     }
 
-    /// The DoA correction of the GPS relative vector in force at `now_s`, NED m
-    /// (zero when there is none).
+    /// The remembered array − GPS correction of the relative vector at `now_s`
+    /// (the GPS bias difference as the array sees it), NED m; zero when there is none.
     pub fn doa_correction_ned_m(&self, now_s: f64) -> Vector3<f64> {
-        self.correction_at(now_s).0
+        self.correction_at(now_s)
     }
 
     /// The leader's ATCC arrived (received at `now_s`).
@@ -257,6 +276,10 @@ impl Guidance {
             self.counters.doa_refused += 1;
             return;
         };
+        if self.last_fix_s.is_some_and(|t| fix.time_s <= t) {
+            self.counters.doa_refused += 1;
+            return;
+        }
         let u = at.att * fix.dir.unit_vector();
         let rho_rssi = free_space_range_m(
             leader.beacon_power_dbm,
@@ -283,30 +306,38 @@ impl Guidance {
                 self.counters.doa_outliers += 1;
                 return;
             }
+            // The relative vector, predicted over the frame gap by the relative
+            // velocity (small in formation) and low-passed.
+            let v_rel = leader.vel_ned_mps - at.vel_ned_mps;
+            let r = match self.rel {
+                Some(f) if now_s - f.at_s <= self.cfg.doa_max_age_s => {
+                    let dt = fix.time_s - f.fix_time_s;
+                    let predicted = f.r_ned_m + v_rel * dt;
+                    predicted + low_pass_gain(dt, self.cfg.doa_filter_tau_s) * (r_doa - predicted)
+                }
+                _ => r_doa,
+            };
+            self.rel = Some(RelFilter {
+                r_ned_m: r,
+                fix_time_s: fix.time_s,
+                at_s: now_s,
+            });
             let c_raw = r_doa - r_gps;
-            self.corr = Some(match self.corr {
-                Some(c) if fix.time_s <= c.fix_time_s => {
-                    self.counters.doa_refused += 1;
-                    return;
-                }
+            let c = match self.corr {
                 Some(c) if now_s - c.at_s <= self.cfg.doa_max_age_s => {
-                    let alpha = low_pass_gain(fix.time_s - c.fix_time_s, self.cfg.doa_filter_tau_s);
-                    Correction {
-                        c_ned_m: c.c_ned_m + alpha * (c_raw - c.c_ned_m),
-                        fix_time_s: fix.time_s,
-                        at_s: now_s,
-                    }
+                    let alpha = low_pass_gain(fix.time_s - c.fix_time_s, self.cfg.correction_tau_s);
+                    c.c_ned_m + alpha * (c_raw - c.c_ned_m)
                 }
-                _ => Correction {
-                    c_ned_m: c_raw,
-                    fix_time_s: fix.time_s,
-                    at_s: now_s,
-                },
+                _ => c_raw,
+            };
+            self.corr = Some(Correction {
+                c_ned_m: c,
+                fix_time_s: fix.time_s,
+                at_s: now_s,
             });
             // Keep the array-only estimate warm for a radio outage.
-            let c = self.corr.map_or(c_raw, |c| c.c_ned_m);
             self.doa_leader = Some(DoaLeader {
-                ned_m: leader_ned + c,
+                ned_m: at.ned_m + r,
                 vel_ned_mps: leader.vel_ned_mps,
                 fix_time_s: fix.time_s,
             });
@@ -317,11 +348,7 @@ impl Guidance {
             }
             let raw = at.ned_m + rho_rssi * u;
             self.doa_leader = Some(match self.doa_leader {
-                Some(d) if fix.time_s <= d.fix_time_s => {
-                    self.counters.doa_refused += 1;
-                    return;
-                }
-                Some(d) => {
+                Some(d) if fix.time_s > d.fix_time_s => {
                     let dt = fix.time_s - d.fix_time_s;
                     let predicted = d.ned_m + d.vel_ned_mps * dt;
                     let alpha = low_pass_gain(dt, self.cfg.doa_filter_tau_s);
@@ -334,7 +361,7 @@ impl Guidance {
                         fix_time_s: fix.time_s,
                     }
                 }
-                None => DoaLeader {
+                _ => DoaLeader {
                     ned_m: raw,
                     vel_ned_mps: Vector3::zeros(),
                     fix_time_s: fix.time_s,
@@ -342,6 +369,7 @@ impl Guidance {
             });
         }
         self.counters.doa_accepted += 1;
+        self.last_fix_s = Some(fix.time_s);
         self.doa_seen_s = Some(now_s);
     }
 
@@ -382,17 +410,26 @@ impl Guidance {
                 .is_some_and(|t| now_s - t <= self.cfg.follow_timeout_s);
             let (leader_ned, leader_vel, rel) = if atcc_fresh {
                 let gps = self.extrapolate_leader(&frame, &leader, now_s);
-                let (c, current) = if doa_used {
-                    self.correction_at(now_s)
-                } else {
-                    (Vector3::zeros(), false)
-                };
-                let rel = if current {
-                    RelSource::Doa
-                } else {
-                    RelSource::Gps
-                };
-                (gps + c, leader.vel_ned_mps, rel)
+                match self.rel {
+                    Some(f) if doa_used && now_s - f.at_s <= self.cfg.doa_max_age_s => {
+                        // The array's relative vector, carried to now.
+                        let v_rel = leader.vel_ned_mps - own.vel_ned_mps;
+                        let dt = self.clamp_extrapolation(now_s - f.fix_time_s);
+                        (
+                            own_ned + f.r_ned_m + v_rel * dt,
+                            leader.vel_ned_mps,
+                            RelSource::Doa,
+                        )
+                    }
+                    _ => {
+                        let c = if doa_used {
+                            self.correction_at(now_s)
+                        } else {
+                            Vector3::zeros()
+                        };
+                        (gps + c, leader.vel_ned_mps, RelSource::Gps)
+                    }
+                }
             } else if let Some(d) = self.doa_leader {
                 let dt = self.clamp_extrapolation(now_s - d.fix_time_s);
                 (d.ned_m + d.vel_ned_mps * dt, d.vel_ned_mps, RelSource::Doa)
@@ -561,20 +598,17 @@ impl Guidance {
         frame.ned_of(&leader.pos) + leader.vel_ned_mps * dt
     }
 
-    /// The correction in force and whether it is current (a fix within
-    /// `doa_max_age_s`); older ones fade out.
-    fn correction_at(&self, now_s: f64) -> (Vector3<f64>, bool) {
+    /// The remembered correction at `now_s`: in full while fixes keep coming, then
+    /// fading out.
+    fn correction_at(&self, now_s: f64) -> Vector3<f64> {
         match self.corr {
-            None => (Vector3::zeros(), false),
+            None => Vector3::zeros(),
             Some(c) => {
-                let age = now_s - c.at_s;
-                if age <= self.cfg.doa_max_age_s {
-                    (c.c_ned_m, true)
+                let stale_s = now_s - c.at_s - self.cfg.doa_max_age_s;
+                if stale_s <= 0.0 {
+                    c.c_ned_m
                 } else {
-                    let fade = (-(age - self.cfg.doa_max_age_s)
-                        / self.cfg.doa_decay_tau_s.max(1e-3))
-                    .exp();
-                    (c.c_ned_m * fade, false)
+                    c.c_ned_m * (-stale_s / self.cfg.doa_decay_tau_s.max(1e-3)).exp()
                 }
             }
         }

@@ -17,6 +17,7 @@ mod message;
 mod offset;
 
 pub use follow::{Guidance, GuidanceCounters};
+
 pub use message::{SETPOINT_TYPE_MASK, setpoint_message};
 pub use offset::{Offset, Preset};
 
@@ -167,6 +168,39 @@ impl DoaFix {
     }
 }
 
+/// The paper's angle errors (eq. 1a/1b), degrees: preset minus measured, azimuth
+/// wrapped into (−180, 180].
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct AngleErrors {
+    pub az_deg: f64,
+    pub el_deg: f64,
+}
+
+/// Eq. 1a/1b for one fix: the measured direction to the leader, taken from the body
+/// frame to NED by the own attitude and into the leader's heading frame by its yaw,
+/// against the preset angles of `offset`. Zero when the follower sits exactly at its
+/// offset, whatever its own heading.
+pub fn angle_errors(
+    fix: &DoaFix,
+    own: &OwnState,
+    leader_yaw_deg: f64,
+    offset: &Offset,
+) -> AngleErrors {
+    let ned = frames::rotate_body_to_ned(
+        &fix.dir.unit_vector(),
+        own.roll_rad,
+        own.pitch_rad,
+        own.yaw_rad,
+    );
+    let in_leader = frames::heading_to_ned(&ned, -leader_yaw_deg.to_radians());
+    let measured = Direction::from_vector(&in_leader);
+    let preset = offset.preset_angles();
+    AngleErrors {
+        az_deg: rf_model::geometry::wrap_deg_180(preset.az_deg - measured.az_deg),
+        el_deg: preset.el_deg - measured.el_deg,
+    }
+}
+
 /// Settings of the guidance law. Defaults follow the parameter table.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -182,13 +216,17 @@ pub struct GuidanceConfig {
     /// Weight of the RSSI range against the GPS range along the DoA (FOLL_RANGE_W),
     /// 0..1.
     pub range_weight: f64,
-    /// Time constant of the low-pass on the DoA correction, s.
+    /// Time constant of the low-pass on the array's relative vector (frame-rate
+    /// updates, predicted by the relative velocity between frames), s.
     pub doa_filter_tau_s: f64,
-    /// A DoA correction older than this no longer counts as current (the output says
-    /// `Gps`), s.
+    /// Time constant of the remembered array − GPS correction (the GPS bias
+    /// difference), s: long enough to average GPS noise, short against bias drift.
+    pub correction_tau_s: f64,
+    /// A fix older than this no longer counts as current: the relative vector falls
+    /// back to GPS plus the remembered correction (the output says `Gps`), s.
     pub doa_max_age_s: f64,
-    /// After that, the correction fades with this time constant, s (GPS biases
-    /// drift slowly, so an old correction is still better than none for a while).
+    /// After that, the remembered correction fades with this time constant, s (GPS
+    /// biases drift slowly, so an old correction is better than none for a while).
     pub doa_decay_tau_s: f64,
     /// Minimum SINR for a DoA fix to be used, dB.
     pub min_doa_sinr_db: f64,
@@ -227,6 +265,7 @@ impl Default for GuidanceConfig {
             link_latency_s: 0.05,
             range_weight: 0.5,
             doa_filter_tau_s: 0.3,
+            correction_tau_s: 2.0,
             doa_max_age_s: 0.5,
             doa_decay_tau_s: 10.0,
             min_doa_sinr_db: 0.0,
@@ -270,4 +309,44 @@ pub struct GuidanceOutput {
     pub est_offset_error_m: f64,
     /// Where the relative vector came from.
     pub rel_source: RelSource,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn angle_errors_against_the_preset() {
+        // Right arrow follower of the paper: preset 135° at 2√2 m.
+        let offset = Offset::from_preset(8f64.sqrt(), 135.0, 0.0);
+        let level = |yaw_deg: f64| OwnState {
+            pos: GeoPoint::new(0.0, 0.0, 0.0),
+            vel_ned_mps: Vector3::zeros(),
+            roll_rad: 0.0,
+            pitch_rad: 0.0,
+            yaw_rad: yaw_deg.to_radians(),
+            time_s: 0.0,
+        };
+        let fix = |az: f64, el: f64| DoaFix {
+            dir: Direction::new(az, el),
+            power_dbm: -50.0,
+            sinr_db: 20.0,
+            time_s: 0.0,
+        };
+        // Leader heading east (90°), follower heading east: the leader at body 135°.
+        let e = angle_errors(&fix(135.0, 0.0), &level(90.0), 90.0, &offset);
+        assert!(e.az_deg.abs() < 1e-9 && e.el_deg.abs() < 1e-9, "{e:?}");
+        // Follower heading north instead: the same place shows the leader at 225°.
+        let e = angle_errors(&fix(225.0, 0.0), &level(0.0), 90.0, &offset);
+        assert!(e.az_deg.abs() < 1e-9, "{e:?}");
+        // 5° short in azimuth, 3° too high.
+        let e = angle_errors(&fix(130.0, 3.0), &level(90.0), 90.0, &offset);
+        assert!(
+            (e.az_deg - 5.0).abs() < 1e-9 && (e.el_deg + 3.0).abs() < 1e-9,
+            "{e:?}"
+        );
+        // Wrapped: preset 135° vs measured 300° is +195° → −165°.
+        let e = angle_errors(&fix(300.0, 0.0), &level(90.0), 90.0, &offset);
+        assert!((e.az_deg + 165.0).abs() < 1e-9, "{e:?}");
+    }
 }
