@@ -5,6 +5,7 @@
 
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream, UdpSocket};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use mavlink::dialects::ardupilotmega::{
@@ -13,8 +14,13 @@ use mavlink::dialects::ardupilotmega::{
 };
 use mavlink::{MAVLinkV2MessageRaw, MavHeader, SigningConfig, SigningData};
 use nalgebra::Vector3;
+use sitl_bridge::clock::ClockMode;
+use sitl_bridge::net::bridge::{Bridge, BridgeConfig, HookIo, WorldHook};
+use sitl_bridge::net::endpoint::EndpointConfig;
 use sitl_bridge::net::frame::{Frame, FrameDecoder, encode_v2};
 use sitl_bridge::net::radio::{LinkOverride, Member, RadioConfig, RadioMedium};
+use sitl_bridge::sim::Airframe;
+use sitl_bridge::world::{Home, World, WorldConfig};
 
 const WAIT: Duration = Duration::from_secs(5);
 
@@ -455,4 +461,156 @@ fn outages_lose_every_frame_while_on() {
     assert!(c[1].quiet(Duration::from_millis(50)), "not before 0.5 s");
     m.step(2.5, &pos);
     assert_eq!(c[1].frames(1)[0].bytes, heartbeat(1, 3));
+}
+
+/// What a scenario's ground-station script sees of the radio, and what it
+/// sends over it.
+struct RadioProbe {
+    heard: Arc<Mutex<Vec<(u32, u8)>>>,
+    next_send_s: f64,
+    sent: u32,
+}
+
+impl WorldHook for RadioProbe {
+    fn after_step(&mut self, world: &mut World, io: &mut HookIo) {
+        // Every half second, so clients that connect late still get one.
+        if world.time_s() >= self.next_send_s {
+            io.send_radio_raw(heartbeat(255, 1000 + self.sent));
+            self.sent += 1;
+            self.next_send_s += 0.5;
+        }
+    }
+
+    fn on_radio_frame(&mut self, header: &MavHeader, _msg: &MavMessage) {
+        if let Ok(mut h) = self.heard.lock() {
+            h.push((header.system_id, header.component_id));
+        }
+    }
+}
+
+fn airframe() -> Airframe {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/airframes/default.toml"
+    );
+    Airframe::from_file(path).expect("the default airframe loads")
+}
+
+#[test]
+fn the_bridge_carries_radio_frames_between_companions_the_gcs_and_its_hook() {
+    let gcs = UdpSocket::bind("127.0.0.1:0").expect("GCS socket");
+    gcs.set_read_timeout(Some(Duration::from_millis(20)))
+        .expect("timeout");
+    let heard = Arc::new(Mutex::new(Vec::new()));
+    let world = World::new(&WorldConfig::new(2, Home::default(), airframe())).expect("world");
+    let cfg = BridgeConfig {
+        radio: RadioConfig {
+            gcs_udp: Some(gcs.local_addr().expect("addr")),
+            ..RadioConfig::ephemeral()
+        },
+        hook: Some(Box::new(RadioProbe {
+            heard: Arc::clone(&heard),
+            next_send_s: 0.5,
+            sent: 0,
+        })),
+        ..BridgeConfig::new(
+            EndpointConfig {
+                bind: "127.0.0.1".parse().expect("address"),
+                base_port: 0,
+                vehicles: 2,
+            },
+            ClockMode::real_time(10.0).expect("speed-up"),
+        )
+    };
+    let bridge = Bridge::start(world, cfg).expect("bridge starts");
+    assert_eq!(bridge.radio_ports().len(), 2);
+    let radio_side = bridge.radio_gcs_local_addr().expect("a GCS socket");
+    let mut c: Vec<Client> = bridge
+        .radio_ports()
+        .iter()
+        .map(|&a| Client::connect(a))
+        .collect();
+
+    // The hook's frames reach both modems.
+    for cl in c.iter_mut() {
+        let f = cl.frames(1);
+        assert_eq!(f[0].header.system_id, 255, "from the ground station");
+        assert!(matches!(&f[0].message, MavMessage::HEARTBEAT(h) if h.custom_mode >= 1000));
+    }
+    // A companion's frame reaches the other modem, the GCS on UDP and the hook.
+    let mine = heartbeat(1, 5);
+    c[0].send(&mine);
+    let deadline = Instant::now() + WAIT;
+    let got = loop {
+        let f = c[1].read_for(Duration::from_millis(50), 1);
+        if let Some(f) = f.into_iter().find(|f| f.header.system_id == 1) {
+            break f;
+        }
+        assert!(Instant::now() < deadline, "vehicle 1 never heard vehicle 0");
+    };
+    assert_eq!(got.bytes, mine);
+    let mut buf = [0u8; 2048];
+    let deadline = Instant::now() + WAIT;
+    loop {
+        if let Ok((n, from)) = gcs.recv_from(&mut buf)
+            && buf[..n] == mine[..]
+        {
+            assert_eq!(from, radio_side);
+            break;
+        }
+        assert!(Instant::now() < deadline, "the GCS never heard vehicle 0");
+    }
+    let deadline = Instant::now() + WAIT;
+    while !heard.lock().expect("lock").contains(&(1, 191)) {
+        assert!(Instant::now() < deadline, "the hook never heard vehicle 0");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    bridge.stop();
+    let summary = bridge.join().expect("clean stop");
+    assert!(summary.radio.frames_sent >= 2, "{:?}", summary.radio);
+    assert!(summary.radio.delivered >= 4, "{:?}", summary.radio);
+}
+
+#[test]
+fn serve_prints_the_radio_ports_and_refuses_bad_radio_options() {
+    let bin = env!("CARGO_BIN_EXE_sitl-bridge");
+    let logs = std::env::temp_dir().join(format!("sitl-radio-serve-{}", std::process::id()));
+    let out = std::process::Command::new(bin)
+        .args(["serve", "--vehicles", "2", "--base-port", "0"])
+        .args(["--gcs-udp", "127.0.0.1:14999", "--radio-latency-ms", "50"])
+        .args(["--speedup", "20", "--duration", "1", "--logs"])
+        .arg(&logs)
+        .output()
+        .expect("run sitl-bridge");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    for (i, line) in stdout.lines().take(2).enumerate() {
+        assert!(line.starts_with(&format!("vehicle {i} ")), "{line}");
+        assert!(line.contains(" radio tcp:127.0.0.1:"), "{line}");
+    }
+    assert!(
+        stdout.contains("radio ground station udp:127.0.0.1:14999 from udp:127.0.0.1:"),
+        "{stdout}"
+    );
+    let _ = std::fs::remove_dir_all(&logs);
+
+    let out = std::process::Command::new(bin)
+        .args(["serve", "--radio-loss", "2"])
+        .output()
+        .expect("run sitl-bridge");
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("2 is out of range; expected a probability, 0 ..= 1"),
+        "{stderr}"
+    );
+    let out = std::process::Command::new(bin)
+        .args(["serve", "--gcs-udp", "localhost"])
+        .output()
+        .expect("run sitl-bridge");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("`localhost` is not an address; expected IP:PORT or none"),
+        "{stderr}"
+    );
 }
