@@ -115,8 +115,11 @@ pub struct FrameRecord {
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 pub struct FrameLeader {
-    pub az_ned_deg: f64,
-    pub el_ned_deg: f64,
+    /// Direction to the leader in NED (null until the attitude is known).
+    #[serde(default)]
+    pub az_ned_deg: Option<f64>,
+    #[serde(default)]
+    pub el_ned_deg: Option<f64>,
     pub ifc: String,
 }
 
@@ -299,10 +302,12 @@ pub fn compute(trace: &Trace, logs: &[VehicleLogs], settle_s: f64) -> Vec<Vehicl
                     continue;
                 }
                 identified += 1;
-                if let (Some(pf), Some(pl)) = (trace.pos_at(v, f.t_s), trace.pos_at(e.leader, f.t_s)) {
+                if let (Some(pf), Some(pl), Some(az), Some(el)) =
+                    (trace.pos_at(v, f.t_s), trace.pos_at(e.leader, f.t_s), l.az_ned_deg, l.el_ned_deg)
+                {
                     let d = pl - pf;
                     if d.norm() > 1e-6 {
-                        let c = (d.normalize().dot(&unit_of(l.az_ned_deg, l.el_ned_deg))).clamp(-1.0, 1.0);
+                        let c = (d.normalize().dot(&unit_of(az, el))).clamp(-1.0, 1.0);
                         doa.push(c.acos().to_degrees());
                     }
                 }
@@ -444,8 +449,8 @@ mod tests {
                     t_s: t,
                     latency_us: Some(k as u64),
                     leader: Some(FrameLeader {
-                        az_ned_deg: az,
-                        el_ned_deg: 0.0,
+                        az_ned_deg: Some(az),
+                        el_ned_deg: Some(0.0),
                         ifc: if k == 150 { "2.2".into() } else { "1.0".into() },
                     }),
                     setpoint: Some(true),

@@ -652,10 +652,12 @@ impl WorldHook for Script {
             return;
         }
         match msg {
-            MavMessage::MISSION_REQUEST_INT(r) if r.target_system == HOOK_GCS_SYSID => {
+            // ArduPilot addresses these to the GCS (255) or to nobody (0).
+            MavMessage::MISSION_REQUEST_INT(r) if matches!(r.target_system, 0 | HOOK_GCS_SYSID) => {
                 self.pending_requests.push(r.seq);
             }
-            MavMessage::MISSION_ACK(a) if a.target_system == HOOK_GCS_SYSID && self.upload == Upload::Sending => {
+            MavMessage::MISSION_ACK(a)
+                if matches!(a.target_system, 0 | HOOK_GCS_SYSID) && self.upload == Upload::Sending => {
                 self.mission_ack = Some(a.mavtype);
             }
             _ => {}
