@@ -14,6 +14,7 @@ use mavlink::dialects::ardupilotmega::{
 };
 use mavlink::{MAVLinkV2MessageRaw, MavHeader, SigningConfig, SigningData};
 use nalgebra::Vector3;
+use rf_model::frontend::{self, ArrayFrame, LinkCounts};
 use sitl_bridge::clock::ClockMode;
 use sitl_bridge::net::bridge::{Bridge, BridgeConfig, HookIo, WorldHook};
 use sitl_bridge::net::endpoint::EndpointConfig;
@@ -613,4 +614,93 @@ fn serve_prints_the_radio_ports_and_refuses_bad_radio_options() {
         stderr.contains("`localhost` is not an address; expected IP:PORT or none"),
         "{stderr}"
     );
+}
+
+/// Reads the RF port until an array frame comes (bounded).
+fn array_frame(rf: &mut TcpStream, decoder: &mut frontend::Decoder) -> ArrayFrame {
+    let deadline = Instant::now() + WAIT;
+    let mut buf = vec![0u8; 65536];
+    loop {
+        if let Some(Ok(frontend::Message::Array(f))) = decoder.next_message() {
+            return f;
+        }
+        assert!(Instant::now() < deadline, "no array frame");
+        if let Ok(n) = rf.read(&mut buf) {
+            decoder.push(&buf[..n]);
+        }
+    }
+}
+
+fn ack(rf: &mut TcpStream, seq: u32, radio: u32) {
+    let sent = LinkCounts {
+        autopilot: 0,
+        radio,
+    };
+    rf.write_all(&frontend::encode(&frontend::Message::Ack { seq, sent }))
+        .expect("ack");
+}
+
+/// Lockstep over the radio: array frames count the radio frames written to
+/// the companion's modem, and the world waits until it has read as many radio
+/// frames as the companion's acknowledgement says it wrote.
+#[test]
+fn in_lockstep_array_frames_count_radio_frames_and_the_world_waits_for_them() {
+    let world = World::new(&WorldConfig::new(2, Home::default(), airframe())).expect("world");
+    let cfg = BridgeConfig {
+        radio: RadioConfig::ephemeral(),
+        ..BridgeConfig::new(
+            EndpointConfig {
+                bind: "127.0.0.1".parse().expect("address"),
+                base_port: 0,
+                vehicles: 2,
+            },
+            ClockMode::Lockstep,
+        )
+    };
+    let bridge = Bridge::start(world, cfg).expect("bridge starts");
+    let gate = bridge.gate();
+    let mut c0 = Client::connect(bridge.radio_ports()[0]);
+    let mut c1 = Client::connect(bridge.radio_ports()[1]);
+    let mut rf = TcpStream::connect(bridge.rf_ports()[1]).expect("RF port");
+    rf.set_read_timeout(Some(Duration::from_millis(20)))
+        .expect("timeout");
+    let mut decoder = frontend::Decoder::new();
+
+    // Vehicle 0 transmits; vehicle 1's next frames say one radio frame was
+    // written to its modem once it was delivered, and it is there to read.
+    c0.send(&heartbeat(1, 77));
+    let mut f = array_frame(&mut rf, &mut decoder);
+    assert!(f.lockstep);
+    let mut frames = 0;
+    while f.sent.radio == 0 {
+        ack(&mut rf, f.seq, 0);
+        f = array_frame(&mut rf, &mut decoder);
+        frames += 1;
+        assert!(frames < 50, "the radio frame never counted");
+    }
+    assert_eq!(f.sent.radio, 1);
+    assert_eq!(c1.frames(1)[0].bytes, heartbeat(1, 77));
+
+    // The companion says it wrote 2 radio frames; 1 has come: the world holds.
+    c1.send(&heartbeat(2, 1));
+    ack(&mut rf, f.seq, 2);
+    let held = gate.steps_done();
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(
+        gate.steps_done(),
+        held,
+        "ran on before the radio frames came"
+    );
+    // Held at this frame's own step (400 Hz physics), not at a later frame's.
+    assert_eq!(held + 1, (f.time_us as f64 / 2500.0).round() as u64);
+    c1.send(&heartbeat(2, 2));
+    assert!(
+        gate.wait_done(held + 1, WAIT),
+        "every radio frame in, yet the world did not go on"
+    );
+    drop(rf);
+    bridge.stop();
+    let summary = bridge.join().expect("clean stop");
+    assert_eq!(summary.rf.ack_timeouts, 0);
+    assert_eq!(summary.radio.frames_sent, 3);
 }
