@@ -656,3 +656,50 @@ fn config_changes_act_at_once_and_reset_forgets_the_leader() {
     let out = g.update(&own_at(10.0, 1.2), 1.2);
     assert_eq!((out.state, out.setpoint), (FollowState::Idle, None));
 }
+
+#[test]
+fn a_bearing_is_rotated_with_the_attitude_of_its_frame_time() {
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, 0.0),
+        range_weight: 1.0,
+        ..GuidanceConfig::default()
+    };
+    let mut g = Guidance::new(cfg);
+    let mut tr = track(1.0, 3.0);
+    tr.vel_ned_mps = Vector3::zeros();
+    g.on_atcc(&tr, 1.0);
+    // Heading north at 1.0 s, yawed to east by 1.1 s (a fast turn).
+    let north = own_at(0.0, 1.0);
+    g.update(&north, 1.0);
+    let east = OwnState {
+        yaw_rad: 90f64.to_radians(),
+        time_s: 1.1,
+        ..north
+    };
+    // The frame of 1.0 s saw the leader dead ahead: that was north, not east.
+    let fix = DoaFix {
+        dir: Direction::new(0.0, 0.0),
+        power_dbm: free_space_rx_dbm(0.0, 3.0, 0.0, 2.4e9),
+        sinr_db: 20.0,
+        time_s: 1.0,
+    };
+    g.on_doa(Some(fix), &east, 1.1);
+    let out = g.update(&east, 1.1);
+    assert_eq!(out.rel_source, RelSource::Doa);
+    // Leader 3 m north, follower wanted 3 m behind it: right where it is.
+    let p = ned(&out.setpoint.expect("following"));
+    assert!((p - Vector3::new(0.0, 0.0, -10.0)).norm() < 0.01, "{p}");
+    // And halfway through the turn (1.05 s) the attitude is interpolated: a bearing of
+    // −45° in the body (yaw 45°) is north too.
+    let mut g = Guidance::new(cfg);
+    g.on_atcc(&tr, 1.0);
+    g.update(&north, 1.0);
+    let half = DoaFix {
+        dir: Direction::new(-45.0, 0.0),
+        time_s: 1.05,
+        ..fix
+    };
+    g.on_doa(Some(half), &east, 1.1);
+    let p = ned(&g.update(&east, 1.1).setpoint.expect("following"));
+    assert!((p - Vector3::new(0.0, 0.0, -10.0)).norm() < 0.01, "{p}");
+}
