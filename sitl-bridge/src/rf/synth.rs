@@ -100,6 +100,8 @@ pub struct FrameSynth {
     /// block of M per path of the current frame.
     steer: Vec<C64>,
     scratch: Vec<C64>,
+    /// One path's steering vector in f32, for the inner loop.
+    col32: Vec<Cf32>,
     paths: Vec<Path>,
 }
 
@@ -127,6 +129,7 @@ impl FrameSynth {
             codes: BTreeMap::new(),
             steer: Vec::new(),
             scratch: vec![C64::new(0.0, 0.0); cfg.array.len()],
+            col32: vec![Cf32::new(0.0, 0.0); cfg.array.len()],
             paths: Vec::new(),
         })
     }
@@ -234,7 +237,7 @@ impl FrameSynth {
 
         let mut out = Snapshots::from_element(m, k_len, Cf32::new(0.0, 0.0));
         let data = out.as_mut_slice();
-        let mut col32 = vec![Cf32::new(0.0, 0.0); m];
+        let col32 = &mut self.col32;
         for p in &self.paths {
             for (c, a) in col32
                 .iter_mut()
@@ -251,7 +254,7 @@ impl FrameSynth {
                     for (k, col) in data.chunks_exact_mut(m).enumerate() {
                         let t = phase0 + k as f64 * self.chips_per_sample;
                         let s = chips[(t as usize) % CODE_LEN];
-                        for (x, c) in col.iter_mut().zip(&col32) {
+                        for (x, c) in col.iter_mut().zip(col32.iter()) {
                             *x += c * s;
                         }
                     }
@@ -262,7 +265,7 @@ impl FrameSynth {
                         // Phase from the index, not a running product: exact at any K.
                         let (s, c) = ((k as f64 * step) % TAU).sin_cos();
                         let r = Cf32::new(c as f32, s as f32);
-                        for (x, a) in col.iter_mut().zip(&col32) {
+                        for (x, a) in col.iter_mut().zip(col32.iter()) {
                             *x += a * r;
                         }
                     }
