@@ -6,6 +6,8 @@
 //!   guided setpoints, missions, parameters and message streams, behind one MAVLink
 //!   dispatcher.
 //! - [`net`]: TCP endpoints, routing between a vehicle's ports, `.tlog` writing.
+//! - [`rf`]: the RF feed: each vehicle's array frames synthesised from every
+//!   beacon and interferer at its true position, served on its RF port.
 //! - [`clock`]: real-time and lockstep pacing of the world's steps.
 //! - [`world`]: N vehicles stepped together under a lockstep or real-time clock.
 
