@@ -45,8 +45,10 @@ fn leader_truth(t: f64) -> (Vector3<f64>, Vector3<f64>, f64) {
     }
 }
 
-fn desired(t: f64, offset: &Offset) -> Vector3<f64> {
-    let (l, _, yaw_deg) = leader_truth(t);
+type Path = fn(f64) -> (Vector3<f64>, Vector3<f64>, f64);
+
+fn desired(path: Path, t: f64, offset: &Offset) -> Vector3<f64> {
+    let (l, _, yaw_deg) = path(t);
     l + Rotation3::from_euler_angles(0.0, 0.0, yaw_deg.to_radians()) * offset.as_vector()
 }
 
@@ -89,13 +91,24 @@ impl Gauss {
 
 /// Flies 24 s. `b_l`, `b_f`: the leader's and the follower's GPS biases (NED, m).
 fn fly(cfg: GuidanceConfig, b_l: Vector3<f64>, b_f: Vector3<f64>, noise: Option<Noise>) -> Run {
+    fly_path(leader_truth, cfg, b_l, b_f, noise)
+}
+
+/// Flies 24 s behind a leader on `path` (position, velocity, heading of time).
+fn fly_path(
+    path: Path,
+    cfg: GuidanceConfig,
+    b_l: Vector3<f64>,
+    b_f: Vector3<f64>,
+    noise: Option<Noise>,
+) -> Run {
     let frame = LocalFrame::new(HOME);
     let mut g = Guidance::new(cfg);
     let mut rng = Gauss(ChaCha8Rng::seed_from_u64(noise.map_or(0, |n| n.seed)));
     let gps_sigma = noise.map_or(0.0, |n| n.gps_m);
     let (mut n_l, mut n_f) = (Vector3::zeros(), Vector3::zeros());
     // The follower starts 3 m off its place; its autopilot flies on its own GPS.
-    let mut f_true = desired(0.0, &cfg.offset) + Vector3::new(3.0, -2.0, 1.0);
+    let mut f_true = desired(path, 0.0, &cfg.offset) + Vector3::new(3.0, -2.0, 1.0);
     let mut yaw_rad = 0.0f64;
     let mut sp: Option<(Vector3<f64>, Vector3<f64>, f64)> = None;
     let mut inbox: Vec<(f64, LeaderTrack)> = Vec::new();
@@ -115,7 +128,7 @@ fn fly(cfg: GuidanceConfig, b_l: Vector3<f64>, b_f: Vector3<f64>, noise: Option<
             n_f = rng.vec3(gps_sigma);
         }
         let f_gps = f_true + b_f + n_f;
-        let (l_true, l_vel, _) = leader_truth(t);
+        let (l_true, l_vel, _) = path(t);
         // A forward-flying copter pitches nose down a little; the array rotates with it.
         let (roll, pitch) = (0.03, -0.08);
         let own = OwnState {
@@ -127,7 +140,7 @@ fn fly(cfg: GuidanceConfig, b_l: Vector3<f64>, b_f: Vector3<f64>, noise: Option<
             time_s: t,
         };
         if k % ATCC_EVERY == 0 {
-            let (l_then, v_then, yaw_then) = leader_truth(t - PIPELINE_LAG_S);
+            let (l_then, v_then, yaw_then) = path(t - PIPELINE_LAG_S);
             inbox.push((
                 t + RADIO_LATENCY_S,
                 LeaderTrack {
@@ -171,7 +184,7 @@ fn fly(cfg: GuidanceConfig, b_l: Vector3<f64>, b_f: Vector3<f64>, noise: Option<
             }
         }
         // Truth error at t, before the step.
-        let err = f_true - desired(t, &cfg.offset);
+        let err = f_true - desired(path, t, &cfg.offset);
         if (t - 11.0).abs() < 1e-9 {
             run.err_north = err;
         }
@@ -305,6 +318,46 @@ fn with_noisy_gps_bearing_and_rssi_doa_still_beats_gps_only() {
     eprintln!("noisy run: {report}");
     // gps-only carries the whole bias difference (2.7 m) plus the white noise.
     assert!(gps.rms_m > 2.5, "{report}");
+}
+
+/// A circle of 20 m radius at 5 m/s, heading along the track (14.3°/s turn).
+fn circle(t: f64) -> (Vector3<f64>, Vector3<f64>, f64) {
+    let (r, v) = (20.0, 5.0);
+    let a = v / r * t;
+    (
+        Vector3::new(r * a.sin(), r * (1.0 - a.cos()), -10.0),
+        Vector3::new(v * a.cos(), v * a.sin(), 0.0),
+        rf_model::geometry::wrap_deg_360(a.to_degrees()),
+    )
+}
+
+#[test]
+fn turn_rate_and_acceleration_feed_forward_in_a_turn() {
+    let z = Vector3::zeros();
+    let with = fly_path(circle, config(GuidanceMode::GpsOnly, 0.5), z, z, None);
+    let without = fly_path(
+        circle,
+        GuidanceConfig {
+            max_leader_accel_mss: 0.0,
+            max_leader_yaw_rate_dps: 0.0,
+            ..config(GuidanceMode::GpsOnly, 0.5)
+        },
+        z,
+        z,
+        None,
+    );
+    eprintln!(
+        "circle: RMS {:.3} m with turn rate and acceleration, {:.3} m with velocity only",
+        with.rms_m, without.rms_m
+    );
+    // Unbiased GPS: what is left is the lag of a 5 Hz ATCC and of the autopilot.
+    assert!(with.rms_m < 0.1, "{}", with.rms_m);
+    assert!(
+        with.rms_m < 0.5 * without.rms_m,
+        "{} vs {}",
+        with.rms_m,
+        without.rms_m
+    );
 }
 
 fn track(t: f64, north_m: f64) -> LeaderTrack {

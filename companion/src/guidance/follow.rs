@@ -80,6 +80,22 @@ struct DoaLeader {
     fix_time_s: f64,
 }
 
+/// The leader's acceleration and turn rate from its last two ATCCs.
+#[derive(Debug, Clone, Copy, Default)]
+struct LeaderMotion {
+    accel_ned_mss: Vector3<f64>,
+    yaw_rate_dps: f64,
+}
+
+/// The leader carried to a given time.
+#[derive(Debug, Clone, Copy)]
+struct LeaderNow {
+    ned_m: Vector3<f64>,
+    vel_ned_mps: Vector3<f64>,
+    yaw_deg: f64,
+    yaw_rate_dps: f64,
+}
+
 #[derive(Debug, Clone, Copy)]
 struct HoldPoint {
     ned_m: Vector3<f64>,
@@ -100,6 +116,7 @@ pub struct Guidance {
     frame: Option<LocalFrame>,
     history: VecDeque<OwnSample>,
     leader: Option<LeaderTrack>,
+    motion: LeaderMotion,
     atcc_heard_s: Option<f64>,
     doa_seen_s: Option<f64>,
     rel: Option<RelFilter>,
@@ -121,6 +138,7 @@ impl Guidance {
             frame: None,
             history: VecDeque::new(),
             leader: None,
+            motion: LeaderMotion::default(),
             atcc_heard_s: None,
             doa_seen_s: None,
             rel: None,
@@ -157,6 +175,7 @@ impl Guidance {
     /// Forget the leader (a role change): Idle until the new one is heard.
     pub fn reset_leader(&mut self) {
         self.leader = None;
+        self.motion = LeaderMotion::default();
         self.atcc_heard_s = None;
         self.doa_seen_s = None;
         self.rel = None;
@@ -218,6 +237,27 @@ impl Guidance {
                 return;
             }
         }
+        self.motion = match &self.leader {
+            // Differences over one ATCC period; a gap of more than a second says
+            // nothing about the motion now.
+            Some(prev) if (1e-3..=1.0).contains(&(track.sender_time_s - prev.sender_time_s)) => {
+                let dt = track.sender_time_s - prev.sender_time_s;
+                let a = (track.vel_ned_mps - prev.vel_ned_mps) / dt;
+                let a_max = self.cfg.max_leader_accel_mss.max(0.0);
+                let r_max = self.cfg.max_leader_yaw_rate_dps.max(0.0);
+                LeaderMotion {
+                    accel_ned_mss: if a.norm() > a_max {
+                        a * (a_max / a.norm())
+                    } else {
+                        a
+                    },
+                    yaw_rate_dps: (rf_model::geometry::wrap_deg_180(track.yaw_deg - prev.yaw_deg)
+                        / dt)
+                        .clamp(-r_max, r_max),
+                }
+            }
+            _ => LeaderMotion::default(),
+        };
         self.leader = Some(*track);
         self.atcc_heard_s = Some(now_s);
     }
@@ -291,7 +331,8 @@ impl Guidance {
             .atcc_heard_s
             .is_some_and(|t| now_s - t <= self.cfg.follow_timeout_s);
         if atcc_fresh {
-            let leader_ned = self.extrapolate_leader(&frame, &leader, fix.time_s);
+            let then = self.leader_at(&frame, &leader, fix.time_s);
+            let leader_ned = then.ned_m;
             let r_gps = leader_ned - at.ned_m;
             let rho_gps = u.dot(&r_gps);
             let w = self.cfg.range_weight.clamp(0.0, 1.0);
@@ -308,7 +349,7 @@ impl Guidance {
             }
             // The relative vector, predicted over the frame gap by the relative
             // velocity (small in formation) and low-passed.
-            let v_rel = leader.vel_ned_mps - at.vel_ned_mps;
+            let v_rel = then.vel_ned_mps - at.vel_ned_mps;
             let r = match self.rel {
                 Some(f) if now_s - f.at_s <= self.cfg.doa_max_age_s => {
                     let dt = fix.time_s - f.fix_time_s;
@@ -338,7 +379,7 @@ impl Guidance {
             // Keep the array-only estimate warm for a radio outage.
             self.doa_leader = Some(DoaLeader {
                 ned_m: at.ned_m + r,
-                vel_ned_mps: leader.vel_ned_mps,
+                vel_ned_mps: then.vel_ned_mps,
                 fix_time_s: fix.time_s,
             });
         } else {
@@ -408,16 +449,19 @@ impl Guidance {
             let atcc_fresh = self
                 .atcc_heard_s
                 .is_some_and(|t| now_s - t <= self.cfg.follow_timeout_s);
-            let (leader_ned, leader_vel, rel) = if atcc_fresh {
-                let gps = self.extrapolate_leader(&frame, &leader, now_s);
+            let now = self.leader_at(&frame, &leader, now_s);
+            let (leader_ned, leader_vel, yaw_deg, yaw_rate_dps, rel) = if atcc_fresh {
                 match self.rel {
                     Some(f) if doa_used && now_s - f.at_s <= self.cfg.doa_max_age_s => {
                         // The array's relative vector, carried to now.
-                        let v_rel = leader.vel_ned_mps - own.vel_ned_mps;
+                        let v_rel = now.vel_ned_mps - own.vel_ned_mps;
                         let dt = self.clamp_extrapolation(now_s - f.fix_time_s);
+                        let ned = own_ned + f.r_ned_m + v_rel * dt;
                         (
-                            own_ned + f.r_ned_m + v_rel * dt,
-                            leader.vel_ned_mps,
+                            ned,
+                            now.vel_ned_mps,
+                            now.yaw_deg,
+                            now.yaw_rate_dps,
                             RelSource::Doa,
                         )
                     }
@@ -427,26 +471,46 @@ impl Guidance {
                         } else {
                             Vector3::zeros()
                         };
-                        (gps + c, leader.vel_ned_mps, RelSource::Gps)
+                        let ned = now.ned_m + c;
+                        (
+                            ned,
+                            now.vel_ned_mps,
+                            now.yaw_deg,
+                            now.yaw_rate_dps,
+                            RelSource::Gps,
+                        )
                     }
                 }
             } else if let Some(d) = self.doa_leader {
+                // Radio lost: the heading stays at the last ATCC's (its turn rate is
+                // not carried on for seconds).
                 let dt = self.clamp_extrapolation(now_s - d.fix_time_s);
-                (d.ned_m + d.vel_ned_mps * dt, d.vel_ned_mps, RelSource::Doa)
+                let ned = d.ned_m + d.vel_ned_mps * dt;
+                (ned, d.vel_ned_mps, leader.yaw_deg, 0.0, RelSource::Doa)
             } else {
                 // Seen on the array before any usable fix: fly on the last ATCC.
-                let gps = self.extrapolate_leader(&frame, &leader, now_s);
-                (gps, Vector3::zeros(), RelSource::Gps)
+                (
+                    now.ned_m,
+                    Vector3::zeros(),
+                    leader.yaw_deg,
+                    0.0,
+                    RelSource::Gps,
+                )
             };
+            let offset_ned = heading_to_ned(&self.cfg.offset.as_vector(), yaw_deg.to_radians());
             let r = leader_ned - own_ned;
-            let r_des = -heading_to_ned(&self.cfg.offset.as_vector(), leader.yaw_deg.to_radians());
+            let r_des = -offset_ned;
+            // The offset turns with the leader's heading: its rate of change is fed
+            // forward with the leader's velocity.
+            let w = yaw_rate_dps.to_radians();
+            let turn_vel = Vector3::new(-w * offset_ned.y, w * offset_ned.x, 0.0);
             obstacles.push((leader_ned, leader_vel));
             self.hold = None;
             self.fs_sent = false;
             (
                 own_ned + (r - r_des),
-                leader_vel,
-                leader.yaw_deg,
+                leader_vel + turn_vel,
+                yaw_deg,
                 (r - r_des).norm(),
                 rel,
                 FollowState::Follow,
@@ -456,7 +520,7 @@ impl Guidance {
                 ned_m: own_ned,
                 yaw_deg: own.yaw_rad.to_degrees(),
             });
-            let leader_ned = self.extrapolate_leader(&frame, &leader, now_s);
+            let leader_ned = self.leader_at(&frame, &leader, now_s).ned_m;
             obstacles.push((leader_ned, Vector3::zeros()));
             let state = if age <= self.cfg.follow_timeout_s + self.cfg.fs_timeout_s {
                 FollowState::Hold
@@ -577,14 +641,10 @@ impl Guidance {
         dt.clamp(-m, m)
     }
 
-    /// The leader's position NED at time `t` from its ATCC: moved by its velocity
-    /// over its age plus the latency the timestamps do not show.
-    fn extrapolate_leader(
-        &mut self,
-        frame: &LocalFrame,
-        leader: &LeaderTrack,
-        t: f64,
-    ) -> Vector3<f64> {
+    /// The leader at time `t` from its ATCC: carried over its age plus the latency
+    /// the timestamps do not show, with its acceleration and turn rate (from the
+    /// last two ATCCs) as well as its velocity.
+    fn leader_at(&mut self, frame: &LocalFrame, leader: &LeaderTrack, t: f64) -> LeaderNow {
         let stamp = if self.cfg.sender_clock_shared {
             leader.sender_time_s
         } else {
@@ -595,7 +655,15 @@ impl Guidance {
         if dt != age {
             self.counters.extrapolation_clamped += 1;
         }
-        frame.ned_of(&leader.pos) + leader.vel_ned_mps * dt
+        let m = self.motion;
+        LeaderNow {
+            ned_m: frame.ned_of(&leader.pos)
+                + leader.vel_ned_mps * dt
+                + 0.5 * m.accel_ned_mss * dt * dt,
+            vel_ned_mps: leader.vel_ned_mps + m.accel_ned_mss * dt,
+            yaw_deg: leader.yaw_deg + m.yaw_rate_dps * dt,
+            yaw_rate_dps: m.yaw_rate_dps,
+        }
     }
 
     /// The remembered correction at `now_s`: in full while fixes keep coming, then

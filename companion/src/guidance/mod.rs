@@ -247,6 +247,12 @@ pub struct GuidanceConfig {
     pub fs_timeout_s: f64,
     /// The failsafe action (FOLL_FS_ACTION).
     pub fs_action: FsAction,
+    /// Bound on the leader acceleration taken from two ATCC velocities, m/s² (0 =
+    /// extrapolate with velocity only).
+    pub max_leader_accel_mss: f64,
+    /// Bound on the leader turn rate taken from two ATCC headings, deg/s (0 = hold
+    /// the heading of the last ATCC).
+    pub max_leader_yaw_rate_dps: f64,
     /// Longest extrapolation of an ATCC or neighbour position, s (bounds the damage
     /// of a wrong clock).
     pub max_extrapolation_s: f64,
@@ -277,6 +283,8 @@ impl Default for GuidanceConfig {
             follow_timeout_s: 3.0,
             fs_timeout_s: 10.0,
             fs_action: FsAction::Rtl,
+            max_leader_accel_mss: 8.0,
+            max_leader_yaw_rate_dps: 180.0,
             max_extrapolation_s: 1.0,
             neighbour_timeout_s: 3.0,
             sender_clock_shared: true,
