@@ -197,10 +197,18 @@ pub struct VehicleMetrics {
     pub leader_id_rate: Option<f64>,
     pub min_separation_m: Option<f64>,
     pub setpoint_rate_hz: Option<f64>,
-    pub latency_p50_us: Option<u64>,
-    pub latency_p99_us: Option<u64>,
     /// Array frames the companion processed in the judged time.
     pub frames: usize,
+}
+
+/// One companion's processing latency (frame decoded → setpoint written),
+/// wall-clock microseconds: it depends on the machine, so the report keeps it
+/// apart from the figures a lockstep run repeats.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Latency {
+    pub vehicle: usize,
+    pub latency_p50_us: Option<u64>,
+    pub latency_p99_us: Option<u64>,
 }
 
 /// The offset error vector of follower `v` in a sample: true position minus
@@ -248,15 +256,16 @@ pub struct VehicleLogs {
     pub setpoint_times_s: Vec<f64>,
 }
 
-/// Every vehicle's figures, judged from `settle_s` to the end of the trace.
-pub fn compute(trace: &Trace, logs: &[VehicleLogs], settle_s: f64) -> Vec<VehicleMetrics> {
+/// Every vehicle's figures and latencies, judged from `settle_s` to the end
+/// of the trace.
+pub fn compute(trace: &Trace, logs: &[VehicleLogs], settle_s: f64) -> (Vec<VehicleMetrics>, Vec<Latency>) {
     let n = trace.initial.len();
     let dt = match trace.samples.as_slice() {
         [a, b, ..] => b.t_s - a.t_s,
         _ => 0.0,
     };
     (0..n)
-        .map(|v| {
+        .map(|v| -> (VehicleMetrics, Latency) {
             let judged = |t: f64| t >= settle_s && !trace.excluded(v, t);
             let mut err = Vec::new();
             let mut az = Vec::new();
@@ -316,7 +325,7 @@ pub fn compute(trace: &Trace, logs: &[VehicleLogs], settle_s: f64) -> Vec<Vehicl
             let judged_s = judged_samples as f64 * dt;
             let sp = vlog.setpoint_times_s.iter().filter(|t| judged(**t)).count();
             let end_t = trace.samples.last().map_or(0.0, |s| s.t_s);
-            VehicleMetrics {
+            let metrics = VehicleMetrics {
                 vehicle: v,
                 sysid: (v + 1) as u8,
                 ifc: trace.ifc.get(v).cloned().unwrap_or_default(),
@@ -330,12 +339,16 @@ pub fn compute(trace: &Trace, logs: &[VehicleLogs], settle_s: f64) -> Vec<Vehicl
                 leader_id_rate: (following && frames > 0).then(|| identified as f64 / frames as f64),
                 min_separation_m: min_sep.is_finite().then_some(min_sep),
                 setpoint_rate_hz: (following && judged_s > 0.0).then(|| sp as f64 / judged_s),
+                frames,
+            };
+            let latency = Latency {
+                vehicle: v,
                 latency_p50_us: percentile(&lat, 50.0),
                 latency_p99_us: percentile(&lat, 99.0),
-                frames,
-            }
+            };
+            (metrics, latency)
         })
-        .collect()
+        .unzip()
 }
 
 /// The sim times of SET_POSITION_TARGET_GLOBAL_INT frames in a `.tlog`
@@ -464,7 +477,7 @@ mod tests {
                 setpoint_times_s: (0..400).map(|k| k as f64 * 0.05).collect(),
             },
         ];
-        let m = compute(&trace, &logs, 10.0);
+        let (m, lat) = compute(&trace, &logs, 10.0);
         let f = &m[1];
         assert_eq!(f.samples, 100);
         assert!((f.rms_offset_error_m.unwrap() - 0.3).abs() < 1e-9, "{f:?}");
@@ -472,8 +485,8 @@ mod tests {
         assert!(f.doa_err_deg.unwrap() < 1e-6);
         assert!((f.leader_id_rate.unwrap() - 0.99).abs() < 1e-9);
         assert!((f.setpoint_rate_hz.unwrap() - 20.0).abs() < 0.5, "{f:?}");
-        assert_eq!(f.latency_p50_us, Some(150));
-        assert_eq!(f.latency_p99_us, Some(198));
+        assert_eq!(lat[1].latency_p50_us, Some(150));
+        assert_eq!(lat[1].latency_p99_us, Some(198));
         assert!(m[0].rms_offset_error_m.is_none(), "the leader has no offset");
         let sep = m[0].min_separation_m.unwrap();
         assert!((sep - (4.0f64 + 1.7 * 1.7).sqrt()).abs() < 1e-9, "{sep}");

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::metrics::VehicleMetrics;
+use super::metrics::{Latency, VehicleMetrics};
 
 /// `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -76,6 +76,8 @@ pub struct RunInfo {
     pub frames_out: u64,
     pub bad_frames: u64,
     pub baseline_wall_time_s: Option<f64>,
+    /// Per vehicle: frame decoded → setpoint written inside the companion.
+    pub latency: Vec<Latency>,
 }
 
 /// Per-vehicle ratio of the DoA run's RMS offset error to the baseline's.
@@ -147,10 +149,10 @@ impl Summary {
             s.settle_s,
             self.guidance
         );
-        md.push_str(&table(&self.vehicles));
+        md.push_str(&table(&self.vehicles, &self.run.latency));
         if let Some(b) = &self.baseline {
             let _ = writeln!(md, "\n## Baseline (`{}` guidance)\n", b.guidance);
-            md.push_str(&table(&b.vehicles));
+            md.push_str(&table(&b.vehicles, &[]));
             let _ = writeln!(md, "\n## Ratio to the baseline (RMS offset error, DoA ÷ gps-only)\n");
             let _ = writeln!(md, "| vehicle | ratio |\n|---|---|");
             for r in &self.ratio_to_baseline {
@@ -177,7 +179,7 @@ fn opt(x: Option<f64>, digits: usize) -> String {
     x.map_or_else(|| "–".to_string(), |v| format!("{v:.digits$}"))
 }
 
-fn table(vs: &[VehicleMetrics]) -> String {
+fn table(vs: &[VehicleMetrics], lat: &[Latency]) -> String {
     let mut md = String::from(
         "| vehicle | IFC | leader | RMS offset err (m) | max (m) | az err (°) | el err (°) | DoA err (°) | leader id | min sep (m) | setpoints (Hz) | latency p50/p99 (µs) |\n\
          |---|---|---|---|---|---|---|---|---|---|---|---|\n",
@@ -197,7 +199,11 @@ fn table(vs: &[VehicleMetrics]) -> String {
             v.leader_id_rate.map_or_else(|| "–".to_string(), |r| format!("{:.1} %", 100.0 * r)),
             opt(v.min_separation_m, 2),
             opt(v.setpoint_rate_hz, 1),
-            match (v.latency_p50_us, v.latency_p99_us) {
+            match lat
+                .iter()
+                .find(|l| l.vehicle == v.vehicle)
+                .map_or((None, None), |l| (l.latency_p50_us, l.latency_p99_us))
+            {
                 (Some(a), Some(b)) => format!("{a} / {b}"),
                 _ => "–".to_string(),
             }

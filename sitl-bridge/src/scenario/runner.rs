@@ -19,7 +19,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::MavMessage;
 
-use super::metrics::{self, VehicleLogs, VehicleMetrics};
+use super::metrics::{self, Latency, VehicleLogs, VehicleMetrics};
 use super::plots;
 use super::report::{Baseline, RunInfo, ScenarioInfo, Summary, git_describe, ratios};
 use super::script::{Script, ScriptLog, initial_interferers};
@@ -115,6 +115,7 @@ pub struct Flight {
     pub sim_time_s: f64,
     pub wall_time_s: f64,
     pub vehicles: Vec<VehicleMetrics>,
+    pub latency: Vec<Latency>,
     pub bridge: BridgeSummary,
     pub plots: Vec<String>,
 }
@@ -165,6 +166,7 @@ pub fn run(sc: &Scenario, opts: &RunOptions, interrupt: &Arc<AtomicBool>) -> Res
             frames_out: doa.bridge.frames_out,
             bad_frames: doa.bridge.bad_frames,
             baseline_wall_time_s: base.as_ref().map(|b| b.wall_time_s),
+            latency: doa.latency.clone(),
         },
     };
     summary.write(&opts.out_dir)?;
@@ -471,13 +473,14 @@ pub fn fly(sc: &Scenario, opts: &RunOptions, dir: &Path, guidance: Guidance, int
         let setpoint_times_s = metrics::setpoint_times_from_tlog(&tlog, (i + 1) as u8, start_unix_s).unwrap_or_default();
         logs.push(VehicleLogs { frames, setpoint_times_s });
     }
-    let vehicles = metrics::compute(&trace, &logs, sc.settle_s);
+    let (vehicles, latency) = metrics::compute(&trace, &logs, sc.settle_s);
     let plots = draw_plots(sc, dir, &trace);
     Ok(Flight {
         guidance,
         sim_time_s: summary.sim_time_s,
         wall_time_s,
         vehicles,
+        latency,
         bridge: summary,
         plots,
     })
