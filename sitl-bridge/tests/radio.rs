@@ -9,8 +9,8 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use mavlink::dialects::ardupilotmega::{
-    HEARTBEAT_DATA, MavAutopilot, MavMessage, MavModeFlag, MavParamType, MavState, MavType,
-    PARAM_SET_DATA,
+    HEARTBEAT_DATA, MavAutopilot, MavMessage, MavModeFlag, MavParamType, MavResult, MavState,
+    MavType, PARAM_SET_DATA,
 };
 use mavlink::{MAVLinkV2MessageRaw, MavHeader, SigningConfig, SigningData};
 use nalgebra::Vector3;
@@ -18,7 +18,7 @@ use rf_model::frontend::{self, ArrayFrame, LinkCounts};
 use sitl_bridge::clock::ClockMode;
 use sitl_bridge::net::bridge::{Bridge, BridgeConfig, HookIo, WorldHook};
 use sitl_bridge::net::endpoint::EndpointConfig;
-use sitl_bridge::net::frame::{Frame, FrameDecoder, encode_v2};
+use sitl_bridge::net::frame::{Frame, FrameDecoder, encode_v2, encode_v2_command_ack};
 use sitl_bridge::net::radio::{LinkOverride, Member, RadioConfig, RadioMedium};
 use sitl_bridge::sim::Airframe;
 use sitl_bridge::world::{Home, World, WorldConfig};
@@ -382,6 +382,39 @@ fn garbage_is_counted_and_the_next_real_frame_still_goes_through() {
     for cl in c.iter_mut() {
         assert_eq!(cl.frames(1)[0].bytes, heartbeat(255, 1));
     }
+}
+
+/// The autopilot acknowledges SET_MODE with COMMAND_ACK for command 11, which
+/// the typed dialect cannot decode; a transparent radio still carries it.
+#[test]
+fn a_frame_the_dialect_cannot_decode_is_still_carried_and_counted() {
+    let pos = line(2, 10.0);
+    let mut m = medium(&RadioConfig::ephemeral(), 2);
+    let mut c = connect_all(&mut m, &pos);
+    let header = MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: 3,
+    };
+    let ack = encode_v2_command_ack(header, 11, MavResult::MAV_RESULT_ACCEPTED);
+    c[0].send(&ack);
+    c[0].send(&heartbeat(1, 4));
+    pump_until(&mut m, 0.0, &pos, "both frames read", |m| {
+        m.frames_read(0) == 2
+    });
+    m.step(0.05, &pos);
+    c[1].read_for(WAIT, 1);
+    let deadline = Instant::now() + WAIT;
+    while c[1].raw.len() < ack.len() + heartbeat(1, 4).len() && Instant::now() < deadline {
+        c[1].read_for(Duration::from_millis(20), 2);
+    }
+    let mut want = ack.clone();
+    want.extend(heartbeat(1, 4));
+    assert_eq!(c[1].raw, want, "carried byte for byte, in order");
+    let s = m.stats();
+    assert_eq!((s.undecodable, s.bad_frames, s.bad_bytes), (1, 0, 0));
+    // The hook sees only what it can decode.
+    assert_eq!(m.take_gcs_frames().len(), 1);
 }
 
 #[test]

@@ -63,6 +63,25 @@ impl DecodeStats {
     }
 }
 
+/// A frame with a good checksum whose payload the dialect cannot decode (an
+/// enum value it does not know, e.g. COMMAND_ACK for command 11): what a
+/// transparent link such as the radio medium still forwards.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RawFrame {
+    pub version: MavlinkVersion,
+    pub header: MavHeader,
+    pub msg_id: u32,
+    /// The frame exactly as received.
+    pub bytes: Vec<u8>,
+}
+
+/// What [`FrameDecoder::next_checked`] finds.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Checked {
+    Frame(Box<Frame>),
+    Undecodable(RawFrame),
+}
+
 /// Incremental decoder: feed it bytes as they arrive, take frames out.
 #[derive(Debug, Default)]
 pub struct FrameDecoder {
@@ -70,6 +89,9 @@ pub struct FrameDecoder {
     /// Start of the unparsed bytes in `buf`.
     start: usize,
     stats: DecodeStats,
+    /// Return checksum-valid frames that do not decode instead of skipping
+    /// them (see [`FrameDecoder::keeping_undecodable`]).
+    keep_undecodable: bool,
 }
 
 enum Candidate {
@@ -78,11 +100,22 @@ enum Candidate {
     /// The candidate at `start` is not a frame: skip its marker byte.
     Reject,
     Frame(Box<Frame>, usize),
+    Undecodable(Box<RawFrame>, usize),
 }
 
 impl FrameDecoder {
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// A decoder whose [`FrameDecoder::next_checked`] also returns frames with
+    /// a good checksum and an undecodable payload (still counted in
+    /// `bad_payload`), whole, for links that forward bytes unchanged.
+    pub fn keeping_undecodable() -> Self {
+        Self {
+            keep_undecodable: true,
+            ..Self::default()
+        }
     }
 
     pub fn stats(&self) -> DecodeStats {
@@ -101,6 +134,18 @@ impl FrameDecoder {
 
     /// The next complete, valid frame, or `None` until more bytes arrive.
     pub fn next_frame(&mut self) -> Option<Frame> {
+        loop {
+            match self.next_checked()? {
+                Checked::Frame(f) => return Some(*f),
+                Checked::Undecodable(_) => {}
+            }
+        }
+    }
+
+    /// The next complete frame with a good checksum, decoded or (with
+    /// [`FrameDecoder::keeping_undecodable`]) not, or `None` until more bytes
+    /// arrive.
+    pub fn next_checked(&mut self) -> Option<Checked> {
         loop {
             let pending = &self.buf[self.start..];
             let Some(offset) = pending
@@ -123,7 +168,11 @@ impl FrameDecoder {
                 Candidate::Frame(frame, len) => {
                     self.start += len;
                     self.stats.frames += 1;
-                    return Some(*frame);
+                    return Some(Checked::Frame(frame));
+                }
+                Candidate::Undecodable(raw, len) => {
+                    self.start += len;
+                    return Some(Checked::Undecodable(*raw));
                 }
             }
         }
@@ -178,20 +227,30 @@ impl FrameDecoder {
             MavlinkVersion::V1
         };
         let payload = &c[1 + header_len..crc_end];
+        let header = MavHeader {
+            system_id: u32::from(sys),
+            component_id: comp,
+            sequence: seq,
+        };
         let message = match MavMessage::parse(version, msg_id, payload) {
             Ok(m) => m,
             Err(_) => {
                 self.stats.bad_payload += 1;
+                if self.keep_undecodable {
+                    let raw = RawFrame {
+                        version,
+                        header,
+                        msg_id,
+                        bytes: c[..frame_len].to_vec(),
+                    };
+                    return Candidate::Undecodable(Box::new(raw), frame_len);
+                }
                 return Candidate::Reject;
             }
         };
         let frame = Frame {
             version,
-            header: MavHeader {
-                system_id: u32::from(sys),
-                component_id: comp,
-                sequence: seq,
-            },
+            header,
             msg_id,
             bytes: c[..frame_len].to_vec(),
             message,
@@ -436,6 +495,20 @@ mod tests {
         assert!(d.next_frame().is_none());
         assert_eq!(d.stats().bad_payload, 1, "good checksum, undecodable enum");
         assert_eq!(d.stats().bad_crc, 0);
+
+        // A transparent link's decoder hands it over whole, and goes on.
+        let mut d = FrameDecoder::keeping_undecodable();
+        d.push(&bytes);
+        d.push(&encode_v2(hdr(4), &heartbeat()));
+        match d.next_checked() {
+            Some(Checked::Undecodable(raw)) => {
+                assert_eq!(raw.bytes, bytes);
+                assert_eq!((raw.msg_id, raw.header), (77, header));
+            }
+            other => panic!("expected the undecodable ACK, got {other:?}"),
+        }
+        assert!(matches!(d.next_checked(), Some(Checked::Frame(f)) if f.header.sequence == 4));
+        assert_eq!((d.stats().bad_payload, d.stats().skipped_bytes), (1, 0));
 
         let denied = encode_v2_command_ack(header, 11, MavResult::MAV_RESULT_DENIED);
         assert_eq!(denied[1], 3, "command and a non-zero result");

@@ -10,7 +10,8 @@
 //! A frame one member transmits is scheduled for every other member in range
 //! (true distance ≤ the link's range, at the moment it is sent) at send time +
 //! the link's latency, unless the link's loss draws it lost. Frames are
-//! forwarded byte for byte, signature included. Time is the simulated time the
+//! forwarded byte for byte, signature included, and so are frames with a good
+//! checksum whose payload the dialect cannot decode. Time is the simulated time the
 //! caller passes to [`RadioMedium::step`]: the medium has no clock of its own,
 //! so a lockstep run repeats exactly.
 //!
@@ -30,7 +31,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::endpoint::INSTANCE_STRIDE;
-use super::frame::{Frame, FrameDecoder};
+use super::frame::{Checked, DecodeStats, Frame, FrameDecoder, RawFrame};
 
 /// Vehicle 0's radio modem port; vehicle i listens on this + 10·i.
 pub const DEFAULT_RADIO_BASE_PORT: u16 = 5768;
@@ -284,8 +285,12 @@ pub struct RadioStats {
     pub gcs_send_errors: u64,
     /// Bytes received that were not part of a valid frame.
     pub bad_bytes: u64,
-    /// Rejected candidate frames (bad checksum, unknown id, …).
+    /// Rejected candidate frames (bad checksum, unknown id, bad flags).
     pub bad_frames: u64,
+    /// Frames with a good checksum whose payload the dialect cannot decode
+    /// (e.g. COMMAND_ACK for command 11): forwarded all the same, as a
+    /// transparent modem would, but not shown to the hook.
+    pub undecodable: u64,
     /// Modem clients accepted.
     pub connections: u64,
 }
@@ -320,7 +325,7 @@ impl Conn {
         Self {
             stream,
             peer,
-            decoder: FrameDecoder::new(),
+            decoder: FrameDecoder::keeping_undecodable(),
             out: Vec::new(),
             frames_read: 0,
             frames_written: 0,
@@ -363,6 +368,34 @@ struct GcsSocket {
     local: SocketAddr,
 }
 
+/// What the medium carries: a decoded frame, or one it forwards undecoded.
+#[derive(Debug)]
+enum Carried {
+    Frame(Arc<Frame>),
+    Raw(RawFrame),
+}
+
+impl Carried {
+    fn from_checked(c: Checked) -> Self {
+        match c {
+            Checked::Frame(f) => Carried::Frame(Arc::from(f)),
+            Checked::Undecodable(r) => Carried::Raw(r),
+        }
+    }
+
+    fn bytes(&self) -> &[u8] {
+        match self {
+            Carried::Frame(f) => &f.bytes,
+            Carried::Raw(r) => &r.bytes,
+        }
+    }
+}
+
+/// Rejected candidates (frames forwarded undecoded are not among them).
+fn rejected(s: &DecodeStats) -> u64 {
+    s.bad_frames() - s.bad_payload
+}
+
 /// A frame on its way to one receiver.
 #[derive(Debug)]
 struct Pending {
@@ -370,7 +403,7 @@ struct Pending {
     /// Transmission order, so frames due at the same time keep it.
     order: u64,
     to: Member,
-    frame: Arc<Frame>,
+    frame: Arc<Carried>,
 }
 
 impl PartialEq for Pending {
@@ -627,8 +660,8 @@ impl RadioMedium {
         self.conn(vehicle).map_or(0, |c| c.frames_written)
     }
 
-    /// Valid frames read from vehicle `vehicle`'s current client since it
-    /// connected (0 without one).
+    /// Frames with a good checksum (decoded or not) read from vehicle
+    /// `vehicle`'s current client since it connected (0 without one).
     pub fn frames_read(&self, vehicle: usize) -> u32 {
         self.conn(vehicle).map_or(0, |c| c.frames_read)
     }
@@ -684,10 +717,11 @@ impl RadioMedium {
                         taken += n;
                         conn.bytes_in += n as u64;
                         conn.decoder.push(&self.read_buf[..n]);
-                        while let Some(f) = conn.decoder.next_frame() {
+                        while let Some(c) = conn.decoder.next_checked() {
+                            let c = Carried::from_checked(c);
                             conn.frames_read = conn.frames_read.wrapping_add(1);
-                            conn.frame_bytes_in += f.bytes.len() as u64;
-                            frames.push(f);
+                            conn.frame_bytes_in += c.bytes().len() as u64;
+                            frames.push(c);
                         }
                     }
                     Err(e) if e.kind() == io::ErrorKind::WouldBlock => break,
@@ -700,9 +734,9 @@ impl RadioMedium {
             }
             let s = conn.decoder.stats();
             self.stats.bad_bytes += s.skipped_bytes - conn.skipped_seen;
-            self.stats.bad_frames += s.bad_frames() - conn.bad_seen;
+            self.stats.bad_frames += rejected(&s) - conn.bad_seen;
             conn.skipped_seen = s.skipped_bytes;
-            conn.bad_seen = s.bad_frames();
+            conn.bad_seen = rejected(&s);
         }
         for f in frames {
             self.transmit(Member::Vehicle(v), f, now_ns);
@@ -757,13 +791,15 @@ impl RadioMedium {
 
     /// The valid frames of one datagram (or injected buffer); a datagram is
     /// judged on its own, so a truncated frame cannot swallow the next one.
-    fn frames_of_datagram(&mut self, bytes: &[u8]) -> Vec<Frame> {
-        let mut d = FrameDecoder::new();
+    fn frames_of_datagram(&mut self, bytes: &[u8]) -> Vec<Carried> {
+        let mut d = FrameDecoder::keeping_undecodable();
         d.push(bytes);
-        let frames: Vec<Frame> = std::iter::from_fn(|| d.next_frame()).collect();
-        let good: usize = frames.iter().map(|f| f.bytes.len()).sum();
+        let frames: Vec<Carried> = std::iter::from_fn(|| d.next_checked())
+            .map(Carried::from_checked)
+            .collect();
+        let good: usize = frames.iter().map(|f| f.bytes().len()).sum();
         self.stats.bad_bytes += (bytes.len() - good) as u64;
-        self.stats.bad_frames += d.stats().bad_frames();
+        self.stats.bad_frames += rejected(&d.stats());
         frames
     }
 
@@ -791,8 +827,11 @@ impl RadioMedium {
     }
 
     /// Schedules `frame`, sent by `from` at `now_ns`, for every other member.
-    fn transmit(&mut self, from: Member, frame: Frame, now_ns: i64) {
+    fn transmit(&mut self, from: Member, frame: Carried, now_ns: i64) {
         self.stats.frames_sent += 1;
+        if let Carried::Raw(_) = frame {
+            self.stats.undecodable += 1;
+        }
         let frame = Arc::new(frame);
         let receivers = (0..self.modems.len())
             .map(Member::Vehicle)
@@ -849,32 +888,37 @@ impl RadioMedium {
             };
             match p.to {
                 Member::Vehicle(v) => self.deliver_to_modem(v, &p.frame),
-                Member::Gcs => self.deliver_to_gcs(p.frame),
+                Member::Gcs => self.deliver_to_gcs(&p.frame),
             }
         }
     }
 
-    fn deliver_to_modem(&mut self, v: usize, frame: &Frame) {
+    fn deliver_to_modem(&mut self, v: usize, frame: &Carried) {
         let Some(conn) = self.modems.get_mut(v).and_then(|m| m.conn.as_mut()) else {
             self.stats.no_client += 1;
             return;
         };
-        if conn.out.len() + frame.bytes.len() > MAX_BACKLOG_BYTES {
+        let bytes = frame.bytes();
+        if conn.out.len() + bytes.len() > MAX_BACKLOG_BYTES {
             self.stats.dropped_backlog += 1;
             return;
         }
-        conn.out.extend_from_slice(&frame.bytes);
+        conn.out.extend_from_slice(bytes);
         conn.frames_written = conn.frames_written.wrapping_add(1);
         self.stats.delivered += 1;
     }
 
-    fn deliver_to_gcs(&mut self, frame: Arc<Frame>) {
+    fn deliver_to_gcs(&mut self, frame: &Carried) {
         self.stats.delivered += 1;
         if let Some(gcs) = &self.gcs
-            && gcs.socket.send_to(&frame.bytes, gcs.peer).is_err()
+            && gcs.socket.send_to(frame.bytes(), gcs.peer).is_err()
         {
             self.stats.gcs_send_errors += 1;
         }
+        let Carried::Frame(frame) = frame else {
+            return;
+        };
+        let frame = Arc::clone(frame);
         if self.gcs_frames.len() >= MAX_GCS_FRAMES {
             self.gcs_frames.pop_front();
             self.stats.gcs_frames_dropped += 1;
