@@ -756,3 +756,64 @@ fn a_bearing_is_rotated_with_the_attitude_of_its_frame_time() {
     let p = ned(&g.update(&east, 1.1).setpoint.expect("following"));
     assert!((p - Vector3::new(0.0, 0.0, -10.0)).norm() < 0.01, "{p}");
 }
+
+#[test]
+fn a_bearing_jump_is_refused_until_it_persists() {
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, 0.0),
+        range_weight: 1.0,
+        doa_gate_deg: 15.0,
+        doa_gate_frames: 25,
+        ..GuidanceConfig::default()
+    };
+    let mut g = Guidance::new(cfg);
+    let mut tr = track(0.0, 3.0);
+    tr.vel_ned_mps = Vector3::zeros();
+    let own = |t: f64| own_at(0.0, t);
+    let leader = Vector3::new(3.0, 0.0, 0.0);
+    // 1 s of good fixes: the leader 3 m north.
+    let mut k = 0;
+    let mut t = 0.0;
+    while t < 1.0 {
+        if k % 10 == 0 {
+            g.on_atcc(&TrackAt(tr).at(t), t);
+        }
+        g.on_doa(Some(fix_towards(leader, t)), &own(t), t);
+        k += 1;
+        t = k as f64 * 0.02;
+    }
+    // Another source 60° off, 3 m away: inside the GPS gate (3 m from r_gps), but
+    // off the filtered bearing. 24 frames of it change nothing.
+    let wrong = Vector3::new(1.5, 2.598, 0.0);
+    for _ in 0..24 {
+        g.on_doa(Some(fix_towards(wrong, t)), &own(t), t);
+        k += 1;
+        t = k as f64 * 0.02;
+    }
+    assert_eq!(g.counters().doa_outliers, 24);
+    let out = g.update(&own(t), t);
+    assert_eq!(out.rel_source, RelSource::Doa);
+    let p = ned(&out.setpoint.expect("following"));
+    assert!((p - Vector3::new(0.0, 0.0, -10.0)).norm() < 0.01, "{p}");
+    // The 25th in a row restarts the filter on it (the GPS gate still passes it).
+    g.on_doa(Some(fix_towards(wrong, t)), &own(t), t);
+    assert_eq!(g.counters().doa_restarts, 1);
+    let p = ned(&g.update(&own(t), t).setpoint.expect("following"));
+    assert!(
+        (p - (wrong - Vector3::new(3.0, 0.0, 0.0) + Vector3::new(0.0, 0.0, -10.0))).norm() < 0.01,
+        "{p}"
+    );
+}
+
+/// A hovering leader's track re-stamped at time `t`.
+struct TrackAt(LeaderTrack);
+
+impl TrackAt {
+    fn at(&self, t: f64) -> LeaderTrack {
+        LeaderTrack {
+            sender_time_s: t,
+            receive_time_s: t,
+            ..self.0
+        }
+    }
+}

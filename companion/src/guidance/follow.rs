@@ -30,8 +30,11 @@ pub struct GuidanceCounters {
     pub doa_accepted: u64,
     /// DoA fixes under the SINR gate.
     pub doa_low_sinr: u64,
-    /// DoA fixes farther than the gate from the GPS relative vector.
+    /// DoA fixes farther than the gate from the GPS relative vector, or off the
+    /// filtered bearing by more than `doa_gate_deg`.
     pub doa_outliers: u64,
+    /// Filters restarted after `doa_gate_frames` fixes in a row off the bearing.
+    pub doa_restarts: u64,
     /// DoA fixes with a non-finite value, or older than the last one used.
     pub doa_refused: u64,
     /// Extrapolations cut to `max_extrapolation_s` (a stale message or a wrong clock).
@@ -122,6 +125,7 @@ pub struct Guidance {
     rel: Option<RelFilter>,
     corr: Option<Correction>,
     last_fix_s: Option<f64>,
+    gate_misses: u32,
     doa_leader: Option<DoaLeader>,
     hold: Option<HoldPoint>,
     state: FollowState,
@@ -144,6 +148,7 @@ impl Guidance {
             rel: None,
             corr: None,
             last_fix_s: None,
+            gate_misses: 0,
             doa_leader: None,
             hold: None,
             state: FollowState::Idle,
@@ -181,6 +186,7 @@ impl Guidance {
         self.rel = None;
         self.corr = None;
         self.last_fix_s = None;
+        self.gate_misses = 0;
         self.doa_leader = None;
         self.hold = None;
         self.state = FollowState::Idle;
@@ -350,6 +356,14 @@ impl Guidance {
             // The relative vector, predicted over the frame gap by the relative
             // velocity (small in formation) and low-passed.
             let v_rel = then.vel_ned_mps - at.vel_ned_mps;
+            if let Some(f) = self.rel
+                && now_s - f.at_s <= self.cfg.doa_max_age_s
+            {
+                let predicted = f.r_ned_m + v_rel * (fix.time_s - f.fix_time_s);
+                if !self.bearing_consistent(&u, &predicted) {
+                    return;
+                }
+            }
             let r = match self.rel {
                 Some(f) if now_s - f.at_s <= self.cfg.doa_max_age_s => {
                     let dt = fix.time_s - f.fix_time_s;
@@ -388,6 +402,14 @@ impl Guidance {
                 return;
             }
             let raw = at.ned_m + rho_rssi * u;
+            if let Some(d) = self.doa_leader
+                && fix.time_s > d.fix_time_s
+            {
+                let predicted = d.ned_m + d.vel_ned_mps * (fix.time_s - d.fix_time_s) - at.ned_m;
+                if !self.bearing_consistent(&u, &predicted) {
+                    return;
+                }
+            }
             self.doa_leader = Some(match self.doa_leader {
                 Some(d) if fix.time_s > d.fix_time_s => {
                     let dt = fix.time_s - d.fix_time_s;
@@ -412,6 +434,29 @@ impl Guidance {
         self.counters.doa_accepted += 1;
         self.last_fix_s = Some(fix.time_s);
         self.doa_seen_s = Some(now_s);
+    }
+
+    /// The innovation gate on the bearing: a fix more than `doa_gate_deg` off the
+    /// filter's prediction (another source, a reflection) is refused, until
+    /// `doa_gate_frames` in a row say the same; then the filters restart on it (the
+    /// GPS gate still applies).
+    fn bearing_consistent(&mut self, u: &Vector3<f64>, predicted: &Vector3<f64>) -> bool {
+        let angle_deg = u.angle(predicted).to_degrees();
+        // A zero prediction (NaN angle) has no bearing to hold against.
+        if angle_deg.is_nan() || angle_deg <= self.cfg.doa_gate_deg {
+            self.gate_misses = 0;
+            return true;
+        }
+        self.gate_misses += 1;
+        if self.gate_misses < self.cfg.doa_gate_frames {
+            self.counters.doa_outliers += 1;
+            return false;
+        }
+        self.gate_misses = 0;
+        self.counters.doa_restarts += 1;
+        self.rel = None;
+        self.doa_leader = None;
+        true
     }
 
     /// The setpoint and state at `now_s`.

@@ -234,6 +234,10 @@ pub struct GuidanceConfig {
     pub gps_rel_sigma_m: f64,
     /// DoA fixes farther than this many σ from the GPS relative vector are refused.
     pub outlier_sigma: f64,
+    /// A fix further than this from the filtered bearing is refused, deg.
+    pub doa_gate_deg: f64,
+    /// ... unless this many in a row are: then the filter restarts on them, frames.
+    pub doa_gate_frames: u32,
     /// Carrier frequency of the beacons, Hz (for the RSSI range).
     pub carrier_hz: f64,
     /// Sum of transmit and receive antenna gains and losses, dB.
@@ -277,6 +281,8 @@ impl Default for GuidanceConfig {
             min_doa_sinr_db: 0.0,
             gps_rel_sigma_m: 2.0,
             outlier_sigma: 3.0,
+            doa_gate_deg: 15.0,
+            doa_gate_frames: 25,
             carrier_hz: rf_model::geometry::DEFAULT_CARRIER_HZ,
             rssi_gain_db: 0.0,
             min_separation_m: 1.0,
