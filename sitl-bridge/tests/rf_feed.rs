@@ -360,3 +360,45 @@ fn crc32(bytes: &[u8]) -> u32 {
     }
     !crc
 }
+
+#[test]
+fn in_lockstep_an_undecodable_frame_from_the_companion_counts_as_read() {
+    use mavlink::MavHeader;
+    use mavlink::dialects::ardupilotmega::MavResult;
+    use sitl_bridge::net::frame::encode_v2_command_ack;
+
+    let bridge = start(1, ClockMode::Lockstep, true);
+    let gate = bridge.gate();
+    let mut rx = RfClient::connect(bridge.rf_ports()[0]);
+    let mut mav = common::Client::connect_as(bridge.ports()[0].companion, 1, 191);
+    let f = rx.frame(Duration::from_secs(10)).expect("a frame");
+    let held = gate.steps_done();
+    // A heartbeat and a COMMAND_ACK for command 11 (good checksum, a command
+    // id the dialect cannot hold): the companion wrote 2 frames.
+    mav.send_heartbeat(MavType::MAV_TYPE_ONBOARD_CONTROLLER);
+    let header = MavHeader {
+        system_id: 1,
+        component_id: 191,
+        sequence: 1,
+    };
+    mav.send_raw(&encode_v2_command_ack(
+        header,
+        11,
+        MavResult::MAV_RESULT_ACCEPTED,
+    ));
+    rx.ack(
+        f.seq,
+        LinkCounts {
+            autopilot: 2,
+            radio: 0,
+        },
+    );
+    // Well inside the 5 s timeout.
+    assert!(
+        gate.wait_done(held + 1, Duration::from_secs(2)),
+        "the undecodable frame was not counted"
+    );
+    drop(rx);
+    let summary = stop(bridge);
+    assert_eq!(summary.rf.ack_timeouts, 0);
+}

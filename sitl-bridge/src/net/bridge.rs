@@ -583,6 +583,17 @@ impl Runner {
                     };
                 }
             }
+            PortEvent::Undecodable {
+                vehicle,
+                chan,
+                count,
+            } => {
+                if chan == CHAN_COMPANION
+                    && let Some(c) = self.companion.get_mut(vehicle)
+                {
+                    c.read = c.read.wrapping_add(count as u32);
+                }
+            }
             PortEvent::Disconnected {
                 vehicle,
                 chan,

@@ -77,6 +77,14 @@ pub enum PortEvent {
         chan: Chan,
         frame: Box<Frame>,
     },
+    /// `count` frames with a good checksum whose payload the dialect cannot
+    /// decode arrived (dropped; the sender did write them, so lockstep
+    /// counts them as read).
+    Undecodable {
+        vehicle: usize,
+        chan: Chan,
+        count: u64,
+    },
     /// The client left; `stats` covers its whole connection.
     Disconnected {
         vehicle: usize,
@@ -317,6 +325,7 @@ impl Port {
         let mut decoder = FrameDecoder::new();
         let mut buf = vec![0u8; 8192];
         let mut out = Vec::with_capacity(8192);
+        let mut undecodable = 0;
         let end = loop {
             tokio::select! {
                 n = rd.read(&mut buf) => match n {
@@ -328,6 +337,15 @@ impl Port {
                             if self.events.send(ev).is_err() {
                                 break;
                             }
+                        }
+                        let bad = decoder.stats().bad_payload;
+                        if bad > undecodable {
+                            let _ = self.events.send(PortEvent::Undecodable {
+                                vehicle: self.vehicle,
+                                chan: self.chan,
+                                count: bad - undecodable,
+                            });
+                            undecodable = bad;
                         }
                     }
                 },
