@@ -65,6 +65,7 @@ fn serve_prints_its_ports_runs_for_the_duration_and_writes_a_log_per_vehicle() {
         let want = format!("vehicle {i} sysid {} gcs tcp:127.0.0.1:", i + 1);
         assert!(line.starts_with(&want), "{line}");
         assert!(line.contains(" companion tcp:127.0.0.1:"), "{line}");
+        assert!(line.contains(" rf tcp:127.0.0.1:"), "{line}");
     }
     assert!(
         stdout.contains("stopped at t = 3.00 s simulated"),
@@ -170,6 +171,11 @@ fn bad_options_are_refused_with_the_accepted_range() {
     assert!(e.contains("0 is out of range; expected 1 ..= 254"), "{e}");
     let e = refused(&["serve", "--speedup", "0", "--duration", "1"]);
     assert!(e.contains("(0, 1000]"), "{e}");
+    let e = refused(&["serve", "--rf-hz", "0"]);
+    assert!(
+        e.contains("0 is out of range; expected (0, 1000] frames/s"),
+        "{e}"
+    );
     let e = refused(&["serve", "--lockstep", "--speedup", "2"]);
     assert!(e.contains("cannot be used with"), "{e}");
     let e = refused(&[
