@@ -42,7 +42,16 @@ fn instance_sets_the_sitl_endpoints_and_system_id() {
     // Explicit endpoints win; `none` turns a link off.
     let c = resolve(
         "",
-        &["--instance", "2", "--autopilot", "udpin:0.0.0.0:14551", "--rf", "none", "--radio", "serial:/dev/ttyUSB0:57600"],
+        &[
+            "--instance",
+            "2",
+            "--autopilot",
+            "udpin:0.0.0.0:14551",
+            "--rf",
+            "none",
+            "--radio",
+            "serial:/dev/ttyUSB0:57600",
+        ],
     )
     .unwrap();
     assert_eq!(c.autopilot.to_string(), "udpin:0.0.0.0:14551");
@@ -122,7 +131,18 @@ spectrum_at_s = 5
 
     let c = resolve(
         toml,
-        &["--sysid", "9", "--ifc", "2.4", "--offset", "-2,2,0", "--guidance", "doa", "--spectrum-at", "30"],
+        &[
+            "--sysid",
+            "9",
+            "--ifc",
+            "2.4",
+            "--offset",
+            "-2,2,0",
+            "--guidance",
+            "doa",
+            "--spectrum-at",
+            "30",
+        ],
     )
     .unwrap();
     assert_eq!(c.sysid, 9);
@@ -157,30 +177,65 @@ fn out_of_range_values_name_key_line_and_range() {
             expected: "-40 ..= 30 dBm".into(),
         }
     );
-    assert_eq!(e.to_string(), "test.toml:4: beacon.power_dbm = 99: expected -40 ..= 30 dBm");
-    let e = resolve("[follow]\nifc = \"1.5\"\n", &[]).unwrap_err().to_string();
-    assert!(e.starts_with("test.toml:2: follow.ifc = \"1.5\": expected T.G"), "{e}");
-    let e = resolve("[autopilot]\naddress = \"tcp:nowhere\"\n", &[]).unwrap_err().to_string();
-    assert!(e.starts_with("test.toml:2: autopilot.address"), "{e}");
-    let e = resolve("[autopilot]\naddress = \"none\"\n", &[]).unwrap_err().to_string();
-    assert!(e.contains("autopilot.address = \"none\""), "the autopilot link cannot be off: {e}");
-    let e = resolve("[df]\nel_min_deg = 10\nel_max_deg = 5\n", &[]).unwrap_err().to_string();
-    assert!(e.contains("df.el_max_deg") && e.contains("above df.el_min_deg"), "{e}");
-    let e = resolve("[follow]\noffset_m = [1, 2, 3]\npreset = { distance_m = 2, az_deg = 0, el_deg = 0 }\n", &[])
+    assert_eq!(
+        e.to_string(),
+        "test.toml:4: beacon.power_dbm = 99: expected -40 ..= 30 dBm"
+    );
+    let e = resolve("[follow]\nifc = \"1.5\"\n", &[])
         .unwrap_err()
         .to_string();
+    assert!(
+        e.starts_with("test.toml:2: follow.ifc = \"1.5\": expected T.G"),
+        "{e}"
+    );
+    let e = resolve("[autopilot]\naddress = \"tcp:nowhere\"\n", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("test.toml:2: autopilot.address"), "{e}");
+    let e = resolve("[autopilot]\naddress = \"none\"\n", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("autopilot.address = \"none\""),
+        "the autopilot link cannot be off: {e}"
+    );
+    let e = resolve("[df]\nel_min_deg = 10\nel_max_deg = 5\n", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("df.el_max_deg") && e.contains("above df.el_min_deg"),
+        "{e}"
+    );
+    let e = resolve(
+        "[follow]\noffset_m = [1, 2, 3]\npreset = { distance_m = 2, az_deg = 0, el_deg = 0 }\n",
+        &[],
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("not both"), "{e}");
 }
 
 #[test]
 fn command_line_values_are_checked_too() {
-    let e = resolve("", &["--offset", "0,500,0"]).unwrap_err().to_string();
-    assert_eq!(e, "--offset 0,500,0: expected each of X, Y, Z in -100 ..= 100 m");
-    let e = resolve("", &["--signing-key", "abcd"]).unwrap_err().to_string();
-    assert!(e.contains("64") && !e.contains("abcd"), "names the form, never echoes the key: {e}");
+    let e = resolve("", &["--offset", "0,500,0"])
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        e,
+        "--offset 0,500,0: expected each of X, Y, Z in -100 ..= 100 m"
+    );
+    let e = resolve("", &["--signing-key", "abcd"])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("64") && !e.contains("abcd"),
+        "names the form, never echoes the key: {e}"
+    );
     let e = resolve("", &["--sysid", "0"]).unwrap_err().to_string();
     assert_eq!(e, "--sysid 0: expected 1 ..= 254");
-    let e = resolve("", &["--rf-chip-rate", "0"]).unwrap_err().to_string();
+    let e = resolve("", &["--rf-chip-rate", "0"])
+        .unwrap_err()
+        .to_string();
     assert!(e.starts_with("--rf-chip-rate 0: expected"), "{e}");
     assert!(Cli::try_parse_from(["companion", "--offset", "1,2"]).is_err());
     assert!(Cli::try_parse_from(["companion", "--guidance", "magic"]).is_err());
@@ -200,6 +255,9 @@ fn the_binary_exits_2_on_a_config_with_an_unknown_key() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("bad.toml") && err.contains("speed") && err.contains("line 3"), "{err}");
+    assert!(
+        err.contains("bad.toml") && err.contains("speed") && err.contains("line 3"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -34,14 +34,23 @@ fn param_set_ifc_tg_changes_the_role_in_flight_and_persists_it() {
     let follower = start_companion(&d, ports, 1, &["--ifc", "2.1", "--offset", "-2,2,0"]);
 
     // Before: 2.1 following 1.0, as its ATCC on the radio says.
-    let before = radio.inbox.wait_for(Instant::now(), Duration::from_secs(20), |r| {
-        atcc_of(r, 2).is_some_and(|a| a.ifc == ifc("2.1") && a.follow == Some(ifc("1.0")))
-    });
-    assert!(before.is_some(), "no ATCC from 2.1; log:\n{}", follower.log_text());
+    let before = radio
+        .inbox
+        .wait_for(Instant::now(), Duration::from_secs(20), |r| {
+            atcc_of(r, 2).is_some_and(|a| a.ifc == ifc("2.1") && a.follow == Some(ifc("1.0")))
+        });
+    assert!(
+        before.is_some(),
+        "no ATCC from 2.1; log:\n{}",
+        follower.log_text()
+    );
     // The swarm leader's beacon is on (tier 1), as its ATCC flags say.
-    let leader = radio.inbox.wait_for(Instant::now(), Duration::from_secs(5), |r| {
-        atcc_of(r, 1).is_some_and(|a| a.ifc == ifc("1.0") && a.follow.is_none() && a.flags.beacon_on)
-    });
+    let leader = radio
+        .inbox
+        .wait_for(Instant::now(), Duration::from_secs(5), |r| {
+            atcc_of(r, 1)
+                .is_some_and(|a| a.ifc == ifc("1.0") && a.follow.is_none() && a.flags.beacon_on)
+        });
     assert!(leader.is_some(), "no ATCC with the beacon on from 1.0");
 
     let mut gcs = Gcs::connect(ports.gcs(1));
@@ -53,12 +62,20 @@ fn param_set_ifc_tg_changes_the_role_in_flight_and_persists_it() {
             && matches!(&r.msg, MavMessage::PARAM_VALUE(v)
                 if v.param_id.to_str().unwrap_or("") == "IFC_TG" && v.param_value == 302.0)
     });
-    assert!(echo.is_some(), "no PARAM_VALUE IFC_TG 302 echo; log:\n{}", follower.log_text());
+    assert!(
+        echo.is_some(),
+        "no PARAM_VALUE IFC_TG 302 echo; log:\n{}",
+        follower.log_text()
+    );
     // At once (within two ATCC periods): 3.2, following 2.2.
     let after = radio.inbox.wait_for(t_set, Duration::from_secs(2), |r| {
         atcc_of(r, 2).is_some_and(|a| a.ifc == ifc("3.2") && a.follow == Some(ifc("2.2")))
     });
-    assert!(after.is_some(), "the ATCC does not show 3.2 following 2.2; log:\n{}", follower.log_text());
+    assert!(
+        after.is_some(),
+        "the ATCC does not show 3.2 following 2.2; log:\n{}",
+        follower.log_text()
+    );
     let log = follower.log_text();
     assert!(log.contains("role 3.2 (was 2.1), following 2.2"), "{log}");
     // The beacon's code changed with the role (BCN_ENABLE auto: off, nobody follows 3.2).
@@ -67,7 +84,11 @@ fn param_set_ifc_tg_changes_the_role_in_flight_and_persists_it() {
     // Persisted, atomically written.
     let state = d.join("companion1.params.toml");
     let text = std::fs::read_to_string(&state).expect("parameter file written");
-    assert!(text.lines().any(|l| l.replace(' ', "") == "IFC_TG=302.0" || l.replace(' ', "") == "IFC_TG=302"), "{text}");
+    assert!(
+        text.lines()
+            .any(|l| l.replace(' ', "") == "IFC_TG=302.0" || l.replace(' ', "") == "IFC_TG=302"),
+        "{text}"
+    );
 
     // A value with no code is refused: the current value is answered, with a reason.
     let t_bad = Instant::now();
@@ -77,7 +98,10 @@ fn param_set_ifc_tg_changes_the_role_in_flight_and_persists_it() {
             && matches!(&r.msg, MavMessage::PARAM_VALUE(v)
                 if v.param_id.to_str().unwrap_or("") == "IFC_TG" && v.param_value == 302.0)
     });
-    assert!(current.is_some(), "a refused set is answered with the value in force");
+    assert!(
+        current.is_some(),
+        "a refused set is answered with the value in force"
+    );
     let why = gcs.inbox.wait_for(t_bad, Duration::from_secs(5), |r| {
         r.header.system_id == 2
             && r.header.component_id == 191

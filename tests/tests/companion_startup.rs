@@ -24,10 +24,14 @@ fn the_companion_heartbeats_and_asks_for_its_streams_after_the_autopilot_heartbe
     let gcs = Gcs::connect(ports.gcs(0));
     let t0 = Instant::now();
     let mut comp = start_companion(&d, ports, 0, &["--ifc", "1.0"]);
-    let first = gcs
-        .inbox
-        .wait_for(t0, Duration::from_secs(15), |r| is_companion_heartbeat(r, 1));
-    assert!(first.is_some(), "no companion heartbeat on the GCS port; log:\n{}", comp.log_text());
+    let first = gcs.inbox.wait_for(t0, Duration::from_secs(15), |r| {
+        is_companion_heartbeat(r, 1)
+    });
+    assert!(
+        first.is_some(),
+        "no companion heartbeat on the GCS port; log:\n{}",
+        comp.log_text()
+    );
     // 1 Hz: five (±1) in the next five seconds. (The mission clock switches from the
     // wall clock to frame time when the first array frame arrives, so one gap near
     // the start may be short.)
@@ -73,7 +77,9 @@ fn the_companion_heartbeats_and_asks_for_its_streams_after_the_autopilot_heartbe
     };
     let first_ap_heartbeat = frames
         .iter()
-        .position(|(_, h, m)| h.system_id == 1 && h.component_id == 1 && matches!(m, MavMessage::HEARTBEAT(_)))
+        .position(|(_, h, m)| {
+            h.system_id == 1 && h.component_id == 1 && matches!(m, MavMessage::HEARTBEAT(_))
+        })
         .expect("the autopilot's heartbeat is logged");
     assert!(gpi > first_ap_heartbeat && att > first_ap_heartbeat);
     // The stream comes at the asked rate on the companion's port: the companion says
@@ -91,10 +97,17 @@ fn an_unreachable_autopilot_is_waited_for_not_fatal() {
     // The companion starts first: nothing listens on its ports yet.
     let mut comp = start_companion(&d, ports, 0, &["--ifc", "2.1"]);
     std::thread::sleep(Duration::from_secs(3));
-    assert!(comp.child.try_wait().expect("try_wait").is_none(), "the companion exited:\n{}", comp.log_text());
+    assert!(
+        comp.child.try_wait().expect("try_wait").is_none(),
+        "the companion exited:\n{}",
+        comp.log_text()
+    );
     let log = comp.log_text();
     assert!(
-        log.contains(&format!("waiting for autopilot heartbeat on tcp:127.0.0.1:{}", ports.companion(0))),
+        log.contains(&format!(
+            "waiting for autopilot heartbeat on tcp:127.0.0.1:{}",
+            ports.companion(0)
+        )),
         "{log}"
     );
     // The bridge comes up: the companion connects by itself and is seen.
@@ -102,6 +115,12 @@ fn an_unreachable_autopilot_is_waited_for_not_fatal() {
     let gcs = Gcs::connect(ports.gcs(0));
     let hb = gcs
         .inbox
-        .wait_for(Instant::now(), Duration::from_secs(15), |r| is_companion_heartbeat(r, 1));
-    assert!(hb.is_some(), "no heartbeat after the autopilot appeared:\n{}", comp.log_text());
+        .wait_for(Instant::now(), Duration::from_secs(15), |r| {
+            is_companion_heartbeat(r, 1)
+        });
+    assert!(
+        hb.is_some(),
+        "no heartbeat after the autopilot appeared:\n{}",
+        comp.log_text()
+    );
 }

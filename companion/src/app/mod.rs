@@ -641,7 +641,10 @@ impl App {
         };
         // Counts of frames handled (returned by recv), not merely read off the socket.
         let ap_read = self.ap.read_handled_this_epoch();
-        let radio_read = self.radio.as_ref().map_or(0, |r| r.read_handled_this_epoch());
+        let radio_read = self
+            .radio
+            .as_ref()
+            .map_or(0, |r| r.read_handled_this_epoch());
         let ready = !frame.lockstep
             || (ap_read >= frame.sent.autopilot
                 && (self.radio.is_none() || radio_read >= frame.sent.radio));
@@ -652,11 +655,7 @@ impl App {
             self.drops.sync_timeouts += 1;
             warn!(
                 "lockstep frame {}: {} of {} autopilot and {} of {} radio frames after 1 s; processing anyway",
-                frame.seq,
-                ap_read,
-                frame.sent.autopilot,
-                radio_read,
-                frame.sent.radio
+                frame.seq, ap_read, frame.sent.autopilot, radio_read, frame.sent.radio
             );
         }
         if let Some((frame, decoded, _)) = self.pending.take() {

@@ -12,11 +12,11 @@ use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use companion::link::{Parser, Signer, SigningKey, encode_v2};
-use mavlink::MavHeader;
+use companion::link::{encode_v2, Parser, Signer, SigningKey};
 use mavlink::dialects::ardupilotmega::{
-    COMMAND_LONG_DATA, MavCmd, MavMessage, MavModeFlag, MavParamType, PARAM_SET_DATA,
+    MavCmd, MavMessage, MavModeFlag, MavParamType, COMMAND_LONG_DATA, PARAM_SET_DATA,
 };
+use mavlink::MavHeader;
 use swarm_e2e::{scratch_dir, workspace_bin};
 
 pub const GCS_SYSID: u8 = 255;
@@ -141,7 +141,10 @@ pub fn start_companion(dir: &Path, ports: Ports, i: u16, args: &[&str]) -> Proc 
     let child = Command::new(bin)
         .arg("run")
         .args(["--sysid", &(i + 1).to_string()])
-        .args(["--autopilot", &format!("tcp:127.0.0.1:{}", ports.companion(i))])
+        .args([
+            "--autopilot",
+            &format!("tcp:127.0.0.1:{}", ports.companion(i)),
+        ])
         .args(["--rf", &format!("tcp:127.0.0.1:{}", ports.rf(i))])
         .args(["--radio", &format!("tcp:127.0.0.1:{}", ports.radio(i))])
         .arg("--params-file")
@@ -182,7 +185,12 @@ impl Inbox {
     }
 
     /// Waits up to `timeout` for a frame matching `f` (received at or after `since`).
-    pub fn wait_for(&self, since: Instant, timeout: Duration, f: impl Fn(&Rx) -> bool) -> Option<Rx> {
+    pub fn wait_for(
+        &self,
+        since: Instant,
+        timeout: Duration,
+        f: impl Fn(&Rx) -> bool,
+    ) -> Option<Rx> {
         let deadline = Instant::now() + timeout;
         loop {
             if let Some(r) = self.all().into_iter().find(|r| r.at >= since && f(r)) {
@@ -284,17 +292,27 @@ impl Gcs {
     /// GUIDED, arm, take off to `alt_m`; waits (bounded) until the vehicle is in the air.
     pub fn guided_takeoff(&mut self, sysid: u8, alt_m: f32) {
         let mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() as f32;
-        self.command(sysid, MavCmd::MAV_CMD_DO_SET_MODE, [mode, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        self.command(
+            sysid,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [mode, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
         // The autopilot needs a GPS fix to arm: retry for a while.
         let start = Instant::now();
         let armed = loop {
-            self.command(sysid, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
-            let ok = self.inbox.wait_for(Instant::now(), Duration::from_millis(500), |r| {
-                r.header.system_id == u32::from(sysid)
-                    && r.header.component_id == 1
-                    && matches!(&r.msg, MavMessage::HEARTBEAT(h)
+            self.command(
+                sysid,
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            );
+            let ok = self
+                .inbox
+                .wait_for(Instant::now(), Duration::from_millis(500), |r| {
+                    r.header.system_id == u32::from(sysid)
+                        && r.header.component_id == 1
+                        && matches!(&r.msg, MavMessage::HEARTBEAT(h)
                         if h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))
-            });
+                });
             if ok.is_some() {
                 break true;
             }
@@ -303,12 +321,18 @@ impl Gcs {
             }
         };
         assert!(armed, "vehicle {sysid} did not arm");
-        self.command(sysid, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt_m]);
-        let up = self.inbox.wait_for(Instant::now(), Duration::from_secs(40), |r| {
-            r.header.system_id == u32::from(sysid)
-                && matches!(&r.msg, MavMessage::GLOBAL_POSITION_INT(p)
+        self.command(
+            sysid,
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt_m],
+        );
+        let up = self
+            .inbox
+            .wait_for(Instant::now(), Duration::from_secs(40), |r| {
+                r.header.system_id == u32::from(sysid)
+                    && matches!(&r.msg, MavMessage::GLOBAL_POSITION_INT(p)
                     if f64::from(p.relative_alt) / 1000.0 > f64::from(alt_m) * 0.8)
-        });
+            });
         assert!(up.is_some(), "vehicle {sysid} did not climb to {alt_m} m");
     }
 
@@ -374,7 +398,10 @@ impl RadioGcs {
             if let Some(p) = *self.peer.lock().unwrap_or_else(|p| p.into_inner()) {
                 break p;
             }
-            assert!(Instant::now() < deadline, "nothing heard from the radio medium");
+            assert!(
+                Instant::now() < deadline,
+                "nothing heard from the radio medium"
+            );
             std::thread::sleep(Duration::from_millis(50));
         };
         let h = MavHeader {
@@ -384,7 +411,9 @@ impl RadioGcs {
         };
         self.seq = self.seq.wrapping_add(1);
         let bytes = encode_v2(h, msg, self.signer.as_mut());
-        self.socket.send_to(&bytes, peer).expect("send to the radio medium");
+        self.socket
+            .send_to(&bytes, peer)
+            .expect("send to the radio medium");
     }
 }
 
