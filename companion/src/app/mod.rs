@@ -1002,7 +1002,6 @@ impl App {
         let msg = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
             severity,
             text: text.into(),
-            ..Default::default()
         });
         self.ap.send(&msg);
         if let Some(r) = &self.radio {

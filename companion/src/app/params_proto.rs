@@ -85,7 +85,6 @@ fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
     MavMessage::STATUSTEXT(STATUSTEXT_DATA {
         severity,
         text: t.as_str().into(),
-        ..Default::default()
     })
 }
 

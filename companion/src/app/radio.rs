@@ -148,7 +148,7 @@ mod tests {
     use super::*;
     use mavlink::dialects::ardupilotmega::{
         COMMAND_ACK_DATA, FOLLOW_TARGET_DATA, HEARTBEAT_DATA, PARAM_REQUEST_LIST_DATA,
-        PARAM_SET_DATA, SET_MODE_DATA,
+        PARAM_SET_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
     };
 
     fn param_set(target_component: u8) -> MavMessage {
@@ -163,7 +163,7 @@ mod tests {
     fn commands_and_telemetry_are_told_apart() {
         assert_eq!(classify(&param_set(191)), FrameClass::Command);
         assert_eq!(
-            classify(&MavMessage::SET_MODE(SET_MODE_DATA::default())),
+            classify(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA::default())),
             FrameClass::Command
         );
         assert_eq!(
