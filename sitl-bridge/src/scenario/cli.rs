@@ -78,7 +78,10 @@ pub fn main(args: RunArgs) -> ExitCode {
     } else {
         ClockMode::Lockstep
     };
-    let out_dir = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(&sc.name));
+    let out_dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&sc.name));
     let interrupt = Arc::new(AtomicBool::new(false));
     watch_signals(Arc::clone(&interrupt));
     let opts = RunOptions {
@@ -99,8 +102,13 @@ pub fn main(args: RunArgs) -> ExitCode {
                         .iter()
                         .find(|r| r.vehicle == v.vehicle)
                         .and_then(|r| r.rms_offset_error_m)
-                        .map_or(String::new(), |r| format!(", {r:.2}× the gps-only baseline"));
-                    println!("vehicle {} ({}): RMS offset error {e:.3} m{ratio}", v.vehicle, v.ifc);
+                        .map_or(String::new(), |r| {
+                            format!(", {r:.2}× the gps-only baseline")
+                        });
+                    println!(
+                        "vehicle {} ({}): RMS offset error {e:.3} m{ratio}",
+                        v.vehicle, v.ifc
+                    );
                 }
             }
             println!(
@@ -156,28 +164,35 @@ fn print_check(sc: &Scenario) {
 /// Sets `flag` on Ctrl-C or SIGTERM (the runner then stops the world and its
 /// companions).
 fn watch_signals(flag: Arc<AtomicBool>) {
-    let spawned = std::thread::Builder::new().name("signals".into()).spawn(move || {
-        let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_all().build() else {
-            return;
-        };
-        rt.block_on(async {
-            #[cfg(unix)]
-            {
-                let Ok(mut term) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) else {
-                    let _ = tokio::signal::ctrl_c().await;
-                    flag.store(true, Ordering::Relaxed);
-                    return;
-                };
-                tokio::select! {
-                    _ = tokio::signal::ctrl_c() => {}
-                    _ = term.recv() => {}
+    let spawned = std::thread::Builder::new()
+        .name("signals".into())
+        .spawn(move || {
+            let Ok(rt) = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+            else {
+                return;
+            };
+            rt.block_on(async {
+                #[cfg(unix)]
+                {
+                    let Ok(mut term) =
+                        tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+                    else {
+                        let _ = tokio::signal::ctrl_c().await;
+                        flag.store(true, Ordering::Relaxed);
+                        return;
+                    };
+                    tokio::select! {
+                        _ = tokio::signal::ctrl_c() => {}
+                        _ = term.recv() => {}
+                    }
                 }
-            }
-            #[cfg(not(unix))]
-            let _ = tokio::signal::ctrl_c().await;
-            flag.store(true, Ordering::Relaxed);
+                #[cfg(not(unix))]
+                let _ = tokio::signal::ctrl_c().await;
+                flag.store(true, Ordering::Relaxed);
+            });
         });
-    });
     if let Err(e) = spawned {
         tracing::warn!("Ctrl-C will not stop the companions cleanly: {e}");
     }

@@ -258,7 +258,11 @@ pub struct VehicleLogs {
 
 /// Every vehicle's figures and latencies, judged from `settle_s` to the end
 /// of the trace.
-pub fn compute(trace: &Trace, logs: &[VehicleLogs], settle_s: f64) -> (Vec<VehicleMetrics>, Vec<Latency>) {
+pub fn compute(
+    trace: &Trace,
+    logs: &[VehicleLogs],
+    settle_s: f64,
+) -> (Vec<VehicleMetrics>, Vec<Latency>) {
     let n = trace.initial.len();
     let dt = match trace.samples.as_slice() {
         [a, b, ..] => b.t_s - a.t_s,
@@ -311,9 +315,12 @@ pub fn compute(trace: &Trace, logs: &[VehicleLogs], settle_s: f64) -> (Vec<Vehic
                     continue;
                 }
                 identified += 1;
-                if let (Some(pf), Some(pl), Some(az), Some(el)) =
-                    (trace.pos_at(v, f.t_s), trace.pos_at(e.leader, f.t_s), l.az_ned_deg, l.el_ned_deg)
-                {
+                if let (Some(pf), Some(pl), Some(az), Some(el)) = (
+                    trace.pos_at(v, f.t_s),
+                    trace.pos_at(e.leader, f.t_s),
+                    l.az_ned_deg,
+                    l.el_ned_deg,
+                ) {
                     let d = pl - pf;
                     if d.norm() > 1e-6 {
                         let c = (d.normalize().dot(&unit_of(az, el))).clamp(-1.0, 1.0);
@@ -336,7 +343,8 @@ pub fn compute(trace: &Trace, logs: &[VehicleLogs], settle_s: f64) -> (Vec<Vehic
                 az_err_deg: rms(&az),
                 el_err_deg: rms(&el),
                 doa_err_deg: rms(&doa),
-                leader_id_rate: (following && frames > 0).then(|| identified as f64 / frames as f64),
+                leader_id_rate: (following && frames > 0)
+                    .then(|| identified as f64 / frames as f64),
                 min_separation_m: min_sep.is_finite().then_some(min_sep),
                 setpoint_rate_hz: (following && judged_s > 0.0).then(|| sp as f64 / judged_s),
                 frames,
@@ -355,7 +363,11 @@ pub fn compute(trace: &Trace, logs: &[VehicleLogs], settle_s: f64) -> (Vec<Vehic
 /// (8-byte big-endian µs Unix time before each frame), relative to
 /// `start_unix_s`, that vehicle `sysid`'s autopilot received (target it,
 /// from another component).
-pub fn setpoint_times_from_tlog(path: &Path, sysid: u8, start_unix_s: f64) -> Result<Vec<f64>, MetricsError> {
+pub fn setpoint_times_from_tlog(
+    path: &Path,
+    sysid: u8,
+    start_unix_s: f64,
+) -> Result<Vec<f64>, MetricsError> {
     use mavlink::dialects::ardupilotmega::MavMessage;
     let bytes = std::fs::read(path).map_err(|source| MetricsError::Read {
         path: path.to_path_buf(),
@@ -439,8 +451,16 @@ mod tests {
         let samples: Vec<TruthSample> = (0..200)
             .map(|k| {
                 let t = k as f64 * 0.1;
-                let off = if t < 10.0 { 1.0 } else { 0.3 * if k % 2 == 0 { 1.0 } else { -1.0 } };
-                sample(t, &[[t, 0.0, -10.0], [t - 2.0, 2.0 + off, -10.0]], &[0.0, 0.0])
+                let off = if t < 10.0 {
+                    1.0
+                } else {
+                    0.3 * if k % 2 == 0 { 1.0 } else { -1.0 }
+                };
+                sample(
+                    t,
+                    &[[t, 0.0, -10.0], [t - 2.0, 2.0 + off, -10.0]],
+                    &[0.0, 0.0],
+                )
             })
             .collect();
         let trace = Trace {
@@ -487,7 +507,10 @@ mod tests {
         assert!((f.setpoint_rate_hz.unwrap() - 20.0).abs() < 0.5, "{f:?}");
         assert_eq!(lat[1].latency_p50_us, Some(150));
         assert_eq!(lat[1].latency_p99_us, Some(198));
-        assert!(m[0].rms_offset_error_m.is_none(), "the leader has no offset");
+        assert!(
+            m[0].rms_offset_error_m.is_none(),
+            "the leader has no offset"
+        );
         let sep = m[0].min_separation_m.unwrap();
         assert!((sep - (4.0f64 + 1.7 * 1.7).sqrt()).abs() < 1e-9, "{sep}");
     }

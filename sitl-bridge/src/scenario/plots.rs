@@ -53,8 +53,10 @@ pub struct SpectrumSource {
 impl Spectrum {
     pub fn read(path: &Path) -> Result<Self, String> {
         let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let s: Spectrum = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-        let rows_ok = s.music_db.len() == s.el_deg.len() && s.music_db.iter().all(|r| r.len() == s.az_deg.len());
+        let s: Spectrum =
+            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        let rows_ok = s.music_db.len() == s.el_deg.len()
+            && s.music_db.iter().all(|r| r.len() == s.az_deg.len());
         if !rows_ok || s.az_deg.is_empty() || s.el_deg.is_empty() {
             return Err(format!(
                 "{}: music_db is not {} elevation rows of {} azimuth columns",
@@ -103,14 +105,16 @@ macro_rules! render {
             area.fill(&WHITE).map_err(e2s)?;
             let $root = &area;
             (|| -> DrawResult { $body })().map_err(|e| format!("{}: {e}", png.display()))?;
-            area.present().map_err(|e| format!("{}: {e:?}", png.display()))?;
+            area.present()
+                .map_err(|e| format!("{}: {e:?}", png.display()))?;
         }
         {
             let area = SVGBackend::new(&svg, $size).into_drawing_area();
             area.fill(&WHITE).map_err(e2s)?;
             let $root = &area;
             (|| -> DrawResult { $body })().map_err(|e| format!("{}: {e}", svg.display()))?;
-            area.present().map_err(|e| format!("{}: {e:?}", svg.display()))?;
+            area.present()
+                .map_err(|e| format!("{}: {e:?}", svg.display()))?;
         }
         Ok(vec![format!("{stem}.png"), format!("{stem}.svg")])
     }};
@@ -136,7 +140,12 @@ fn padded(lo: f64, hi: f64) -> (f64, f64) {
 }
 
 /// Top view (east right, north up) of every vehicle's true path, waypoints marked.
-pub fn trajectories(dir: &Path, trace: &Trace, waypoints_ne_m: &[(f64, f64)], title: &str) -> Result<Vec<String>, String> {
+pub fn trajectories(
+    dir: &Path,
+    trace: &Trace,
+    waypoints_ne_m: &[(f64, f64)],
+    title: &str,
+) -> Result<Vec<String>, String> {
     if trace.samples.is_empty() {
         return Ok(Vec::new());
     }
@@ -175,21 +184,38 @@ pub fn trajectories(dir: &Path, trace: &Trace, waypoints_ne_m: &[(f64, f64)], ti
             .draw()
             .map_err(e2s)?;
         for v in 0..n {
-            let pts: Vec<(f64, f64)> = trace.samples.iter().map(|s| (s.pos_ned_m[v].y, s.pos_ned_m[v].x)).collect();
+            let pts: Vec<(f64, f64)> = trace
+                .samples
+                .iter()
+                .map(|s| (s.pos_ned_m[v].y, s.pos_ned_m[v].x))
+                .collect();
             let c = color(v);
-            let series = chart.draw_series(LineSeries::new(pts.clone(), c.stroke_width(2))).map_err(e2s)?;
+            let series = chart
+                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
+                .map_err(e2s)?;
             if labels {
                 series
-                    .label(format!("vehicle {v} ({})", trace.ifc.get(v).map_or("", String::as_str)))
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+                    .label(format!(
+                        "vehicle {v} ({})",
+                        trace.ifc.get(v).map_or("", String::as_str)
+                    ))
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                    });
             }
             if let Some(last) = pts.last() {
-                chart.draw_series(std::iter::once(Circle::new(*last, 4, c.filled()))).map_err(e2s)?;
+                chart
+                    .draw_series(std::iter::once(Circle::new(*last, 4, c.filled())))
+                    .map_err(e2s)?;
             }
         }
         if !waypoints_ne_m.is_empty() {
             chart
-                .draw_series(waypoints_ne_m.iter().map(|(wn, we)| Cross::new((*we, *wn), 6, BLACK.stroke_width(2))))
+                .draw_series(
+                    waypoints_ne_m
+                        .iter()
+                        .map(|(wn, we)| Cross::new((*we, *wn), 6, BLACK.stroke_width(2))),
+                )
                 .map_err(e2s)?
                 .label("waypoints")
                 .legend(|(x, y)| Cross::new((x + 9, y), 5, BLACK.stroke_width(2)));
@@ -215,7 +241,11 @@ pub fn offset_errors(dir: &Path, trace: &Trace, settle_s: f64) -> Result<Vec<Str
             let pts: Vec<(f64, f64)> = trace
                 .samples
                 .iter()
-                .filter_map(|s| trace.expectation(v, s.t_s).map(|e| (s.t_s, offset_error(s, v, e).norm())))
+                .filter_map(|s| {
+                    trace
+                        .expectation(v, s.t_s)
+                        .map(|e| (s.t_s, offset_error(s, v, e).norm()))
+                })
                 .collect();
             (!pts.is_empty()).then_some((v, pts))
         })
@@ -239,18 +269,30 @@ pub fn offset_errors(dir: &Path, trace: &Trace, settle_s: f64) -> Result<Vec<Str
             .y_label_area_size(55)
             .build_cartesian_2d(0.0..t_end, 0.0..y_max)
             .map_err(e2s)?;
-        chart.configure_mesh().x_desc("time (s)").y_desc("error (m)").draw().map_err(e2s)?;
         chart
-            .draw_series(LineSeries::new(vec![(settle_s, 0.0), (settle_s, y_max)], BLACK.mix(0.4).stroke_width(1)))
+            .configure_mesh()
+            .x_desc("time (s)")
+            .y_desc("error (m)")
+            .draw()
+            .map_err(e2s)?;
+        chart
+            .draw_series(LineSeries::new(
+                vec![(settle_s, 0.0), (settle_s, y_max)],
+                BLACK.mix(0.4).stroke_width(1),
+            ))
             .map_err(e2s)?;
         for (v, pts) in &series {
             let c = color(*v);
             let s = chart
-                .draw_series(LineSeries::new(pts.iter().map(|(t, e)| (*t, e.min(y_max))), c.stroke_width(2)))
+                .draw_series(LineSeries::new(
+                    pts.iter().map(|(t, e)| (*t, e.min(y_max))),
+                    c.stroke_width(2),
+                ))
                 .map_err(e2s)?;
             if labels {
-                s.label(format!("vehicle {v}"))
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+                s.label(format!("vehicle {v}")).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                });
             }
         }
         if labels {
@@ -267,8 +309,19 @@ pub fn offset_errors(dir: &Path, trace: &Trace, settle_s: f64) -> Result<Vec<Str
 
 /// The MUSIC pseudo-spectrum over azimuth–elevation as a heat map, the
 /// estimated sources marked (the leader with a ring).
-pub fn music_heatmap(dir: &Path, stem: &str, s: &Spectrum, who: &str) -> Result<Vec<String>, String> {
-    let max = s.music_db.iter().flatten().copied().filter(|x| x.is_finite()).fold(f64::MIN, f64::max);
+pub fn music_heatmap(
+    dir: &Path,
+    stem: &str,
+    s: &Spectrum,
+    who: &str,
+) -> Result<Vec<String>, String> {
+    let max = s
+        .music_db
+        .iter()
+        .flatten()
+        .copied()
+        .filter(|x| x.is_finite())
+        .fold(f64::MIN, f64::max);
     let min = (max - 40.0).max(
         s.music_db
             .iter()
@@ -277,10 +330,21 @@ pub fn music_heatmap(dir: &Path, stem: &str, s: &Spectrum, who: &str) -> Result<
             .filter(|x| x.is_finite())
             .fold(f64::MAX, f64::min),
     );
-    let daz = if s.az_deg.len() > 1 { s.az_deg[1] - s.az_deg[0] } else { 1.0 };
-    let del = if s.el_deg.len() > 1 { s.el_deg[1] - s.el_deg[0] } else { 1.0 };
+    let daz = if s.az_deg.len() > 1 {
+        s.az_deg[1] - s.az_deg[0]
+    } else {
+        1.0
+    };
+    let del = if s.el_deg.len() > 1 {
+        s.el_deg[1] - s.el_deg[0]
+    } else {
+        1.0
+    };
     let (az0, az1) = (s.az_deg[0], s.az_deg[s.az_deg.len() - 1] + daz);
-    let (el0, el1) = (s.el_deg[0] - 0.5 * del, s.el_deg[s.el_deg.len() - 1] + 0.5 * del);
+    let (el0, el1) = (
+        s.el_deg[0] - 0.5 * del,
+        s.el_deg[s.el_deg.len() - 1] + 0.5 * del,
+    );
     let title = format!("MUSIC spectrum, {who}, t = {:.1} s", s.t_s);
     render!(dir, stem, (1000, 560), |root| {
         let mut chart = ChartBuilder::on(root)
@@ -311,8 +375,16 @@ pub fn music_heatmap(dir: &Path, stem: &str, s: &Spectrum, who: &str) -> Result<
         chart.draw_series(cells).map_err(e2s)?;
         chart
             .draw_series(s.sources.iter().enumerate().map(|(i, src)| {
-                let style = if Some(i) == s.leader_index { RED.stroke_width(3) } else { WHITE.stroke_width(2) };
-                Circle::new((src.az_deg, src.el_deg), if Some(i) == s.leader_index { 9 } else { 6 }, style)
+                let style = if Some(i) == s.leader_index {
+                    RED.stroke_width(3)
+                } else {
+                    WHITE.stroke_width(2)
+                };
+                Circle::new(
+                    (src.az_deg, src.el_deg),
+                    if Some(i) == s.leader_index { 9 } else { 6 },
+                    style,
+                )
             }))
             .map_err(e2s)?;
         Ok(())
@@ -320,8 +392,19 @@ pub fn music_heatmap(dir: &Path, stem: &str, s: &Spectrum, who: &str) -> Result<
 }
 
 /// A curve over azimuth 0..360 (MUSIC cut, beam pattern in dB).
-fn az_curve(dir: &Path, stem: &str, title: &str, y_desc: &str, curves: &[(String, Vec<f64>)], marks: &[f64]) -> Result<Vec<String>, String> {
-    let all: Vec<f64> = curves.iter().flat_map(|(_, c)| c.iter().copied()).filter(|x| x.is_finite()).collect();
+fn az_curve(
+    dir: &Path,
+    stem: &str,
+    title: &str,
+    y_desc: &str,
+    curves: &[(String, Vec<f64>)],
+    marks: &[f64],
+) -> Result<Vec<String>, String> {
+    let all: Vec<f64> = curves
+        .iter()
+        .flat_map(|(_, c)| c.iter().copied())
+        .filter(|x| x.is_finite())
+        .collect();
     if all.is_empty() {
         return Ok(Vec::new());
     }
@@ -336,10 +419,18 @@ fn az_curve(dir: &Path, stem: &str, title: &str, y_desc: &str, curves: &[(String
             .y_label_area_size(55)
             .build_cartesian_2d(0.0..360.0, lo..hi)
             .map_err(e2s)?;
-        chart.configure_mesh().x_desc("azimuth (deg, body)").y_desc(y_desc).draw().map_err(e2s)?;
+        chart
+            .configure_mesh()
+            .x_desc("azimuth (deg, body)")
+            .y_desc(y_desc)
+            .draw()
+            .map_err(e2s)?;
         for m in marks {
             chart
-                .draw_series(LineSeries::new(vec![(*m, lo), (*m, hi)], BLACK.mix(0.3).stroke_width(1)))
+                .draw_series(LineSeries::new(
+                    vec![(*m, lo), (*m, hi)],
+                    BLACK.mix(0.3).stroke_width(1),
+                ))
                 .map_err(e2s)?;
         }
         for (k, (name, c)) in curves.iter().enumerate() {
@@ -347,12 +438,16 @@ fn az_curve(dir: &Path, stem: &str, title: &str, y_desc: &str, curves: &[(String
             let step = 360.0 / c.len().max(1) as f64;
             chart
                 .draw_series(LineSeries::new(
-                    c.iter().enumerate().map(|(i, y)| (i as f64 * step, y.max(lo))),
+                    c.iter()
+                        .enumerate()
+                        .map(|(i, y)| (i as f64 * step, y.max(lo))),
                     col.stroke_width(2),
                 ))
                 .map_err(e2s)?
                 .label(name.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(2))
+                });
         }
         chart
             .configure_series_labels()
@@ -365,13 +460,35 @@ fn az_curve(dir: &Path, stem: &str, title: &str, y_desc: &str, curves: &[(String
 }
 
 /// The MUSIC azimuth cut of one or more followers (paper fig. 7b/12).
-pub fn music_az_cut(dir: &Path, curves: &[(String, Vec<f64>)], marks: &[f64]) -> Result<Vec<String>, String> {
-    az_curve(dir, "music_azimuth_cut", "MUSIC spectrum, azimuth cut at the leader's elevation", "pseudo-spectrum (dB)", curves, marks)
+pub fn music_az_cut(
+    dir: &Path,
+    curves: &[(String, Vec<f64>)],
+    marks: &[f64],
+) -> Result<Vec<String>, String> {
+    az_curve(
+        dir,
+        "music_azimuth_cut",
+        "MUSIC spectrum, azimuth cut at the leader's elevation",
+        "pseudo-spectrum (dB)",
+        curves,
+        marks,
+    )
 }
 
 /// The MVDR beam pattern in dB over azimuth (paper fig. 9/15/16).
-pub fn beam_db(dir: &Path, curves: &[(String, Vec<f64>)], marks: &[f64]) -> Result<Vec<String>, String> {
-    az_curve(dir, "beam_pattern_db", "MVDR beam pattern at the leader's elevation", "gain (dB)", curves, marks)
+pub fn beam_db(
+    dir: &Path,
+    curves: &[(String, Vec<f64>)],
+    marks: &[f64],
+) -> Result<Vec<String>, String> {
+    az_curve(
+        dir,
+        "beam_pattern_db",
+        "MVDR beam pattern at the leader's elevation",
+        "gain (dB)",
+        curves,
+        marks,
+    )
 }
 
 /// The MVDR beam pattern in polar form, radius = gain in dB above −40 dB
@@ -381,7 +498,11 @@ pub fn beam_polar(dir: &Path, curves: &[(String, Vec<f64>)]) -> Result<Vec<Strin
         return Ok(Vec::new());
     }
     const FLOOR_DB: f64 = -40.0;
-    let peak = curves.iter().flat_map(|(_, c)| c.iter().copied()).filter(|x| x.is_finite()).fold(f64::MIN, f64::max);
+    let peak = curves
+        .iter()
+        .flat_map(|(_, c)| c.iter().copied())
+        .filter(|x| x.is_finite())
+        .fold(f64::MIN, f64::max);
     let r_max = (peak - FLOOR_DB).max(1.0);
     render!(dir, "beam_pattern_polar", (800, 800), |root| {
         let lim = r_max * 1.1;
@@ -394,16 +515,23 @@ pub fn beam_polar(dir: &Path, curves: &[(String, Vec<f64>)]) -> Result<Vec<Strin
         // clockwise as the azimuth convention.
         for k in 1..=((r_max / 10.0).ceil() as usize) {
             let r = (k as f64 * 10.0).min(r_max);
-            let ring: Vec<(f64, f64)> = (0..=360).map(|d| {
-                let a = (d as f64).to_radians();
-                (r * a.sin(), r * a.cos())
-            }).collect();
-            chart.draw_series(LineSeries::new(ring, BLACK.mix(0.2))).map_err(e2s)?;
+            let ring: Vec<(f64, f64)> = (0..=360)
+                .map(|d| {
+                    let a = (d as f64).to_radians();
+                    (r * a.sin(), r * a.cos())
+                })
+                .collect();
+            chart
+                .draw_series(LineSeries::new(ring, BLACK.mix(0.2)))
+                .map_err(e2s)?;
         }
         for d in (0..360).step_by(30) {
             let a = (d as f64).to_radians();
             chart
-                .draw_series(LineSeries::new(vec![(0.0, 0.0), (r_max * a.sin(), r_max * a.cos())], BLACK.mix(0.2)))
+                .draw_series(LineSeries::new(
+                    vec![(0.0, 0.0), (r_max * a.sin(), r_max * a.cos())],
+                    BLACK.mix(0.2),
+                ))
                 .map_err(e2s)?;
             chart
                 .draw_series(std::iter::once(Text::new(
@@ -432,7 +560,9 @@ pub fn beam_polar(dir: &Path, curves: &[(String, Vec<f64>)]) -> Result<Vec<Strin
                 .draw_series(LineSeries::new(pts, col.stroke_width(2)))
                 .map_err(e2s)?
                 .label(name.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(2))
+                });
         }
         chart
             .configure_series_labels()

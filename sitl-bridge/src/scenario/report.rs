@@ -153,7 +153,10 @@ impl Summary {
         if let Some(b) = &self.baseline {
             let _ = writeln!(md, "\n## Baseline (`{}` guidance)\n", b.guidance);
             md.push_str(&table(&b.vehicles, &[]));
-            let _ = writeln!(md, "\n## Ratio to the baseline (RMS offset error, DoA ÷ gps-only)\n");
+            let _ = writeln!(
+                md,
+                "\n## Ratio to the baseline (RMS offset error, DoA ÷ gps-only)\n"
+            );
             let _ = writeln!(md, "| vehicle | ratio |\n|---|---|");
             for r in &self.ratio_to_baseline {
                 let _ = writeln!(md, "| {} | {} |", r.vehicle, opt(r.rms_offset_error_m, 2));
@@ -163,7 +166,11 @@ impl Summary {
             let _ = writeln!(md, "\n## Plots\n");
             for p in self.plots.iter().filter(|p| p.ends_with(".png")) {
                 let title = p.trim_end_matches(".png").replace('_', " ");
-                let _ = writeln!(md, "![{title}]({p}) ([SVG]({}))\n", p.replace(".png", ".svg"));
+                let _ = writeln!(
+                    md,
+                    "![{title}]({p}) ([SVG]({}))\n",
+                    p.replace(".png", ".svg")
+                );
             }
         }
         let _ = writeln!(
@@ -196,7 +203,8 @@ fn table(vs: &[VehicleMetrics], lat: &[Latency]) -> String {
             opt(v.az_err_deg, 2),
             opt(v.el_err_deg, 2),
             opt(v.doa_err_deg, 2),
-            v.leader_id_rate.map_or_else(|| "–".to_string(), |r| format!("{:.1} %", 100.0 * r)),
+            v.leader_id_rate
+                .map_or_else(|| "–".to_string(), |r| format!("{:.1} %", 100.0 * r)),
             opt(v.min_separation_m, 2),
             opt(v.setpoint_rate_hz, 1),
             match lat

@@ -94,7 +94,9 @@ pub enum RunError {
         status: String,
         log: PathBuf,
     },
-    #[error("companions of vehicles {missing:?} did not connect within {secs} s (autopilot, RF and radio ports)")]
+    #[error(
+        "companions of vehicles {missing:?} did not connect within {secs} s (autopilot, RF and radio ports)"
+    )]
     NotConnected { missing: Vec<usize>, secs: u64 },
     #[error("the world cannot be built: {0}")]
     World(String),
@@ -122,10 +124,20 @@ pub struct Flight {
 
 /// Runs the scenario (and its baseline) and writes the report into
 /// `opts.out_dir`.
-pub fn run(sc: &Scenario, opts: &RunOptions, interrupt: &Arc<AtomicBool>) -> Result<Summary, RunError> {
+pub fn run(
+    sc: &Scenario,
+    opts: &RunOptions,
+    interrupt: &Arc<AtomicBool>,
+) -> Result<Summary, RunError> {
     let doa = fly(sc, opts, &opts.out_dir, Guidance::Doa, interrupt)?;
     let base = if opts.baseline {
-        Some(fly(sc, opts, &opts.out_dir.join("baseline"), Guidance::GpsOnly, interrupt)?)
+        Some(fly(
+            sc,
+            opts,
+            &opts.out_dir.join("baseline"),
+            Guidance::GpsOnly,
+            interrupt,
+        )?)
     } else {
         None
     };
@@ -149,7 +161,10 @@ pub fn run(sc: &Scenario, opts: &RunOptions, interrupt: &Arc<AtomicBool>) -> Res
         },
         sim_time_s: doa.sim_time_s,
         guidance: doa.guidance.as_str().into(),
-        ratio_to_baseline: base.as_ref().map(|b| ratios(&doa.vehicles, &b.vehicles)).unwrap_or_default(),
+        ratio_to_baseline: base
+            .as_ref()
+            .map(|b| ratios(&doa.vehicles, &b.vehicles))
+            .unwrap_or_default(),
         baseline: base.as_ref().map(|b| Baseline {
             guidance: b.guidance.as_str().into(),
             sim_time_s: b.sim_time_s,
@@ -158,9 +173,17 @@ pub fn run(sc: &Scenario, opts: &RunOptions, interrupt: &Arc<AtomicBool>) -> Res
         vehicles: doa.vehicles.clone(),
         plots: doa.plots.clone(),
         run: RunInfo {
-            clock: if lockstep { "lockstep".into() } else { "realtime".into() },
+            clock: if lockstep {
+                "lockstep".into()
+            } else {
+                "realtime".into()
+            },
             wall_time_s: doa.wall_time_s,
-            speed_factor: if doa.wall_time_s > 0.0 { doa.sim_time_s / doa.wall_time_s } else { 0.0 },
+            speed_factor: if doa.wall_time_s > 0.0 {
+                doa.sim_time_s / doa.wall_time_s
+            } else {
+                0.0
+            },
             git_describe: git_describe(),
             frames_in: doa.bridge.frames_in,
             frames_out: doa.bridge.frames_out,
@@ -193,7 +216,10 @@ pub fn find_companion(given: Option<&Path>) -> Result<PathBuf, RunError> {
     }
     let name = format!("companion{}", std::env::consts::EXE_SUFFIX);
     let mut tried = Vec::new();
-    if let Some(dir) = std::env::current_exe().ok().and_then(|e| e.parent().map(Path::to_path_buf)) {
+    if let Some(dir) = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(Path::to_path_buf))
+    {
         // Beside sitl-bridge; for a test executable in target/<profile>/deps, one up.
         for d in [dir.clone(), dir.join("..")] {
             let p = d.join(&name);
@@ -212,7 +238,9 @@ pub fn find_companion(given: Option<&Path>) -> Result<PathBuf, RunError> {
         }
         tried.push("PATH".into());
     }
-    Err(RunError::NoCompanion { tried: tried.join(", ") })
+    Err(RunError::NoCompanion {
+        tried: tried.join(", "),
+    })
 }
 
 /// The companions this run started; stopped and reaped when dropped.
@@ -295,7 +323,13 @@ impl WorldHook for StartHold {
 }
 
 /// The companion command line for vehicle `i`.
-fn companion_args(sc: &Scenario, i: usize, bridge: &Bridge, dir: &Path, guidance: Guidance) -> Vec<String> {
+fn companion_args(
+    sc: &Scenario,
+    i: usize,
+    bridge: &Bridge,
+    dir: &Path,
+    guidance: Guidance,
+) -> Vec<String> {
     let v = &sc.vehicles[i];
     let tcp = |a: SocketAddr| format!("tcp:{a}");
     let mut args = vec![
@@ -344,13 +378,19 @@ fn established_local_ports() -> Option<std::collections::HashSet<u16>> {
     let mut ports = std::collections::HashSet::new();
     let mut any = false;
     for f in ["/proc/net/tcp", "/proc/net/tcp6"] {
-        let Ok(text) = std::fs::read_to_string(f) else { continue };
+        let Ok(text) = std::fs::read_to_string(f) else {
+            continue;
+        };
         any = true;
         for line in text.lines().skip(1) {
             let cols: Vec<&str> = line.split_whitespace().collect();
             // sl local_address rem_address st …; st 01 = ESTABLISHED.
-            if cols.len() > 3 && cols[3] == "01"
-                && let Some(port) = cols[1].rsplit(':').next().and_then(|p| u16::from_str_radix(p, 16).ok())
+            if cols.len() > 3
+                && cols[3] == "01"
+                && let Some(port) = cols[1]
+                    .rsplit(':')
+                    .next()
+                    .and_then(|p| u16::from_str_radix(p, 16).ok())
             {
                 ports.insert(port);
             }
@@ -377,7 +417,13 @@ fn unconnected(bridge: &Bridge) -> Vec<usize> {
 }
 
 /// Flies the scenario once into `dir`.
-pub fn fly(sc: &Scenario, opts: &RunOptions, dir: &Path, guidance: Guidance, interrupt: &Arc<AtomicBool>) -> Result<Flight, RunError> {
+pub fn fly(
+    sc: &Scenario,
+    opts: &RunOptions,
+    dir: &Path,
+    guidance: Guidance,
+    interrupt: &Arc<AtomicBool>,
+) -> Result<Flight, RunError> {
     let n = sc.vehicles.len();
     mkdir(dir)?;
     // Old telemetry and persisted parameters would mix into this run.
@@ -398,10 +444,18 @@ pub fn fly(sc: &Scenario, opts: &RunOptions, dir: &Path, guidance: Guidance, int
     let start_unix_s = wc.start_unix_s;
     let world = World::new(&wc).map_err(|e| RunError::World(e.to_string()))?;
 
-    let array_text = std::fs::read_to_string(&sc.airframe_path).map_err(|e| RunError::World(format!("{}: {e}", sc.airframe_path.display())))?;
-    let array = rf_model::parse_airframe_array(&array_text, &sc.airframe_path.display().to_string())
-        .map_err(|e| RunError::World(e.to_string()))?;
-    let port = |offset: u16| if opts.base_port == 0 { 0 } else { opts.base_port + offset };
+    let array_text = std::fs::read_to_string(&sc.airframe_path)
+        .map_err(|e| RunError::World(format!("{}: {e}", sc.airframe_path.display())))?;
+    let array =
+        rf_model::parse_airframe_array(&array_text, &sc.airframe_path.display().to_string())
+            .map_err(|e| RunError::World(e.to_string()))?;
+    let port = |offset: u16| {
+        if opts.base_port == 0 {
+            0
+        } else {
+            opts.base_port + offset
+        }
+    };
     let rf = RfConfig {
         base_port: port(6),
         frame_hz: sc.rf.frame_hz,
@@ -462,16 +516,26 @@ pub fn fly(sc: &Scenario, opts: &RunOptions, dir: &Path, guidance: Guidance, int
         Ok(m) => m.into_inner().unwrap_or_else(|p| p.into_inner()),
         Err(shared) => std::mem::take(&mut *shared.lock().unwrap_or_else(|p| p.into_inner())),
     };
-    if let Ok(text) = Ok::<String, ()>(log.actions.join("\n") + "\n") {
-        let _ = std::fs::write(dir.join("script.log"), text);
+    let script_log = dir.join("script.log");
+    if let Err(e) = std::fs::write(&script_log, log.actions.join("\n") + "\n") {
+        tracing::warn!("{}: {e}", script_log.display());
     }
     let trace = log.trace;
     let mut logs = Vec::with_capacity(n);
     for i in 0..n {
-        let frames = metrics::read_frames_jsonl(&dir.join("companions").join(i.to_string()).join("frames.jsonl"))?;
+        let frames = metrics::read_frames_jsonl(
+            &dir.join("companions")
+                .join(i.to_string())
+                .join("frames.jsonl"),
+        )?;
         let tlog = tlog_dir.join(TlogWriter::vehicle_file_name(i));
-        let setpoint_times_s = metrics::setpoint_times_from_tlog(&tlog, (i + 1) as u8, start_unix_s).unwrap_or_default();
-        logs.push(VehicleLogs { frames, setpoint_times_s });
+        let setpoint_times_s =
+            metrics::setpoint_times_from_tlog(&tlog, (i + 1) as u8, start_unix_s)
+                .unwrap_or_default();
+        logs.push(VehicleLogs {
+            frames,
+            setpoint_times_s,
+        });
     }
     let (vehicles, latency) = metrics::compute(&trace, &logs, sc.settle_s);
     let plots = draw_plots(sc, dir, &trace);
@@ -498,31 +562,53 @@ fn drive(
     released: &AtomicBool,
 ) -> Result<(Companions, f64), RunError> {
     let n = sc.vehicles.len();
-    let mut companions = Companions { children: Vec::new() };
+    let mut companions = Companions {
+        children: Vec::new(),
+    };
     if opts.external {
         println!("start one companion per vehicle, e.g. in {n} terminals:");
         for i in 0..n {
-            println!("  companion {}", companion_args(sc, i, bridge, dir, guidance).join(" "));
+            println!(
+                "  companion {}",
+                companion_args(sc, i, bridge, dir, guidance).join(" ")
+            );
         }
     } else {
         let bin = find_companion(opts.companion.as_deref())?;
         for i in 0..n {
-            let logp = dir.join("companions").join(i.to_string()).join("companion.log");
-            let out = std::fs::File::create(&logp).map_err(|source| RunError::Dir { path: logp.clone(), source })?;
-            let err = out.try_clone().map_err(|source| RunError::Dir { path: logp.clone(), source })?;
+            let logp = dir
+                .join("companions")
+                .join(i.to_string())
+                .join("companion.log");
+            let out = std::fs::File::create(&logp).map_err(|source| RunError::Dir {
+                path: logp.clone(),
+                source,
+            })?;
+            let err = out.try_clone().map_err(|source| RunError::Dir {
+                path: logp.clone(),
+                source,
+            })?;
             let child = Command::new(&bin)
                 .args(companion_args(sc, i, bridge, dir, guidance))
                 .stdin(Stdio::null())
                 .stdout(out)
                 .stderr(err)
                 .spawn()
-                .map_err(|source| RunError::Spawn { binary: bin.clone(), vehicle: i, source })?;
+                .map_err(|source| RunError::Spawn {
+                    binary: bin.clone(),
+                    vehicle: i,
+                    source,
+                })?;
             companions.children.push((i, child, logp));
         }
     }
     if matches!(opts.clock, ClockMode::Lockstep) {
         let t0 = Instant::now();
-        let timeout = if opts.external { Duration::from_secs(3600) } else { CONNECT_TIMEOUT };
+        let timeout = if opts.external {
+            Duration::from_secs(3600)
+        } else {
+            CONNECT_TIMEOUT
+        };
         loop {
             if interrupt.load(Ordering::Relaxed) {
                 return Err(RunError::Interrupted);
@@ -535,7 +621,10 @@ fn drive(
                 break;
             }
             if t0.elapsed() > timeout {
-                return Err(RunError::NotConnected { missing, secs: timeout.as_secs() });
+                return Err(RunError::NotConnected {
+                    missing,
+                    secs: timeout.as_secs(),
+                });
             }
             std::thread::sleep(Duration::from_millis(50));
         }
@@ -592,7 +681,12 @@ fn draw_plots(sc: &Scenario, dir: &Path, trace: &metrics::Trace) -> Vec<String> 
         .as_ref()
         .map(|m| m.waypoints_ned_m.iter().map(|w| (w.x, w.y)).collect())
         .unwrap_or_default();
-    add(plots::trajectories(dir, trace, &wps, &format!("{}: true trajectories (top view)", sc.name)));
+    add(plots::trajectories(
+        dir,
+        trace,
+        &wps,
+        &format!("{}: true trajectories (top view)", sc.name),
+    ));
     add(plots::offset_errors(dir, trace, sc.settle_s));
     // Spectra of the first followers that wrote one (at most four curves).
     let mut cuts = Vec::new();
@@ -603,14 +697,22 @@ fn draw_plots(sc: &Scenario, dir: &Path, trace: &metrics::Trace) -> Vec<String> 
         if sc.vehicles[i].leader.is_none() || cuts.len() >= 4 {
             continue;
         }
-        let p = dir.join("companions").join(i.to_string()).join("spectrum.json");
+        let p = dir
+            .join("companions")
+            .join(i.to_string())
+            .join("spectrum.json");
         if !p.is_file() {
             continue;
         }
         match plots::Spectrum::read(&p) {
             Ok(s) => {
                 if !heatmap_done {
-                    add(plots::music_heatmap(dir, "music_spectrum", &s, &format!("vehicle {i}")));
+                    add(plots::music_heatmap(
+                        dir,
+                        "music_spectrum",
+                        &s,
+                        &format!("vehicle {i}"),
+                    ));
                     heatmap_done = true;
                 }
                 let who = format!("vehicle {i} ({})", sc.vehicles[i].ifc);

@@ -14,7 +14,7 @@ use mavlink::dialects::ardupilotmega::{
     COMMAND_LONG_DATA, MISSION_COUNT_DATA, MISSION_ITEM_INT_DATA, MavCmd, MavFrame, MavMessage,
     MavMissionResult, MavParamType, PARAM_SET_DATA,
 };
-use nalgebra::{Rotation3, Vector3};
+use nalgebra::Vector3;
 use rf_model::frontend::BeaconSettings;
 use rf_model::geo::{GeoPoint, LocalFrame};
 use rf_model::ifc::IfcId;
@@ -118,7 +118,11 @@ impl Script {
                 offset: v.offset,
             })
             .collect();
-        let frame = LocalFrame::new(GeoPoint::new(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m));
+        let frame = LocalFrame::new(GeoPoint::new(
+            sc.home.lat_deg,
+            sc.home.lon_deg,
+            sc.home.alt_m,
+        ));
         let mut s = Self {
             sc: sc.clone(),
             frame,
@@ -204,7 +208,11 @@ impl Script {
 
     fn set_mode(sysid: u8, custom_mode: u32) -> MavMessage {
         // MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1.
-        Self::command(sysid, MavCmd::MAV_CMD_DO_SET_MODE, [1.0, custom_mode as f32, 0.0, 0.0, 0.0, 0.0, 0.0])
+        Self::command(
+            sysid,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, custom_mode as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
     }
 
     /// The leader's mission: home placeholder, speed, the waypoints
@@ -215,26 +223,34 @@ impl Script {
         };
         let sysid = (l + 1) as u8;
         let home = self.frame.geo_of(&self.sc.vehicles[l].spawn_ned_m);
-        let item = |seq: u16, command: MavCmd, frame: MavFrame, p: [f32; 4], g: &GeoPoint, z: f32| {
-            MISSION_ITEM_INT_DATA {
-                param1: p[0],
-                param2: p[1],
-                param3: p[2],
-                param4: p[3],
-                x: (g.lat_deg * 1e7).round() as i32,
-                y: (g.lon_deg * 1e7).round() as i32,
-                z,
-                seq,
-                command,
-                target_system: sysid,
-                target_component: 1,
-                frame,
-                current: 0,
-                autocontinue: 1,
-            }
-        };
+        let item =
+            |seq: u16, command: MavCmd, frame: MavFrame, p: [f32; 4], g: &GeoPoint, z: f32| {
+                MISSION_ITEM_INT_DATA {
+                    param1: p[0],
+                    param2: p[1],
+                    param3: p[2],
+                    param4: p[3],
+                    x: (g.lat_deg * 1e7).round() as i32,
+                    y: (g.lon_deg * 1e7).round() as i32,
+                    z,
+                    seq,
+                    command,
+                    target_system: sysid,
+                    target_component: 1,
+                    frame,
+                    current: 0,
+                    autocontinue: 1,
+                }
+            };
         let mut items = vec![
-            item(0, MavCmd::MAV_CMD_NAV_WAYPOINT, MavFrame::MAV_FRAME_GLOBAL, [0.0; 4], &home, home.alt_m as f32),
+            item(
+                0,
+                MavCmd::MAV_CMD_NAV_WAYPOINT,
+                MavFrame::MAV_FRAME_GLOBAL,
+                [0.0; 4],
+                &home,
+                home.alt_m as f32,
+            ),
             item(
                 1,
                 MavCmd::MAV_CMD_DO_CHANGE_SPEED,
@@ -280,7 +296,14 @@ impl Script {
                     self.phase[i] = Phase::Takeoff;
                     self.last_cmd_s[i] = f64::NEG_INFINITY;
                 } else if due {
-                    io.send_gcs(i, Self::command(sysid, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]));
+                    io.send_gcs(
+                        i,
+                        Self::command(
+                            sysid,
+                            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                        ),
+                    );
                     self.last_cmd_s[i] = t;
                 }
             }
@@ -294,7 +317,11 @@ impl Script {
                 } else if t - self.last_cmd_s[i] >= 2.0 * RETRY_S {
                     io.send_gcs(
                         i,
-                        Self::command(sysid, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt as f32]),
+                        Self::command(
+                            sysid,
+                            MavCmd::MAV_CMD_NAV_TAKEOFF,
+                            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt as f32],
+                        ),
                     );
                     self.last_cmd_s[i] = t;
                 }
@@ -327,7 +354,13 @@ impl Script {
                 );
                 self.upload = Upload::Sending;
                 self.upload_last_s = t;
-                self.note(t, format!("mission upload to vehicle {l}: {} items", self.upload_items.len()));
+                self.note(
+                    t,
+                    format!(
+                        "mission upload to vehicle {l}: {} items",
+                        self.upload_items.len()
+                    ),
+                );
             }
             Upload::Sending => {
                 for seq in std::mem::take(&mut self.pending_requests) {
@@ -371,7 +404,14 @@ impl Script {
 
     /// The leader flown by GUIDED velocity setpoints towards each waypoint
     /// in turn (10 Hz).
-    fn guided_velocity(&mut self, world: &World, io: &mut HookIo, l: usize, m: &super::spec::MissionSpec, t: f64) {
+    fn guided_velocity(
+        &mut self,
+        world: &World,
+        io: &mut HookIo,
+        l: usize,
+        m: &super::spec::MissionSpec,
+        t: f64,
+    ) {
         if t - self.last_cmd_s[l] < 0.1 {
             return;
         }
@@ -384,7 +424,10 @@ impl Script {
         let d = wp - pos;
         if d.norm() < 1.0 {
             self.guided_velocity_wp += 1;
-            self.note(t, format!("vehicle {l} reached waypoint {}", self.guided_velocity_wp));
+            self.note(
+                t,
+                format!("vehicle {l} reached waypoint {}", self.guided_velocity_wp),
+            );
             return;
         }
         let vel = d.normalize() * m.speed_mps.min(d.norm());
@@ -436,7 +479,10 @@ impl Script {
                         io.send_radio_raw(encode_v2(header, &msg));
                     }
                 }
-                self.note(t, format!("PARAM_SET {name} = {value} on vehicle {vehicle} via {via:?}"));
+                self.note(
+                    t,
+                    format!("PARAM_SET {name} = {value} on vehicle {vehicle} via {via:?}"),
+                );
                 self.role_param(*vehicle, name, *value, t);
             }
             Action::RadioOutage { duration_s } => {
@@ -444,13 +490,20 @@ impl Script {
                 self.endings.push((t + duration_s, Ending::RadioOutage));
                 self.note(t, format!("radio outage for {duration_s} s"));
             }
-            Action::LeaderLoss { vehicle, duration_s } => {
+            Action::LeaderLoss {
+                vehicle,
+                duration_s,
+            } => {
                 self.muted.push((*vehicle, world.beacon(*vehicle)));
                 self.force_muted(world);
                 io.set_member_radio_outage(*vehicle, true);
-                self.endings.push((t + duration_s, Ending::LeaderLoss(*vehicle)));
+                self.endings
+                    .push((t + duration_s, Ending::LeaderLoss(*vehicle)));
                 self.exclude_followers_of(*vehicle, t, t + duration_s + self.sc.resettle_s);
-                self.note(t, format!("vehicle {vehicle} silent (beacon and radio) for {duration_s} s"));
+                self.note(
+                    t,
+                    format!("vehicle {vehicle} silent (beacon and radio) for {duration_s} s"),
+                );
             }
             Action::GpsGlitch {
                 vehicle,
@@ -460,14 +513,25 @@ impl Script {
                 if let Some(v) = world.vehicle_mut(*vehicle) {
                     v.gps_glitch(*offset_ned_m, t, *duration_s);
                 }
-                self.note(t, format!("GPS glitch on vehicle {vehicle}: {offset_ned_m:?} m for {duration_s} s"));
+                self.note(
+                    t,
+                    format!(
+                        "GPS glitch on vehicle {vehicle}: {offset_ned_m:?} m for {duration_s} s"
+                    ),
+                );
             }
             // Already in the world's wind (the scenario put it there).
-            Action::Gust { duration_s, peak_ned_mps } => {
+            Action::Gust {
+                duration_s,
+                peak_ned_mps,
+            } => {
                 self.note(t, format!("gust {peak_ned_mps:?} m/s over {duration_s} s"));
             }
             Action::Mode { vehicle, mode } => {
-                io.send_gcs(*vehicle, Self::set_mode(world.sysid(*vehicle), mode.custom_mode()));
+                io.send_gcs(
+                    *vehicle,
+                    Self::set_mode(world.sysid(*vehicle), mode.custom_mode()),
+                );
                 self.note(t, format!("vehicle {vehicle} to {mode:?}"));
             }
         }
@@ -479,7 +543,11 @@ impl Script {
         if let Ok(mut log) = self.log.lock() {
             for (v, e) in ex.iter().enumerate() {
                 if e.as_ref().is_some_and(|e| e.leader == leader) {
-                    log.trace.exclusions.push(Exclusion { vehicle: v, from_s, to_s });
+                    log.trace.exclusions.push(Exclusion {
+                        vehicle: v,
+                        from_s,
+                        to_s,
+                    });
                 }
             }
         }
@@ -492,14 +560,22 @@ impl Script {
             let v = v.round() as i64;
             IfcId::new(u8::try_from(v / 100).ok()?, u8::try_from(v % 100).ok()?).ok()
         };
-        let Some(r) = self.roles.get_mut(vehicle) else { return };
+        let Some(r) = self.roles.get_mut(vehicle) else {
+            return;
+        };
         match name {
             "IFC_TG" => {
                 if let Some(id) = tg(value) {
                     r.ifc = id;
                 }
             }
-            "FOLL_TG" => r.follow = if value.round() == 0.0 { None } else { tg(value) },
+            "FOLL_TG" => {
+                r.follow = if value.round() == 0.0 {
+                    None
+                } else {
+                    tg(value)
+                }
+            }
             "FOLL_OFS_X" => r.offset.get_or_insert_with(Vector3::zeros).x = value,
             "FOLL_OFS_Y" => r.offset.get_or_insert_with(Vector3::zeros).y = value,
             "FOLL_OFS_Z" => r.offset.get_or_insert_with(Vector3::zeros).z = value,
@@ -537,7 +613,13 @@ impl Script {
                 *saved = now;
             }
             if let Some(b) = now.or(*saved) {
-                world.set_beacon(*v, Some(BeaconSettings { enabled: false, ..b }));
+                world.set_beacon(
+                    *v,
+                    Some(BeaconSettings {
+                        enabled: false,
+                        ..b
+                    }),
+                );
             }
         }
     }
@@ -564,7 +646,10 @@ impl Script {
         let s = TruthSample {
             t_s: t,
             pos_ned_m: vs.iter().map(|v| v.world_pos_ned_m()).collect(),
-            yaw_rad: vs.iter().map(|v| v.sim().truth().att.euler_angles().2).collect(),
+            yaw_rad: vs
+                .iter()
+                .map(|v| v.sim().truth().att.euler_angles().2)
+                .collect(),
         };
         if let Ok(mut log) = self.log.lock() {
             log.trace.samples.push(s);
@@ -573,7 +658,12 @@ impl Script {
 }
 
 /// Interferer `k` of the scenario with the swarm leader at `pos`, heading `yaw`.
-pub fn interferer(sc: &Scenario, k: usize, leader_pos_ned_m: &Vector3<f64>, leader_yaw_rad: f64) -> Interferer {
+pub fn interferer(
+    sc: &Scenario,
+    k: usize,
+    leader_pos_ned_m: &Vector3<f64>,
+    leader_yaw_rad: f64,
+) -> Interferer {
     let spec = &sc.interferers[k];
     Interferer {
         pos_ned_m: sc.interferer_pos_ned_m(k, leader_pos_ned_m, leader_yaw_rad),
@@ -592,7 +682,9 @@ pub fn initial_interferers(sc: &Scenario) -> Vec<Interferer> {
     let mut pos = sc.vehicles[l].spawn_ned_m;
     pos.z = -sc.takeoff_alt_m;
     let yaw = sc.home.yaw_deg.to_radians();
-    (0..sc.interferers.len()).map(|k| interferer(sc, k, &pos, yaw)).collect()
+    (0..sc.interferers.len())
+        .map(|k| interferer(sc, k, &pos, yaw))
+        .collect()
 }
 
 impl WorldHook for Script {
@@ -657,15 +749,12 @@ impl WorldHook for Script {
                 self.pending_requests.push(r.seq);
             }
             MavMessage::MISSION_ACK(a)
-                if matches!(a.target_system, 0 | HOOK_GCS_SYSID) && self.upload == Upload::Sending => {
+                if matches!(a.target_system, 0 | HOOK_GCS_SYSID)
+                    && self.upload == Upload::Sending =>
+            {
                 self.mission_ack = Some(a.mavtype);
             }
             _ => {}
         }
     }
-}
-
-/// Rotation of a heading frame (yaw about down) into NED.
-pub fn heading_rotation(yaw_rad: f64) -> Rotation3<f64> {
-    Rotation3::from_axis_angle(&Vector3::z_axis(), yaw_rad)
 }

@@ -567,7 +567,14 @@ impl Ctx<'_> {
     }
 
     /// A finite number within `lo ..= hi`.
-    fn range(&self, key: &str, v: &Spanned<f64>, lo: f64, hi: f64, unit: &str) -> Result<f64, ScenarioError> {
+    fn range(
+        &self,
+        key: &str,
+        v: &Spanned<f64>,
+        lo: f64,
+        hi: f64,
+        unit: &str,
+    ) -> Result<f64, ScenarioError> {
         let x = *v.get_ref();
         if x.is_finite() && x >= lo && x <= hi {
             Ok(x)
@@ -591,12 +598,21 @@ impl Ctx<'_> {
             Err(self.value_err(
                 key,
                 v,
-                format!("expected a vehicle index 0 ..= {} (the order of [[vehicle]] tables)", n - 1),
+                format!(
+                    "expected a vehicle index 0 ..= {} (the order of [[vehicle]] tables)",
+                    n - 1
+                ),
             ))
         }
     }
 
-    fn vec3(&self, key: &str, v: &Spanned<[f64; 3]>, limit: f64, unit: &str) -> Result<Vector3<f64>, ScenarioError> {
+    fn vec3(
+        &self,
+        key: &str,
+        v: &Spanned<[f64; 3]>,
+        limit: f64,
+        unit: &str,
+    ) -> Result<Vector3<f64>, ScenarioError> {
         let a = v.get_ref();
         if a.iter().all(|x| x.is_finite() && x.abs() <= limit) {
             Ok(Vector3::new(a[0], a[1], a[2]))
@@ -681,7 +697,12 @@ impl Scenario {
 
     /// Where an interferer is at the start, world NED m, with the swarm
     /// leader at its spawn point, climbed, heading `home.yaw_deg`.
-    pub fn interferer_pos_ned_m(&self, k: usize, leader_pos_ned_m: &Vector3<f64>, leader_yaw_rad: f64) -> Vector3<f64> {
+    pub fn interferer_pos_ned_m(
+        &self,
+        k: usize,
+        leader_pos_ned_m: &Vector3<f64>,
+        leader_yaw_rad: f64,
+    ) -> Vector3<f64> {
         match self.interferers[k].place {
             InterfererPlace::Fixed(p) => p,
             InterfererPlace::Relative {
@@ -694,7 +715,8 @@ impl Scenario {
                 let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), leader_yaw_rad);
                 let slot = leader_pos_ned_m + rot * self.slot_of(vehicle);
                 let (az, el) = (az_deg.to_radians() + leader_yaw_rad, el_deg.to_radians());
-                slot + distance_m * Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), -el.sin())
+                slot + distance_m
+                    * Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), -el.sin())
             }
         }
     }
@@ -703,7 +725,13 @@ impl Scenario {
 fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
     let path = cx.path;
     let duration_s = cx.range("duration_s", &raw.duration_s, 1.0, 86_400.0, "s")?;
-    let settle_s = cx.range("settle_s", &raw.settle_s, 0.0, duration_s, "s (within duration_s)")?;
+    let settle_s = cx.range(
+        "settle_s",
+        &raw.settle_s,
+        0.0,
+        duration_s,
+        "s (within duration_s)",
+    )?;
     let resettle_s = match &raw.resettle_s {
         Some(v) => cx.range("resettle_s", v, 0.0, 600.0, "s")?,
         None => 10.0,
@@ -712,7 +740,13 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
         Some(v) => cx.range("sample_hz", v, 10.0, 400.0, "Hz")?,
         None => 20.0,
     };
-    let takeoff_alt_m = cx.range("takeoff_alt_m", &raw.takeoff_alt_m, 1.0, 500.0, "m above home")?;
+    let takeoff_alt_m = cx.range(
+        "takeoff_alt_m",
+        &raw.takeoff_alt_m,
+        1.0,
+        500.0,
+        "m above home",
+    )?;
     let gps = match raw.gps.get_ref().as_str() {
         "default" => GpsKind::Default,
         "rtk" => GpsKind::Rtk,
@@ -769,7 +803,9 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
             lat_deg: cx.range("home.lat_deg", &h.lat_deg, -90.0, 90.0, "degrees")?,
             lon_deg: cx.range("home.lon_deg", &h.lon_deg, -180.0, 180.0, "degrees")?,
             alt_m: cx.range("home.alt_m", &h.alt_m, -500.0, 10_000.0, "m AMSL")?,
-            yaw_deg: cx.range("home.yaw_deg", &h.yaw_deg, -360.0, 360.0, "degrees")?.rem_euclid(360.0),
+            yaw_deg: cx
+                .range("home.yaw_deg", &h.yaw_deg, -360.0, 360.0, "degrees")?
+                .rem_euclid(360.0),
         },
     };
     let mut wind = WindConfig::default();
@@ -799,7 +835,11 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
                     if (16..=4096).contains(&n) {
                         n as usize
                     } else {
-                        return Err(cx.value_err("rf.snapshots", k, "expected 16 ..= 4096 snapshots"));
+                        return Err(cx.value_err(
+                            "rf.snapshots",
+                            k,
+                            "expected 16 ..= 4096 snapshots",
+                        ));
                     }
                 }
             },
@@ -828,7 +868,13 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
             (None, Some(p)) => {
                 let p = p.get_ref();
                 let preset = Preset {
-                    distance_m: cx.range(&key("preset.distance_m"), &p.distance_m, 0.1, 1000.0, "m")?,
+                    distance_m: cx.range(
+                        &key("preset.distance_m"),
+                        &p.distance_m,
+                        0.1,
+                        1000.0,
+                        "m",
+                    )?,
                     az_deg: cx.range(&key("preset.az_deg"), &p.az_deg, -360.0, 360.0, "degrees")?,
                     el_deg: cx.range(&key("preset.el_deg"), &p.el_deg, -90.0, 90.0, "degrees")?,
                 };
@@ -1032,7 +1078,8 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
                     .iter()
                     .map(|p| {
                         // [lat, lon, alt above home]
-                        let mut ned = frame.ned_of(&rf_model::geo::GeoPoint::new(p[0], p[1], home.alt_m));
+                        let mut ned =
+                            frame.ned_of(&rf_model::geo::GeoPoint::new(p[0], p[1], home.alt_m));
                         ned.z = -p[2];
                         ned
                     })
@@ -1053,9 +1100,9 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
                 .or_else(|| m.waypoints_geo.as_ref().map(|w| w.span()))
                 .unwrap_or(sm.span());
             if waypoints_ned_m.is_empty()
-                || waypoints_ned_m
-                    .iter()
-                    .any(|p| !(p.iter().all(|x| x.is_finite() && x.abs() < 100_000.0) && p.z < -0.5))
+                || waypoints_ned_m.iter().any(|p| {
+                    !(p.iter().all(|x| x.is_finite() && x.abs() < 100_000.0) && p.z < -0.5)
+                })
             {
                 return Err(cx.err_at(
                     "mission.waypoints",
@@ -1065,7 +1112,13 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
                 ));
             }
             let start_s = match &m.start_s {
-                Some(s) => cx.range("mission.start_s", s, 0.0, duration_s, "s (within duration_s)")?,
+                Some(s) => cx.range(
+                    "mission.start_s",
+                    s,
+                    0.0,
+                    duration_s,
+                    "s (within duration_s)",
+                )?,
                 None => 15.0,
             };
             Some(MissionSpec {
@@ -1081,7 +1134,13 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
     for (k, se) in raw.events.iter().enumerate() {
         let e = se.get_ref();
         let key = |s: &str| format!("event[{k}].{s}");
-        let at_s = cx.range(&key("at_s"), &e.at_s, 0.0, duration_s, "s (within duration_s)")?;
+        let at_s = cx.range(
+            &key("at_s"),
+            &e.at_s,
+            0.0,
+            duration_s,
+            "s (within duration_s)",
+        )?;
         let missing = |what: &str| {
             cx.err_at(
                 &key(what),
@@ -1130,10 +1189,11 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
             if let Some(span) = span
                 && !allowed.contains(&name)
             {
+                let written = cx.text.get(span.clone()).unwrap_or("").to_string();
                 return Err(cx.err_at(
                     &key(name),
                     span,
-                    "given",
+                    written,
                     format!(
                         "action \"{}\" takes only {}",
                         e.action.get_ref(),
@@ -1159,7 +1219,12 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
                     None | Some(("gcs", _)) => Via::Gcs,
                     Some(("radio", _)) => Via::Radio,
                     Some((other, span)) => {
-                        return Err(cx.err_at(&key("via"), span, format!("\"{other}\""), "expected \"gcs\" or \"radio\""));
+                        return Err(cx.err_at(
+                            &key("via"),
+                            span,
+                            format!("\"{other}\""),
+                            "expected \"gcs\" or \"radio\"",
+                        ));
                     }
                 };
                 Action::ParamSet {
@@ -1177,7 +1242,10 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
                 duration_s: duration()?,
             },
             "gps_glitch" => {
-                let o = e.offset_ned_m.as_ref().ok_or_else(|| missing("offset_ned_m"))?;
+                let o = e
+                    .offset_ned_m
+                    .as_ref()
+                    .ok_or_else(|| missing("offset_ned_m"))?;
                 Action::GpsGlitch {
                     vehicle: vehicle()?,
                     offset_ned_m: cx.vec3(&key("offset_ned_m"), o, 1000.0, "m")?,
@@ -1185,7 +1253,10 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
                 }
             }
             "gust" => {
-                let p = e.peak_ned_mps.as_ref().ok_or_else(|| missing("peak_ned_mps"))?;
+                let p = e
+                    .peak_ned_mps
+                    .as_ref()
+                    .ok_or_else(|| missing("peak_ned_mps"))?;
                 Action::Gust {
                     duration_s: duration()?,
                     peak_ned_mps: cx.vec3(&key("peak_ned_mps"), p, 30.0, "m/s")?,
@@ -1194,7 +1265,12 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
             _ => {
                 let m = e.mode.as_ref().ok_or_else(|| missing("mode"))?;
                 let mode = ModeName::parse(m.get_ref()).ok_or_else(|| {
-                    cx.err_at(&key("mode"), m.span(), format!("\"{}\"", m.get_ref()), format!("expected {}", ModeName::ACCEPTED))
+                    cx.err_at(
+                        &key("mode"),
+                        m.span(),
+                        format!("\"{}\"", m.get_ref()),
+                        format!("expected {}", ModeName::ACCEPTED),
+                    )
                 })?;
                 Action::Mode {
                     vehicle: vehicle()?,

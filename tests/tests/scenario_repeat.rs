@@ -1,0 +1,33 @@
+//! Lockstep repeatability: the same scenario and seed, flown twice, give the same
+//! summary.json except its `run` object (wall time, speed, latency, build).
+
+mod scenario_common;
+
+use scenario_common::{run_ok, temp_dir};
+use swarm_e2e::workspace_root;
+
+#[test]
+#[ignore = "two lockstep runs still diverge (companion state at t = 0.26 s differs): lockstep ordering work pending"]
+fn two_lockstep_runs_of_one_seed_give_the_same_summary() {
+    let dir = temp_dir("repeat");
+    // A short arrow: 30 s, judged from 20 s.
+    let text = std::fs::read_to_string(workspace_root().join("config/scenarios/arrow.toml"))
+        .expect("arrow");
+    let af = workspace_root().join("config/airframes/default.toml");
+    let text = text
+        .replace(
+            "airframe = \"default\"",
+            &format!("airframe = \"{}\"", af.display()),
+        )
+        .replace("duration_s = 80.0", "duration_s = 30.0")
+        .replace("settle_s = 25.0", "settle_s = 20.0");
+    let file = dir.join("short-arrow.toml");
+    std::fs::write(&file, text).expect("write");
+    let mut a = run_ok(&file, &dir.join("a"), 19760, &[]);
+    let mut b = run_ok(&file, &dir.join("b"), 19760, &[]);
+    for s in [&mut a, &mut b] {
+        s.as_object_mut().expect("object").remove("run");
+    }
+    assert_eq!(a, b, "same seed, same summary");
+    let _ = std::fs::remove_dir_all(&dir);
+}
