@@ -20,6 +20,24 @@ fn atcc_of(r: &Rx, sysid: u8) -> Option<Atcc> {
     }
 }
 
+/// The text without terminal colour sequences (ESC [ … m).
+fn strip_ansi(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    let mut chars = s.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for d in chars.by_ref() {
+                if d == 'm' {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 fn ifc(s: &str) -> IfcId {
     s.parse().expect("IFC")
 }
@@ -29,7 +47,7 @@ fn param_set_ifc_tg_changes_the_role_in_flight_and_persists_it() {
     let d = dir("companion-roles");
     let ports = Ports { base: 16300 };
     let radio = RadioGcs::bind(ports.gcs_udp());
-    let _bridge = start_bridge("bridge", &d, ports, 2, &[]);
+    let bridge = start_bridge("bridge", &d, ports, 2, &[]);
     let _leader = start_companion(&d, ports, 0, &["--ifc", "1.0"]);
     let follower = start_companion(&d, ports, 1, &["--ifc", "2.1", "--offset", "-2,2,0"]);
 
@@ -80,6 +98,20 @@ fn param_set_ifc_tg_changes_the_role_in_flight_and_persists_it() {
     assert!(log.contains("role 3.2 (was 2.1), following 2.2"), "{log}");
     // The beacon's code changed with the role (BCN_ENABLE auto: off, nobody follows 3.2).
     assert!(log.contains("beacon 3.2 off"), "{log}");
+
+    // The RF front-end got the new code: the bridge logs each beacon setting.
+    let deadline = Instant::now() + Duration::from_secs(3);
+    loop {
+        let text = strip_ansi(&bridge.log_text());
+        if text.contains("beacon set vehicle=1 ifc=3.2") {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the bridge never got beacon 3.2 from vehicle 1:\n{text}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
 
     // Persisted, atomically written.
     let state = d.join("companion1.params.toml");
