@@ -933,17 +933,16 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
     for (i, v) in vehicles.iter().enumerate() {
         by_code.entry(v.ifc).or_default().push(i);
     }
-    for i in 0..n {
-        let v = &vehicles[i];
+    for (i, (v, raw_v)) in vehicles.iter_mut().zip(&raw.vehicles).enumerate() {
         let wanted = match v.follow_override {
             Some(f) => Some(f),
             None => leader_code(v.ifc),
         };
         let Some(code) = wanted else { continue };
-        let line = cx.line_of(raw.vehicles[i].span());
+        let line = cx.line_of(raw_v.span());
         let leaders = by_code.get(&code).map(Vec::as_slice).unwrap_or(&[]);
         match leaders {
-            [l] if *l != i => vehicles[i].leader = Some(*l),
+            [l] if *l != i => v.leader = Some(*l),
             [] => {
                 return Err(ScenarioError::Formation {
                     path: path.to_path_buf(),
