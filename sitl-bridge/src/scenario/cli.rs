@@ -46,12 +46,30 @@ pub struct RunArgs {
     /// vehicle i adds 10·i (as ArduPilot SITL's instances).
     #[arg(long, value_name = "P", default_value_t = DEFAULT_BASE_PORT)]
     pub base_port: u16,
+    /// Where the ground station's radio side sends by UDP, so a stock GCS listening
+    /// there sees every vehicle; `none`: the scenario's script is the only ground
+    /// station.
+    #[arg(long, value_name = "ADDR|none", default_value = "127.0.0.1:14550", value_parser = parse_gcs_udp)]
+    pub gcs_udp: GcsUdp,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
     /// Only check the scenario file and print its formation; fly nothing.
     #[arg(long)]
     pub check: bool,
+}
+
+/// `--gcs-udp`: an address, or none.
+#[derive(Debug, Clone, Copy)]
+pub struct GcsUdp(pub Option<std::net::SocketAddr>);
+
+fn parse_gcs_udp(s: &str) -> Result<GcsUdp, String> {
+    if s == "none" {
+        return Ok(GcsUdp(None));
+    }
+    s.parse()
+        .map(|a| GcsUdp(Some(a)))
+        .map_err(|_| format!("`{s}` is not an address; expected IP:PORT or `none`"))
 }
 
 /// Runs the subcommand; exit code 2 for a bad scenario file, 1 for a failed run.
@@ -92,6 +110,7 @@ pub fn main(args: RunArgs) -> ExitCode {
         companion: args.companion.clone(),
         base_port: args.base_port,
         progress: !args.quiet,
+        gcs_udp: args.gcs_udp.0,
     };
     match run(&sc, &opts, &interrupt) {
         Ok(summary) => {

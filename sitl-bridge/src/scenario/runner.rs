@@ -68,6 +68,10 @@ pub struct RunOptions {
     pub base_port: u16,
     /// Draw a progress bar on the terminal.
     pub progress: bool,
+    /// Where the radio medium's ground-station side sends by UDP (a stock GCS
+    /// listening there sees every vehicle); `None`: the script is the only
+    /// ground station.
+    pub gcs_udp: Option<SocketAddr>,
 }
 
 /// A run that could not be done.
@@ -469,7 +473,8 @@ pub fn fly(
         latency_s: sc.radio.latency_ms / 1000.0,
         loss: sc.radio.loss,
         seed: sc.seed,
-        // The script is the ground station; a GCS on UDP 14550 may listen too.
+        // The script is the ground station; a GCS on UDP may listen too.
+        gcs_udp: opts.gcs_udp,
         ..RadioConfig::default()
     };
     let log = Arc::new(Mutex::new(ScriptLog::default()));

@@ -36,6 +36,8 @@ pub fn run(file: &Path, out: &Path, base_port: u16, extra: &[&str]) -> Output {
         .arg(out)
         .arg("--quiet")
         .args(["--base-port", &base_port.to_string()])
+        // No UDP ground station: other tests may listen on 14550.
+        .args(["--gcs-udp", "none"])
         .arg("--companion")
         .arg(companion)
         .args(extra)
