@@ -164,7 +164,7 @@ pub const PARAMS: &[ParamSpec] = &[
     },
     ParamSpec {
         name: "ATCC_RATE",
-        default: 5.0,
+        default: 10.0,
         min: 1.0,
         max: 20.0,
         unit: "Hz",
@@ -173,7 +173,7 @@ pub const PARAMS: &[ParamSpec] = &[
     },
     ParamSpec {
         name: "FOLL_RANGE_W",
-        default: 0.5,
+        default: 0.9,
         min: 0.0,
         max: 1.0,
         unit: "",

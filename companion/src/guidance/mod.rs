@@ -273,7 +273,7 @@ impl Default for GuidanceConfig {
             offset: Offset::new(-2.0, 0.0, 0.0),
             mode: GuidanceMode::Doa,
             link_latency_s: 0.05,
-            range_weight: 0.5,
+            range_weight: 0.9,
             doa_filter_tau_s: 0.3,
             correction_tau_s: 2.0,
             doa_max_age_s: 0.5,
