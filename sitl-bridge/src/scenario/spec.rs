@@ -1373,3 +1373,50 @@ fn check_spacing(s: &Scenario) -> Result<(), ScenarioError> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_are_the_direction_from_follower_to_leader() {
+        let d = 8f64.sqrt();
+        // The paper's arrow: left follower sees its leader at 45°, right at −45°.
+        let left = Preset {
+            distance_m: d,
+            az_deg: 45.0,
+            el_deg: 0.0,
+        }
+        .offset();
+        assert!(
+            (left - Vector3::new(-2.0, -2.0, 0.0)).norm() < 1e-12,
+            "{left:?}"
+        );
+        let right = Preset {
+            distance_m: d,
+            az_deg: 315.0,
+            el_deg: 0.0,
+        }
+        .offset();
+        assert!(
+            (right - Vector3::new(-2.0, 2.0, 0.0)).norm() < 1e-12,
+            "{right:?}"
+        );
+        // 1 m above and 0.5 m behind: the leader is ahead and below.
+        let p = Preset::of_offset(&Vector3::new(-0.5, 0.0, -1.0));
+        assert!(
+            p.az_deg.abs() < 1e-12 && (p.el_deg + 63.434_948_8).abs() < 1e-6,
+            "{p:?}"
+        );
+        let back = p.offset();
+        assert!((back - Vector3::new(-0.5, 0.0, -1.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn the_tier_rule_names_each_leader() {
+        let id = |t, g| IfcId { tier: t, group: g };
+        assert_eq!(leader_code(id(1, 0)), None);
+        assert_eq!(leader_code(id(2, 3)), Some(IfcId::SWARM_LEADER));
+        assert_eq!(leader_code(id(4, 2)), Some(id(3, 2)));
+    }
+}
