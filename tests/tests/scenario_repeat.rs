@@ -1,5 +1,6 @@
 //! Lockstep repeatability: the same scenario and seed, flown twice, give the same
-//! summary.json except its `run` object (wall time, speed, latency, build).
+//! summary.json except its `run` object (wall time, speed, latency, build). About
+//! 20 s of wall time on 2 cores (30 s simulated, twice).
 
 mod scenario_common;
 
@@ -7,7 +8,6 @@ use scenario_common::{run_ok, temp_dir};
 use swarm_e2e::workspace_root;
 
 #[test]
-#[ignore = "two lockstep runs still diverge (companion state at t = 0.26 s differs): lockstep ordering work pending"]
 fn two_lockstep_runs_of_one_seed_give_the_same_summary() {
     let dir = temp_dir("repeat");
     // A short arrow: 30 s, judged from 20 s.

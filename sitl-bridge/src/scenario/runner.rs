@@ -445,6 +445,8 @@ pub fn fly(
     wc.seed = sc.seed;
     wc.spawn_ned_m = Some(sc.vehicles.iter().map(|v| v.spawn_ned_m).collect());
     wc.interferers = initial_interferers(sc);
+    // Fixed, not now: GPS time reaches the companions, and the run must repeat.
+    wc.start_unix_s = sc.start_unix_s;
     let start_unix_s = wc.start_unix_s;
     let world = World::new(&wc).map_err(|e| RunError::World(e.to_string()))?;
 

@@ -20,6 +20,9 @@ use toml::Spanned;
 use crate::sim::{Airframe, GpsSetup, Gust, WindConfig};
 use crate::world::Home;
 
+/// Simulated time 0 of a scenario without `start_unix_s`: 2026-01-01 00:00 UTC.
+pub const DEFAULT_START_UNIX_S: f64 = 1_767_225_600.0;
+
 /// Largest scenario, vehicles (MAVLink system ids 1 ..= 254).
 pub const MAX_SCENARIO_VEHICLES: usize = crate::world::MAX_VEHICLES;
 
@@ -73,6 +76,8 @@ struct RawScenario {
     resettle_s: Option<Spanned<f64>>,
     #[serde(default)]
     sample_hz: Option<Spanned<f64>>,
+    #[serde(default)]
+    start_unix_s: Option<Spanned<f64>>,
     takeoff_alt_m: Spanned<f64>,
     airframe: Spanned<String>,
     gps: Spanned<String>,
@@ -493,6 +498,10 @@ pub struct Scenario {
     pub resettle_s: f64,
     /// Truth sampling rate for the metrics, Hz.
     pub sample_hz: f64,
+    /// Unix time at simulated time 0, s: fixed (not the wall clock), since
+    /// the autopilots' GPS time reaches the companions and a lockstep run
+    /// must repeat exactly; the `.tlog` timestamps start there.
+    pub start_unix_s: f64,
     /// The swarm leader's take-off altitude above home, m.
     pub takeoff_alt_m: f64,
     /// Airframe name as written (a file in config/airframes/ or a path).
@@ -739,6 +748,10 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
     let sample_hz = match &raw.sample_hz {
         Some(v) => cx.range("sample_hz", v, 10.0, 400.0, "Hz")?,
         None => 20.0,
+    };
+    let start_unix_s = match &raw.start_unix_s {
+        Some(v) => cx.range("start_unix_s", v, 0.0, 4.0e9, "s since 1970 (Unix time)")?,
+        None => DEFAULT_START_UNIX_S,
     };
     let takeoff_alt_m = cx.range(
         "takeoff_alt_m",
@@ -1301,6 +1314,7 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
         settle_s,
         resettle_s,
         sample_hz,
+        start_unix_s,
         takeoff_alt_m,
         airframe_name: af_name,
         airframe_path: af_path,
