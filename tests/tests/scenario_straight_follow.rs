@@ -28,7 +28,7 @@ fn straight_follow_chain_is_flown_with_f2_following_f1() {
 
 /// Issue 5: with RTK GPS the 0.5 m chain holds under 0.15 m RMS. Not met yet.
 #[test]
-#[ignore = "straight-follow RMS measured 0.27 m (F1) and 0.38 m (F2), bound 0.15 m: guidance work pending"]
+#[ignore = "straight-follow RMS measured 0.116 m (F1) and 0.225 m (F2, two tiers down), bound 0.15 m: the waypoint-stop transients are left"]
 fn straight_follow_holds_under_0_15_m_on_rtk() {
     let out = temp_dir("straight-follow-tight");
     let s = run_ok(&scenario("straight-follow"), &out, 18760, &[]);

@@ -359,6 +359,9 @@ fn companion_args(
     if let Some(o) = v.offset {
         args.extend(["--offset".into(), format!("{},{},{}", o.x, o.y, o.z)]);
     }
+    if let Some(c) = &sc.companion_config {
+        args.extend(["--config".into(), c.display().to_string()]);
+    }
     let tdir = dir.join("companions").join(i.to_string());
     args.extend([
         "--airframe".into(),

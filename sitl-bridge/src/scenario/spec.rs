@@ -80,6 +80,8 @@ struct RawScenario {
     start_unix_s: Option<Spanned<f64>>,
     takeoff_alt_m: Spanned<f64>,
     airframe: Spanned<String>,
+    #[serde(default)]
+    companion_config: Option<Spanned<String>>,
     gps: Spanned<String>,
     min_separation_m: Spanned<f64>,
     #[serde(default)]
@@ -508,6 +510,10 @@ pub struct Scenario {
     pub airframe_name: String,
     pub airframe_path: PathBuf,
     pub airframe: Airframe,
+    /// A companion configuration file (`companion run --config`) every
+    /// companion of the run starts with, e.g. its direction finder's elevation
+    /// sector; resolved against the scenario's folder.
+    pub companion_config: Option<PathBuf>,
     pub gps: GpsKind,
     /// Closest two vehicles' formation slots may be, m.
     pub min_separation_m: f64,
@@ -797,6 +803,24 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
         name: af_name.clone(),
         message: e.to_string(),
     })?;
+    let companion_config = match &raw.companion_config {
+        None => None,
+        Some(c) => {
+            let p = path.parent().unwrap_or(Path::new(".")).join(c.get_ref());
+            if !p.is_file() {
+                return Err(cx.err_at(
+                    "companion_config",
+                    c.span(),
+                    format!("\"{}\"", c.get_ref()),
+                    format!(
+                        "expected a companion configuration file (TOML, relative to the scenario's folder); {} does not exist",
+                        p.display()
+                    ),
+                ));
+            }
+            Some(p)
+        }
+    };
     let span_m = Scenario::airframe_span_m(&airframe);
     let min_separation_m = cx.range("min_separation_m", &raw.min_separation_m, 0.0, 1000.0, "m")?;
     if min_separation_m < span_m {
@@ -1319,6 +1343,7 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
         airframe_name: af_name,
         airframe_path: af_path,
         airframe,
+        companion_config,
         gps,
         min_separation_m,
         home,
