@@ -163,7 +163,9 @@ mod tests {
     fn commands_and_telemetry_are_told_apart() {
         assert_eq!(classify(&param_set(191)), FrameClass::Command);
         assert_eq!(
-            classify(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA::default())),
+            classify(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+                SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+            )),
             FrameClass::Command
         );
         assert_eq!(
