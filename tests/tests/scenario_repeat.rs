@@ -9,11 +9,12 @@ use swarm_e2e::workspace_root;
 
 /// Issue 5: lockstep runs repeat exactly. They do on a quiet machine, but not yet
 /// under load: the figures then differ in the sixth digit (seen in CI:
-/// min_separation_m 2.683579 against 2.683582 m). The likely way in: MAVLink a
-/// companion sends outside its processing of an array frame (its startup interval
-/// requests, sent on the wall clock before frames flow) reaches the autopilot at a
-/// physics step that depends on timing. Applying the companions' frames only at
-/// array-frame boundaries, exactly as many as each ack counts, would close it.
+/// min_separation_m 2.683579 against 2.683582 m). Some input still reaches the
+/// world or a companion at a point that depends on timing; holding the companions'
+/// periodic sends until their first array frame was tried and did not close it (the
+/// runs still differed under four busy loops). Applying the companions' frames only
+/// at array-frame boundaries, exactly as many as each ack counts, is the next thing
+/// to try.
 #[test]
 #[ignore = "repeats on a quiet machine; under parallel load the runs differ in the sixth digit (see the comment)"]
 fn two_lockstep_runs_of_one_seed_give_the_same_summary() {
