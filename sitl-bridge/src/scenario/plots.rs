@@ -120,6 +120,25 @@ macro_rules! render {
     }};
 }
 
+/// The legend key of a series drawn in `col`: a short line.
+fn legend_key(col: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
+    move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(2))
+}
+
+/// The series legend, on a white box with a black border.
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(position)
+        .draw()
+        .map_err(e2s)
+}
+
 fn color(i: usize) -> RGBColor {
     const C: [RGBColor; 8] = [
         RGBColor(31, 119, 180),
@@ -199,9 +218,7 @@ pub fn trajectories(
                         "vehicle {v} ({})",
                         trace.ifc.get(v).map_or("", String::as_str)
                     ))
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-                    });
+                    .legend(legend_key(c));
             }
             if let Some(last) = pts.last() {
                 chart
@@ -221,13 +238,7 @@ pub fn trajectories(
                 .legend(|(x, y)| Cross::new((x + 9, y), 5, BLACK.stroke_width(2)));
         }
         if labels || !waypoints_ne_m.is_empty() {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .position(SeriesLabelPosition::UpperLeft)
-                .draw()
-                .map_err(e2s)?;
+            draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         }
         Ok(())
     })
@@ -290,18 +301,11 @@ pub fn offset_errors(dir: &Path, trace: &Trace, settle_s: f64) -> Result<Vec<Str
                 ))
                 .map_err(e2s)?;
             if labels {
-                s.label(format!("vehicle {v}")).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-                });
+                s.label(format!("vehicle {v}")).legend(legend_key(c));
             }
         }
         if labels {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(e2s)?;
+            draw_legend(&mut chart, SeriesLabelPosition::MiddleRight)?;
         }
         Ok(())
     })
@@ -445,16 +449,9 @@ fn az_curve(
                 ))
                 .map_err(e2s)?
                 .label(name.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(2))
-                });
+                .legend(legend_key(col));
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(e2s)?;
+        draw_legend(&mut chart, SeriesLabelPosition::MiddleRight)?;
         Ok(())
     })
 }
@@ -560,17 +557,9 @@ pub fn beam_polar(dir: &Path, curves: &[(String, Vec<f64>)]) -> Result<Vec<Strin
                 .draw_series(LineSeries::new(pts, col.stroke_width(2)))
                 .map_err(e2s)?
                 .label(name.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(2))
-                });
+                .legend(legend_key(col));
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::LowerRight)
-            .draw()
-            .map_err(e2s)?;
+        draw_legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         Ok(())
     })
 }
