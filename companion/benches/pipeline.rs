@@ -8,6 +8,7 @@
 //! machine.
 
 use companion::df::covariance::{CovarianceWorkspace, sample_covariance_into};
+use companion::df::identify::{CodeCorrelator, IdentifyConfig};
 use companion::df::{CMatrix, DfConfig, DfPipeline, HermitianEigen, Music2d, MusicConfig};
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -78,6 +79,28 @@ fn bench_cpu(c: &mut Criterion<ThreadCpuTime>) {
     let mut pipeline = DfPipeline::new(&array, config).expect("valid pipeline");
     c.bench_function("cpu/pipeline 16 el, 256 snap, 3 src", |b| {
         b.iter(|| black_box(pipeline.process(black_box(&x)).expect("frame")))
+    });
+
+    // One source's code correlation at every code phase, at the bridge's default
+    // 2 samples per chip (254 phases per 127-chip period), 256 snapshots.
+    let x2 = {
+        let ifc = Waveform::Ifc {
+            id: IfcId::new(2, 1).expect("IFC 2.1 exists"),
+        };
+        let sources = [Source::new(Direction::new(45.0, 2.0), 15.0, ifc)];
+        let cfg = SynthConfig::new(2.0e6, 1.0e6, Noise::PowerDbm(0.0));
+        synthesize(&array, &sources, &cfg, 256, 2).expect("valid synthesis")
+    };
+    let mut ws = CovarianceWorkspace::new(16, 256);
+    ws.load(&x2);
+    let w = array.steering(&Direction::new(45.0, 2.0)).unscale(16.0);
+    let mut corr = CodeCorrelator::new(IdentifyConfig {
+        samples_per_chip: 2.0,
+        ..IdentifyConfig::new(IfcId::new(2, 1).expect("IFC 2.1 exists"))
+    })
+    .expect("correlator");
+    c.bench_function("cpu/code correlation, 1 source, 254 phases", |b| {
+        b.iter(|| black_box(corr.correlate_series(black_box(&ws.series), &w)))
     });
 }
 

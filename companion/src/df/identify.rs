@@ -111,14 +111,85 @@ pub struct CodeCorrelator {
     chips: Vec<f64>,
     out_re: Vec<f64>,
     out_im: Vec<f64>,
-    folded_re: Vec<f64>,
-    folded_im: Vec<f64>,
-    corr_re: Vec<f64>,
-    corr_im: Vec<f64>,
-    /// One period of the reference in samples, twice over (for circular indexing).
-    reference2: Vec<f64>,
-    /// Samples per code period, when an integer (then the data is folded first).
-    period: Option<usize>,
+    /// Samples per code period, when an integer (then the data is folded first and
+    /// correlated circularly by FFT).
+    period: Option<PeriodCorrelator>,
+}
+
+/// The circular correlation over one code period, by FFT: for the folded output z,
+/// `corr[j] = Σᵢ z[i]·ref[i + j]` has the transform `REF[k]·Σᵢ z[i]·e^{+2πjik/P}`,
+/// and the second factor is `Z[(P − k) mod P]`. Two transforms of P points instead of
+/// P² multiply-adds (P = 254 at two samples per chip: 33 µs → a few µs per source).
+#[derive(Clone)]
+struct PeriodCorrelator {
+    len: usize,
+    /// FFT of one period of the ±1 reference, in samples.
+    reference_f: Vec<C64>,
+    forward: std::sync::Arc<dyn rustfft::Fft<f64>>,
+    inverse: std::sync::Arc<dyn rustfft::Fft<f64>>,
+    folded: Vec<C64>,
+    product: Vec<C64>,
+    scratch: Vec<C64>,
+}
+
+impl std::fmt::Debug for PeriodCorrelator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PeriodCorrelator")
+            .field("len", &self.len)
+            .finish_non_exhaustive()
+    }
+}
+
+impl PeriodCorrelator {
+    fn new(reference: &[f64]) -> Self {
+        let len = reference.len();
+        let mut planner = rustfft::FftPlanner::new();
+        let forward = planner.plan_fft_forward(len);
+        let inverse = planner.plan_fft_inverse(len);
+        let scratch_len = forward
+            .get_inplace_scratch_len()
+            .max(inverse.get_inplace_scratch_len());
+        let mut scratch = vec![C64::default(); scratch_len];
+        let mut reference_f: Vec<C64> = reference.iter().map(|&c| C64::new(c, 0.0)).collect();
+        forward.process_with_scratch(&mut reference_f, &mut scratch);
+        Self {
+            len,
+            reference_f,
+            forward,
+            inverse,
+            folded: vec![C64::default(); len],
+            product: vec![C64::default(); len],
+            scratch,
+        }
+    }
+
+    /// Folds `(re, im)` onto one period and returns the code phase (samples) with the
+    /// highest `|corr|²`, and that value.
+    fn best(&mut self, re: &[f64], im: &[f64]) -> (usize, f64) {
+        let p = self.len;
+        self.folded.fill(C64::default());
+        for (n, (&a, &b)) in re.iter().zip(im).enumerate() {
+            self.folded[n % p] += C64::new(a, b);
+        }
+        self.forward
+            .process_with_scratch(&mut self.folded, &mut self.scratch);
+        for k in 0..p {
+            self.product[k] = self.reference_f[k] * self.folded[(p - k) % p];
+        }
+        self.inverse
+            .process_with_scratch(&mut self.product, &mut self.scratch);
+        // The inverse transform is unnormalised: corr = product / P.
+        let scale = 1.0 / (p as f64 * p as f64);
+        let (mut best, mut best_j) = (0.0f64, 0usize);
+        for (j, v) in self.product.iter().enumerate() {
+            let v = v.norm_sqr() * scale;
+            if v > best {
+                best = v;
+                best_j = j;
+            }
+        }
+        (best_j, best)
+    }
 }
 
 impl CodeCorrelator {
@@ -132,25 +203,19 @@ impl CodeCorrelator {
         })?;
         let chips: Vec<f64> = code.chips.iter().map(|&c| f64::from(c)).collect();
         let period_f = CODE_LEN as f64 * config.samples_per_chip;
-        let period =
-            ((period_f - period_f.round()).abs() < 1e-9).then(|| period_f.round() as usize);
-        let mut reference2 = Vec::new();
-        if let Some(p) = period {
+        let period = ((period_f - period_f.round()).abs() < 1e-9).then(|| {
+            let p = period_f.round() as usize;
             let rho = 1.0 / config.samples_per_chip;
-            reference2 = (0..2 * p)
-                .map(|n| chips[((n % p) as f64 * rho + 1e-9).floor() as usize % CODE_LEN])
+            let reference: Vec<f64> = (0..p)
+                .map(|n| chips[(n as f64 * rho + 1e-9).floor() as usize % CODE_LEN])
                 .collect();
-        }
+            PeriodCorrelator::new(&reference)
+        });
         Ok(Self {
             config,
             chips,
             out_re: Vec::new(),
             out_im: Vec::new(),
-            folded_re: Vec::new(),
-            folded_im: Vec::new(),
-            corr_re: Vec::new(),
-            corr_im: Vec::new(),
-            reference2,
             period,
         })
     }
@@ -239,41 +304,10 @@ impl CodeCorrelator {
         let rho = 1.0 / self.config.samples_per_chip;
         let n_phases = self.num_phases();
         let (mut best, mut best_j) = (0.0f64, 0usize);
-        match self.period {
-            Some(p) => {
+        match self.period.as_mut() {
+            Some(pc) => {
                 // Σₙ y(n)·c(n + j) folds to a circular correlation over one period.
-                self.folded_re.clear();
-                self.folded_re.resize(p, 0.0);
-                self.folded_im.clear();
-                self.folded_im.resize(p, 0.0);
-                for (n, (yr, yi)) in self.out_re.iter().zip(&self.out_im).enumerate() {
-                    self.folded_re[n % p] += yr;
-                    self.folded_im[n % p] += yi;
-                }
-                // corr[j] = Σᵢ z[i]·ref[i + j], accumulated as one axpy per i so the
-                // inner loop runs over contiguous j (vectorises; a dot-product
-                // reduction would not).
-                self.corr_re.clear();
-                self.corr_re.resize(p, 0.0);
-                self.corr_im.clear();
-                self.corr_im.resize(p, 0.0);
-                for i in 0..p {
-                    let (zr, zi) = (self.folded_re[i], self.folded_im[i]);
-                    let r = &self.reference2[i..i + p];
-                    for ((cr, ci), &c) in
-                        self.corr_re.iter_mut().zip(self.corr_im.iter_mut()).zip(r)
-                    {
-                        *cr += zr * c;
-                        *ci += zi * c;
-                    }
-                }
-                for j in 0..p {
-                    let v = self.corr_re[j] * self.corr_re[j] + self.corr_im[j] * self.corr_im[j];
-                    if v > best {
-                        best = v;
-                        best_j = j;
-                    }
-                }
+                (best_j, best) = pc.best(&self.out_re, &self.out_im);
             }
             None => {
                 for j in 0..n_phases {
@@ -416,5 +450,63 @@ mod tests {
         assert!(t > 17.0 / 127.0 && t < 0.5, "{t}");
         // Longer blocks lower the noise part towards the Gold bound.
         assert!(detection_threshold(4096, 1.0, 1e-6) < t);
+    }
+
+    /// The FFT correlation over one period against the direct sum at every phase
+    /// (`Σₙ y(n)·c(⌊n/s + τ⌋)`), on a beamformed beacon in noise at two samples per
+    /// chip: the same peak value (to 1e-9 relative) and the same code phase.
+    #[test]
+    fn fft_correlation_matches_the_direct_sum() {
+        use rf_model::{ArrayGeometry, Noise, Source, SynthConfig, Waveform, synthesize};
+        let array = ArrayGeometry::default_airframe();
+        let id = IfcId::new(2, 3).expect("IFC 2.3");
+        let dir = Direction::new(120.0, 4.0);
+        let sources = [Source::new(dir, 3.0, Waveform::Ifc { id })];
+        let cfg = SynthConfig::new(2.0e6, 1.0e6, Noise::PowerDbm(0.0));
+        let x = synthesize(&array, &sources, &cfg, 300, 9).expect("synthesis");
+        let w = array.steering(&dir).unscale(16.0);
+        let mut corr = CodeCorrelator::new(IdentifyConfig {
+            samples_per_chip: 2.0,
+            ..IdentifyConfig::new(id)
+        })
+        .expect("correlator");
+        let got = corr.correlate(&x, &w);
+
+        let y: Vec<C64> = (0..x.ncols())
+            .map(|n| {
+                (0..x.nrows())
+                    .map(|i| {
+                        w[i].conj() * C64::new(f64::from(x[(i, n)].re), f64::from(x[(i, n)].im))
+                    })
+                    .sum()
+            })
+            .collect();
+        let energy: f64 = y.iter().map(|v| v.norm_sqr()).sum();
+        let chips = id.code().expect("code").chips;
+        let (mut best, mut best_j) = (0.0f64, 0usize);
+        for j in 0..2 * CODE_LEN {
+            let acc: C64 = y
+                .iter()
+                .enumerate()
+                .map(|(n, v)| {
+                    v * f64::from(chips[((n + j) as f64 * 0.5 + 1e-9).floor() as usize % CODE_LEN])
+                })
+                .sum();
+            if acc.norm_sqr() > best {
+                (best, best_j) = (acc.norm_sqr(), j);
+            }
+        }
+        let want = (best / (energy * y.len() as f64)).sqrt();
+        assert!(
+            (got.correlation - want).abs() < 1e-9 * want,
+            "{} vs {want}",
+            got.correlation
+        );
+        assert!(
+            got.correlation > 0.9,
+            "a clean beacon correlates: {}",
+            got.correlation
+        );
+        assert_eq!(got.code_phase, best_j as f64 * 0.5);
     }
 }
