@@ -25,6 +25,7 @@
 //! if a GCS had sent them. It sees every frame the bridge sends on a
 //! vehicle's GCS port, whether or not a GCS client is connected.
 
+use std::collections::VecDeque;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -342,6 +343,7 @@ impl Bridge {
             hook_seq: vec![0; world.num_vehicles()],
             rf,
             companion: vec![LinkCount::default(); world.num_vehicles()],
+            held: vec![VecDeque::new(); world.num_vehicles()],
             radio,                 // radio:
             radio_pos: Vec::new(), // radio:
             outboxes: vec![Outbox::new(); world.num_vehicles()],
@@ -461,6 +463,8 @@ struct LinkCount {
     connected: bool,
     written: u32,
     read: u32,
+    /// Read and handed to the router (read = applied + held).
+    applied: u32,
 }
 
 struct Runner {
@@ -479,6 +483,11 @@ struct Runner {
     radio_pos: Vec<nalgebra::Vector3<f64>>,
     /// Per vehicle: MAVLink frames on the companion port's connection.
     companion: Vec<LinkCount>,
+    /// Lockstep, per vehicle: frames read from the companion port and not yet
+    /// routed, oldest first (`None`: one the dialect could not decode, which
+    /// counts but routes nowhere). They are routed at array-frame boundaries,
+    /// as many as the companion's acknowledgement counts.
+    held: Vec<VecDeque<Option<Box<Frame>>>>,
     outboxes: Vec<Outbox>,
     tlogs: Vec<TlogWriter>,
     clock: Clock,
@@ -540,11 +549,14 @@ impl Runner {
             if !self.clock.wait_for_step(step, &self.stop) {
                 return Ok(());
             }
-            while let Some(ev) = self.endpoints.try_recv() {
-                self.handle_event(ev)?;
-            }
+            // RF connections first: they decide which companions are held to
+            // frame boundaries.
             if let Some(rf) = self.rf.as_mut() {
                 rf.poll(&mut self.world);
+            }
+            self.update_holds()?;
+            while let Some(ev) = self.endpoints.try_recv() {
+                self.handle_event(ev)?;
             }
             self.world.step(&mut self.outboxes);
             for v in 0..self.outboxes.len() {
@@ -581,6 +593,7 @@ impl Runner {
                         connected: true,
                         ..LinkCount::default()
                     };
+                    self.held[vehicle].clear();
                 }
             }
             PortEvent::Undecodable {
@@ -588,10 +601,15 @@ impl Runner {
                 chan,
                 count,
             } => {
-                if chan == CHAN_COMPANION
-                    && let Some(c) = self.companion.get_mut(vehicle)
-                {
+                if chan == CHAN_COMPANION && vehicle < self.companion.len() {
+                    let hold = self.holds(vehicle);
+                    let c = &mut self.companion[vehicle];
                     c.read = c.read.wrapping_add(count as u32);
+                    if hold {
+                        self.held[vehicle].extend((0..count).map(|_| None));
+                    } else {
+                        c.applied = c.applied.wrapping_add(count as u32);
+                    }
                 }
             }
             PortEvent::Disconnected {
@@ -601,10 +619,10 @@ impl Runner {
                 ..
             } => {
                 self.summary.bad_frames += stats.bad_frames();
-                if chan == CHAN_COMPANION
-                    && let Some(c) = self.companion.get_mut(vehicle)
-                {
-                    *c = LinkCount::default();
+                if chan == CHAN_COMPANION && vehicle < self.companion.len() {
+                    // What the companion sent before it left is still routed.
+                    self.apply_held(vehicle, None)?;
+                    self.companion[vehicle] = LinkCount::default();
                 }
             }
             PortEvent::Frame {
@@ -613,13 +631,80 @@ impl Runner {
                 frame,
             } => {
                 self.summary.frames_in += 1;
-                if chan == CHAN_COMPANION
-                    && let Some(c) = self.companion.get_mut(vehicle)
-                {
+                if chan == CHAN_COMPANION && vehicle < self.companion.len() {
+                    let hold = self.holds(vehicle);
+                    let c = &mut self.companion[vehicle];
                     c.read = c.read.wrapping_add(1);
+                    if hold {
+                        self.held[vehicle].push_back(Some(frame));
+                        return Ok(());
+                    }
+                    c.applied = c.applied.wrapping_add(1);
                 }
                 self.handle_frame(vehicle, chan, &frame)?;
             }
+        }
+        Ok(())
+    }
+
+    /// Lockstep: whether vehicle `v`'s companion frames wait for array-frame
+    /// boundaries (its companion is on the RF port, so it acknowledges them).
+    fn holds(&self, v: usize) -> bool {
+        matches!(self.clock.mode(), ClockMode::Lockstep)
+            && self.rf.as_ref().is_some_and(|rf| rf.is_connected(v))
+    }
+
+    /// Holds or stops holding each vehicle's companion frames (autopilot
+    /// link and radio modem) as its RF connection comes and goes; a vehicle
+    /// no longer held gets what was held routed now.
+    fn update_holds(&mut self) -> Result<(), BridgeError> {
+        let now_s = self.world.time_s();
+        for v in 0..self.companion.len() {
+            let hold = self.holds(v);
+            self.radio.set_hold(v, hold, now_s); // radio:
+            if !hold && !self.held[v].is_empty() {
+                self.apply_held(v, None)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Routes vehicle `v`'s held companion frames, up to `upto` frames applied
+    /// since the connection opened (`None`: all of them), oldest first.
+    fn apply_held(&mut self, v: usize, upto: Option<u32>) -> Result<(), BridgeError> {
+        let applied = self.companion[v].applied;
+        let n = upto.map_or(self.held[v].len(), |u| {
+            (u.saturating_sub(applied) as usize).min(self.held[v].len())
+        });
+        for _ in 0..n {
+            let Some(entry) = self.held[v].pop_front() else {
+                break;
+            };
+            self.companion[v].applied = self.companion[v].applied.wrapping_add(1);
+            if let Some(frame) = entry {
+                self.handle_frame(v, CHAN_COMPANION, &frame)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Lockstep, at an array-frame boundary: routes and transmits what each
+    /// answered companion sent before its acknowledgement, exactly as many
+    /// frames per link as it counts (`None`: it did not answer in time, so
+    /// everything read goes), by vehicle order; later frames wait for the
+    /// next boundary.
+    fn apply_boundary(
+        &mut self,
+        mut answers: Vec<(usize, Option<LinkCounts>)>,
+    ) -> Result<(), BridgeError> {
+        answers.sort_by_key(|(v, _)| *v);
+        let now_s = self.world.time_s();
+        for (v, ack) in answers {
+            if v >= self.companion.len() {
+                continue;
+            }
+            self.apply_held(v, ack.map(|a| a.autopilot))?;
+            self.radio.release(v, ack.map(|a| a.radio), now_s); // radio:
         }
         Ok(())
     }
@@ -819,34 +904,44 @@ impl Runner {
     /// Lockstep: holds the world until every awaited companion has answered
     /// the last frame and its MAVLink frames are in, or [`ACK_TIMEOUT`].
     fn wait_for_acks(&mut self) -> Result<(), BridgeError> {
+        let answers = self.collect_acks()?;
+        self.apply_boundary(answers)
+    }
+
+    /// The waiting part of [`Runner::wait_for_acks`]: each awaited vehicle
+    /// with its acknowledgement, or `None` when it timed out.
+    fn collect_acks(&mut self) -> Result<Vec<(usize, Option<LinkCounts>)>, BridgeError> {
         let deadline = Instant::now() + ACK_TIMEOUT;
+        let mut answers = Vec::new();
         loop {
             while let Some(ev) = self.endpoints.try_recv() {
                 self.handle_event(ev)?;
             }
             self.poll_radio();
             let Some(rf) = self.rf.as_mut() else {
-                return Ok(());
+                return Ok(answers);
             };
             rf.poll(&mut self.world);
-            let ready: Vec<usize> = self.rf.as_ref().map_or_else(Vec::new, |rf| {
+            let ready: Vec<(usize, LinkCounts)> = self.rf.as_ref().map_or_else(Vec::new, |rf| {
                 rf.awaiting()
-                    .filter(|(v, ack)| ack.is_some_and(|a| self.links_caught_up(*v, &a)))
-                    .map(|(v, _)| v)
+                    .filter_map(|(v, ack)| ack.map(|a| (v, a)))
+                    .filter(|(v, a)| self.links_caught_up(*v, a))
                     .collect()
             });
             let Some(rf) = self.rf.as_mut() else {
-                return Ok(());
+                return Ok(answers);
             };
-            for v in ready {
+            for (v, ack) in ready {
                 rf.release(v);
+                answers.push((v, Some(ack)));
             }
             if rf.awaiting().next().is_none() || self.stop.load(Ordering::Relaxed) {
-                return Ok(());
+                return Ok(answers);
             }
             if Instant::now() >= deadline {
                 let waiting: Vec<(usize, Option<LinkCounts>)> = rf.awaiting().collect();
-                rf.time_out();
+                rf.time_out(&mut self.world);
+                answers.extend(waiting.iter().map(|(v, _)| (*v, None)));
                 for (v, ack) in waiting {
                     let c = self.companion[v];
                     tracing::warn!(
@@ -860,7 +955,7 @@ impl Runner {
                         ACK_TIMEOUT.as_secs()
                     );
                 }
-                return Ok(());
+                return Ok(answers);
             }
             if let Some(ev) = self.endpoints.recv_timeout(ACK_POLL) {
                 self.handle_event(ev)?;

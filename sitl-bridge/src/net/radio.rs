@@ -313,6 +313,10 @@ struct Conn {
     out: Vec<u8>,
     frames_read: u32,
     frames_written: u32,
+    /// Lockstep: frames read but not yet transmitted (see [`RadioMedium::set_hold`]).
+    held: VecDeque<Carried>,
+    /// Frames read and transmitted (read = released + held).
+    frames_released: u32,
     bytes_in: u64,
     frame_bytes_in: u64,
     /// Decoder counts already added to the medium's stats.
@@ -329,6 +333,8 @@ impl Conn {
             out: Vec::new(),
             frames_read: 0,
             frames_written: 0,
+            held: VecDeque::new(),
+            frames_released: 0,
             bytes_in: 0,
             frame_bytes_in: 0,
             skipped_seen: 0,
@@ -358,6 +364,8 @@ impl Conn {
 struct ModemPort {
     listener: TcpListener,
     conn: Option<Conn>,
+    /// Frames read are held for [`RadioMedium::release`] instead of sent.
+    hold: bool,
 }
 
 /// The ground-station UDP socket.
@@ -488,6 +496,7 @@ impl RadioMedium {
                 modems.push(ModemPort {
                     listener,
                     conn: None,
+                    hold: false,
                 });
             }
             if let Some(peer) = cfg.gcs_udp {
@@ -660,6 +669,42 @@ impl RadioMedium {
         self.conn(vehicle).map_or(0, |c| c.frames_written)
     }
 
+    /// Lockstep: while on, the frames read from vehicle `vehicle`'s client
+    /// are held, not transmitted, until [`RadioMedium::release`] lets them go
+    /// at a frame boundary; so the simulated time a frame is sent at does not
+    /// depend on when its bytes happened to arrive. Turning it off transmits
+    /// what is held at `now_s`.
+    pub fn set_hold(&mut self, vehicle: usize, on: bool, now_s: f64) {
+        let Some(m) = self.modems.get_mut(vehicle) else {
+            return;
+        };
+        let was = std::mem::replace(&mut m.hold, on);
+        if was && !on {
+            self.release(vehicle, None, now_s);
+        }
+    }
+
+    /// Transmits, at `now_s`, the held frames of vehicle `vehicle` up to
+    /// `upto` frames released since its client connected (`None`: all of
+    /// them), oldest first. Frames beyond `upto` stay held.
+    pub fn release(&mut self, vehicle: usize, upto: Option<u32>, now_s: f64) {
+        self.release_at(vehicle, upto, seconds_to_ns(now_s));
+    }
+
+    fn release_at(&mut self, vehicle: usize, upto: Option<u32>, now_ns: i64) {
+        let mut frames = Vec::new();
+        if let Some(conn) = self.modems.get_mut(vehicle).and_then(|m| m.conn.as_mut()) {
+            let n = upto.map_or(conn.held.len(), |u| {
+                (u.saturating_sub(conn.frames_released) as usize).min(conn.held.len())
+            });
+            frames.extend(conn.held.drain(..n));
+            conn.frames_released = conn.frames_released.wrapping_add(n as u32);
+        }
+        for f in frames {
+            self.transmit(Member::Vehicle(vehicle), f, now_ns);
+        }
+    }
+
     /// Frames with a good checksum (decoded or not) read from vehicle
     /// `vehicle`'s current client since it connected (0 without one).
     pub fn frames_read(&self, vehicle: usize) -> u32 {
@@ -703,6 +748,7 @@ impl RadioMedium {
         let mut frames = Vec::new();
         let mut gone = None;
         {
+            let hold = self.modems[v].hold;
             let Some(conn) = self.modems[v].conn.as_mut() else {
                 return;
             };
@@ -721,7 +767,12 @@ impl RadioMedium {
                             let c = Carried::from_checked(c);
                             conn.frames_read = conn.frames_read.wrapping_add(1);
                             conn.frame_bytes_in += c.bytes().len() as u64;
-                            frames.push(c);
+                            if hold {
+                                conn.held.push_back(c);
+                            } else {
+                                conn.frames_released = conn.frames_released.wrapping_add(1);
+                                frames.push(c);
+                            }
                         }
                     }
                     Err(e) if e.kind() == io::ErrorKind::WouldBlock => break,
@@ -742,6 +793,8 @@ impl RadioMedium {
             self.transmit(Member::Vehicle(v), f, now_ns);
         }
         if let Some(why) = gone {
+            // What the client sent before it left is still on the air.
+            self.release_at(v, None, now_ns);
             self.close(v, why);
         }
     }

@@ -3,7 +3,7 @@
 use std::net::{IpAddr, SocketAddr};
 use std::sync::Arc;
 
-use rf_model::frontend::{self, ArrayFrame, LinkCounts, Message};
+use rf_model::frontend::{self, ArrayFrame, BeaconSettings, LinkCounts, Message};
 
 use super::config::{InterfererWaveform, RfConfig, RfConfigError};
 use super::port::{RfEvent, RfPortError, RfPorts};
@@ -50,6 +50,12 @@ struct Slot {
     /// Lockstep: the frame whose acknowledgement is awaited, and the ack once
     /// it came.
     awaiting: Option<(u32, Option<LinkCounts>)>,
+    /// A lockstep frame went out on this connection: the companion's beacon
+    /// settings then take effect with its next acknowledgement, not when
+    /// they happen to arrive.
+    lockstep: bool,
+    /// Beacon settings received since the last acknowledgement (lockstep).
+    held_beacons: Vec<BeaconSettings>,
 }
 
 /// RF ports, the synthesiser and the frame schedule.
@@ -113,6 +119,8 @@ impl RfFeed {
                 if let Some(s) = self.slots.get_mut(vehicle) {
                     s.connected = Some(peer);
                     s.awaiting = None;
+                    s.lockstep = false;
+                    s.held_beacons.clear();
                 }
             }
             RfEvent::Disconnected {
@@ -123,9 +131,12 @@ impl RfFeed {
             } => {
                 self.stats.skipped_bytes += stats.skipped_bytes;
                 self.stats.truncated += u64::from(truncated);
+                // What the companion sent before it left still counts.
+                self.apply_held_beacons(vehicle, world);
                 if let Some(s) = self.slots.get_mut(vehicle) {
                     s.connected = None;
                     s.awaiting = None;
+                    s.lockstep = false;
                 }
             }
             RfEvent::Refused { .. } => self.stats.refused += 1,
@@ -137,16 +148,10 @@ impl RfFeed {
                         self.stats.unexpected += 1;
                         return;
                     }
-                    if world.beacon(vehicle) != Some(b) {
-                        tracing::info!(
-                            vehicle,
-                            ifc = %b.ifc,
-                            enabled = b.enabled,
-                            power_dbm = b.power_dbm,
-                            "beacon set"
-                        );
+                    match self.slots.get_mut(vehicle) {
+                        Some(s) if s.lockstep => s.held_beacons.push(b),
+                        _ => apply_beacon(world, vehicle, b),
                     }
-                    world.set_beacon(vehicle, Some(b));
                 }
                 Message::Ack { seq, sent } => {
                     self.stats.messages_in += 1;
@@ -155,7 +160,11 @@ impl RfFeed {
                         .get_mut(vehicle)
                         .and_then(|s| s.awaiting.as_mut())
                     {
-                        Some((want, got)) if *want == seq => *got = Some(sent),
+                        Some((want, got)) if *want == seq => {
+                            *got = Some(sent);
+                            // Sent before the ack: in effect from this frame boundary.
+                            self.apply_held_beacons(vehicle, world);
+                        }
                         // Acks outside lockstep are not awaited; only a wrong
                         // one in lockstep is a fault.
                         Some((want, _)) => {
@@ -180,6 +189,20 @@ impl RfFeed {
                 }
             },
         }
+    }
+
+    /// Applies vehicle `v`'s beacon settings held since its last acknowledgement.
+    fn apply_held_beacons(&mut self, v: usize, world: &mut World) {
+        if let Some(s) = self.slots.get_mut(v) {
+            for b in s.held_beacons.drain(..) {
+                apply_beacon(world, v, b);
+            }
+        }
+    }
+
+    /// Whether vehicle `v`'s companion is on its RF port.
+    pub fn is_connected(&self, v: usize) -> bool {
+        self.slots.get(v).is_some_and(|s| s.connected.is_some())
     }
 
     /// True when the schedule has a frame due at simulated time `time_s`.
@@ -266,6 +289,7 @@ impl RfFeed {
             if self.ports.send(i, bytes) {
                 self.stats.frames_sent += 1;
                 slot.awaiting = lockstep.then_some((seq, None));
+                slot.lockstep |= lockstep;
             } else {
                 self.stats.frames_dropped += 1;
             }
@@ -287,15 +311,32 @@ impl RfFeed {
         }
     }
 
-    /// Gives up waiting for every vehicle still awaited; returns them.
-    pub fn time_out(&mut self) -> Vec<usize> {
+    /// Gives up waiting for every vehicle still awaited (their beacon
+    /// settings received so far take effect); returns them.
+    pub fn time_out(&mut self, world: &mut World) -> Vec<usize> {
         let mut late = Vec::new();
         for (i, s) in self.slots.iter_mut().enumerate() {
             if s.awaiting.take().is_some() {
                 late.push(i);
             }
         }
+        for &v in &late {
+            self.apply_held_beacons(v, world);
+        }
         self.stats.ack_timeouts += late.len() as u64;
         late
     }
+}
+
+fn apply_beacon(world: &mut World, vehicle: usize, b: BeaconSettings) {
+    if world.beacon(vehicle) != Some(b) {
+        tracing::info!(
+            vehicle,
+            ifc = %b.ifc,
+            enabled = b.enabled,
+            power_dbm = b.power_dbm,
+            "beacon set"
+        );
+    }
+    world.set_beacon(vehicle, Some(b));
 }
