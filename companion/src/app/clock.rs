@@ -2,11 +2,23 @@
 //! the last second of wall time) time is the latest frame's time, so a lockstep run
 //! is driven by simulated time and repeats exactly; otherwise it runs on the wall
 //! clock from where the frames left it. It never goes backwards.
+//!
+//! Lockstep: once a lockstep frame has arrived, frame time rules until the RF
+//! connection ends, however long the simulator takes to send the next frame (it
+//! may be waiting for another vehicle, or be slowed by a loaded machine); wall
+//! time would put this companion's periodic messages at steps that depend on
+//! timing. A companion with an RF front-end also holds its clock at 0 from its
+//! start until the first frame arrives (at most [`FIRST_FRAME_GRACE`]), so a
+//! lockstep run starts from the same state whenever its processes happened to
+//! start.
 
 use std::time::{Duration, Instant};
 
 /// How long after the last array frame the clock keeps to frame time, wall.
 pub const FRAMES_FLOWING_WINDOW: Duration = Duration::from_secs(1);
+/// How long a companion with an RF front-end holds its clock at 0 waiting for the
+/// first array frame, wall.
+pub const FIRST_FRAME_GRACE: Duration = Duration::from_secs(5);
 
 /// Mission time in seconds.
 #[derive(Debug, Clone)]
@@ -17,6 +29,11 @@ pub struct MissionClock {
     /// Wall-clock time minus mission time when running on the wall clock, s.
     wall_offset_s: f64,
     last_s: f64,
+    /// The latest frame was a lockstep frame: frame time rules until
+    /// [`MissionClock::on_frames_lost`].
+    lockstep: bool,
+    /// Held at 0 until the first frame or this wall instant.
+    hold_until: Option<Instant>,
 }
 
 impl MissionClock {
@@ -27,27 +44,81 @@ impl MissionClock {
             last_frame: None,
             wall_offset_s: 0.0,
             last_s: 0.0,
+            lockstep: false,
+            hold_until: None,
         }
     }
 
-    /// An array frame of time `frame_s` arrived at `wall`.
-    pub fn on_frame(&mut self, frame_s: f64, wall: Instant) {
+    /// A clock at 0 s now that stays at 0 until the first frame arrives or
+    /// `grace` has passed, then runs on the wall clock from 0 (a companion with an
+    /// RF front-end: its first frame may be a lockstep one).
+    pub fn awaiting_first_frame(now: Instant, grace: Duration) -> Self {
+        Self {
+            hold_until: Some(now + grace),
+            ..Self::new(now)
+        }
+    }
+
+    /// An array frame of time `frame_s` arrived at `wall`; `lockstep` as the
+    /// frame's flag.
+    pub fn on_frame(&mut self, frame_s: f64, wall: Instant, lockstep: bool) {
         if frame_s.is_finite() {
             self.last_frame = Some((frame_s, wall));
+            self.lockstep = lockstep;
+            self.hold_until = None;
         }
     }
 
-    /// Whether frames are flowing at `wall`.
+    /// The RF connection ended: a lockstep simulator is gone, so the wall clock
+    /// takes over (after [`FRAMES_FLOWING_WINDOW`], from the last frame's time).
+    pub fn on_frames_lost(&mut self, wall: Instant) {
+        if self.lockstep {
+            self.lockstep = false;
+            if let Some((frame_s, _)) = self.last_frame {
+                self.last_frame = Some((frame_s, wall));
+            }
+        }
+    }
+
+    /// Whether the clock is on frame time at `wall` (frames flowing, a lockstep
+    /// simulator connected, or the start hold): periodic work then waits for
+    /// frames instead of running on the wall clock.
     pub fn frames_flowing(&self, wall: Instant) -> bool {
-        self.last_frame
-            .is_some_and(|(_, at)| wall.saturating_duration_since(at) < FRAMES_FLOWING_WINDOW)
+        self.lockstep
+            || self.holding(wall)
+            || self
+                .last_frame
+                .is_some_and(|(_, at)| wall.saturating_duration_since(at) < FRAMES_FLOWING_WINDOW)
+    }
+
+    /// Whether everything the companion does follows the array frames at `wall`:
+    /// lockstep, or the start hold (before the first frame, which may be a
+    /// lockstep one).
+    pub fn follows_frames(&self, wall: Instant) -> bool {
+        self.lockstep || self.holding(wall)
+    }
+
+    fn holding(&self, wall: Instant) -> bool {
+        self.last_frame.is_none() && self.hold_until.is_some_and(|u| wall < u)
     }
 
     /// Mission time at `wall`, s (monotonic).
     pub fn now_s(&mut self, wall: Instant) -> f64 {
         let wall_s = wall.saturating_duration_since(self.start).as_secs_f64();
+        if self.last_frame.is_none()
+            && let Some(until) = self.hold_until
+        {
+            if wall < until {
+                return self.last_s;
+            }
+            // The hold ran out: the wall clock runs on from 0 at its end.
+            self.wall_offset_s = until.saturating_duration_since(self.start).as_secs_f64();
+            self.hold_until = None;
+        }
         let t = match self.last_frame {
-            Some((frame_s, at)) if wall.saturating_duration_since(at) < FRAMES_FLOWING_WINDOW => {
+            Some((frame_s, at))
+                if self.lockstep || wall.saturating_duration_since(at) < FRAMES_FLOWING_WINDOW =>
+            {
                 // Keep the wall-clock mapping continuous for when frames stop.
                 self.wall_offset_s = wall_s - frame_s;
                 frame_s
@@ -138,7 +209,7 @@ mod tests {
         assert_eq!(c.now_s(t0), 0.0);
         // Frames at simulated 100 s arriving 0.1 s into the run.
         let w1 = t0 + Duration::from_millis(100);
-        c.on_frame(100.0, w1);
+        c.on_frame(100.0, w1, false);
         assert!(c.frames_flowing(w1));
         assert_eq!(c.now_s(w1 + Duration::from_millis(500)), 100.0);
         // Frames stop: 2 s later the wall clock runs on from 100 s.
@@ -147,8 +218,45 @@ mod tests {
         let t = c.now_s(w2);
         assert!((t - 102.0).abs() < 1e-6, "{t}");
         // A frame from an earlier time (a restarted simulator) never turns it back.
-        c.on_frame(5.0, w2);
+        c.on_frame(5.0, w2, false);
         assert!(c.now_s(w2) >= t);
+    }
+
+    #[test]
+    fn lockstep_frame_time_rules_however_late_the_next_frame_until_the_link_ends() {
+        let t0 = Instant::now();
+        let mut c = MissionClock::new(t0);
+        c.on_frame(3.0, t0, true);
+        // The simulator is busy for 10 s of wall time: still frame time.
+        let late = t0 + Duration::from_secs(10);
+        assert!(c.frames_flowing(late) && c.follows_frames(late));
+        assert_eq!(c.now_s(late), 3.0);
+        // The RF connection ends: the wall clock takes over a second later.
+        c.on_frames_lost(late);
+        assert!(!c.follows_frames(late));
+        let after = late + Duration::from_millis(1500);
+        assert!(!c.frames_flowing(after));
+        let t = c.now_s(after);
+        assert!((t - 4.5).abs() < 1e-6, "{t}");
+    }
+
+    #[test]
+    fn the_start_hold_keeps_time_at_zero_until_the_first_frame_or_the_grace() {
+        let t0 = Instant::now();
+        let grace = Duration::from_secs(2);
+        let mut c = MissionClock::awaiting_first_frame(t0, grace);
+        let w = t0 + Duration::from_millis(1500);
+        assert!(c.frames_flowing(w) && c.follows_frames(w));
+        assert_eq!(c.now_s(w), 0.0);
+        c.on_frame(0.02, w, true);
+        assert_eq!(c.now_s(w), 0.02);
+
+        // No frame at all: the wall clock runs on from 0 once the grace is over.
+        let mut c = MissionClock::awaiting_first_frame(t0, grace);
+        let w = t0 + Duration::from_millis(2500);
+        assert!(!c.frames_flowing(w) && !c.follows_frames(w));
+        let t = c.now_s(w);
+        assert!((t - 0.5).abs() < 1e-6, "{t}");
     }
 
     #[test]

@@ -43,7 +43,7 @@ use crate::link::{
 };
 use crate::params::Params;
 use crate::roles::{BeaconMode, beacon_wanted, leader_of};
-use clock::{Every, MissionClock};
+use clock::{Every, FIRST_FRAME_GRACE, MissionClock};
 use params_proto::{ParamServer, Via};
 use radio::{RefusalLog, SigningPolicy};
 use status::{Drops, StatusInputs};
@@ -115,6 +115,11 @@ pub struct App {
     df_key: Option<(Option<IfcId>, u64, u64)>,
     telemetry: Option<Telemetry>,
     pending: Option<(ArrayFrame, Instant, Instant)>,
+    /// MAVLink frames received while the clock follows the array frames
+    /// (lockstep, or before the first frame): handled at the next frame,
+    /// autopilot link first, each link in its order, so what they cause does
+    /// not depend on which link's bytes the select loop saw first.
+    deferred: VecDeque<(LinkKind, Inbound)>,
     heartbeat_every: Every,
     atcc_every: Every,
     gpi_forward_every: Every,
@@ -299,12 +304,19 @@ impl App {
             guidance: Guidance::new(gcfg),
             vehicle: VehicleState::default(),
             commands: Commands::default(),
-            clock: MissionClock::new(now),
+            // With an RF front-end the first frame may be a lockstep one: hold the
+            // clock (and everything periodic) for it.
+            clock: if cfg.rf.is_some() {
+                MissionClock::awaiting_first_frame(now, FIRST_FRAME_GRACE)
+            } else {
+                MissionClock::new(now)
+            },
             geometry,
             df: None,
             df_key: None,
             telemetry,
             pending: None,
+            deferred: VecDeque::new(),
             heartbeat_every: Every::hz(1.0),
             atcc_every: Every::hz(atcc_rate),
             gpi_forward_every: Every::hz(atcc_rate),
@@ -342,7 +354,19 @@ impl App {
     // ------------------------------------------------------------ link events
 
     fn on_link_event(&mut self, kind: LinkKind, ev: LinkEvent) {
-        let now = self.clock.now_s(Instant::now());
+        let wall = Instant::now();
+        if let LinkEvent::Frame(inb) = ev {
+            if self.clock.follows_frames(wall) {
+                self.deferred.push_back((kind, inb));
+            } else {
+                let now = self.clock.now_s(wall);
+                self.on_link_frame(kind, inb, now);
+            }
+            return;
+        }
+        // A connection change ends what was received before it.
+        let now = self.clock.now_s(wall);
+        self.handle_deferred(now);
         match ev {
             LinkEvent::Connected { epoch } => {
                 info!("{} link connected (connection {epoch})", link_name(kind));
@@ -369,10 +393,29 @@ impl App {
                     self.intervals_requested = false;
                 }
             }
-            LinkEvent::Frame(inb) => match kind {
-                LinkKind::Autopilot => self.on_autopilot_frame(inb, now),
-                LinkKind::Radio => self.on_radio_frame(inb, now),
-            },
+            LinkEvent::Frame(_) => {}
+        }
+    }
+
+    fn on_link_frame(&mut self, kind: LinkKind, inb: Inbound, now: f64) {
+        match kind {
+            LinkKind::Autopilot => self.on_autopilot_frame(inb, now),
+            LinkKind::Radio => self.on_radio_frame(inb, now),
+        }
+    }
+
+    /// Handles the deferred frames at mission time `now`: the autopilot link's,
+    /// then the radio's, each in the order received.
+    fn handle_deferred(&mut self, now: f64) {
+        if self.deferred.is_empty() {
+            return;
+        }
+        let (ap, radio): (Vec<_>, Vec<_>) = self
+            .deferred
+            .drain(..)
+            .partition(|(k, _)| *k == LinkKind::Autopilot);
+        for (kind, inb) in ap.into_iter().chain(radio) {
+            self.on_link_frame(kind, inb, now);
         }
     }
 
@@ -617,6 +660,7 @@ impl App {
             RfEvent::Disconnected { epoch, reason } => {
                 warn!("RF front-end lost (connection {epoch}): {reason}; reconnecting");
                 self.pending = None;
+                self.clock.on_frames_lost(Instant::now());
             }
             RfEvent::Refused(e) => {
                 self.drops.rf_refused += 1;
@@ -713,8 +757,11 @@ impl App {
 
     fn process_frame(&mut self, frame: ArrayFrame, decoded: Instant) {
         let frame_s = frame.time_us as f64 / 1e6;
-        self.clock.on_frame(frame_s, decoded);
+        self.clock.on_frame(frame_s, decoded, frame.lockstep);
         let now = self.clock.now_s(decoded);
+        // What arrived since the last frame, at this frame's time (and, in
+        // lockstep, answered before this frame's acknowledgement).
+        self.handle_deferred(now);
         let result: Option<FrameResult> = if frame.samples.nrows() != self.geometry.len() {
             self.drops.df_refused += 1;
             debug!(
@@ -867,6 +914,11 @@ impl App {
 
     fn on_tick(&mut self) {
         let wall = Instant::now();
+        if !self.clock.follows_frames(wall) && !self.deferred.is_empty() {
+            // The start hold ran out, or the lockstep simulator left.
+            let now = self.clock.now_s(wall);
+            self.handle_deferred(now);
+        }
         // While frames flow, periodic work is driven by frame time (lockstep).
         if !self.clock.frames_flowing(wall) {
             let now = self.clock.now_s(wall);
