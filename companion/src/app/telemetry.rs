@@ -8,8 +8,9 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+use crate::df::mvdr::gain_db;
 use crate::df::{BeamPattern, CVector, HermitianEigen, Music2d, MusicConfig};
-use rf_model::ArrayGeometry;
+use rf_model::{ArrayGeometry, Direction};
 
 /// One source in a frame line.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -61,8 +62,21 @@ pub struct SpectrumRecord {
     pub music_db: Vec<Vec<f64>>,
     pub sources: Vec<SourceRecord>,
     pub leader_index: usize,
+    /// The leader beam's gain per azimuth degree at the leader's elevation, dB
+    /// relative to the look direction (as every beam field here).
     pub beam_az_cut_db: Vec<f64>,
+    /// Per elevation degree (−90..=90) at the leader's azimuth.
     pub beam_el_cut_db: Vec<f64>,
+    /// The gain at each source's estimated direction, in `sources` order: 0 at the
+    /// leader, the null depth at the others.
+    pub beam_at_sources_db: Vec<f64>,
+    /// The pattern over azimuth along the sources' elevations: every azimuth degree
+    /// plus each source's own azimuth, the elevation interpolated linearly (around the
+    /// circle) between the neighbouring sources' so that the cut passes through
+    /// every source (a cut at one elevation misses a null a degree above or below).
+    pub beam_track_az_deg: Vec<f64>,
+    pub beam_track_el_deg: Vec<f64>,
+    pub beam_track_db: Vec<f64>,
 }
 
 /// Why telemetry could not be written.
@@ -176,8 +190,25 @@ pub fn spectrum_record(
     let music_db = flat.chunks(az.len()).map(|row| row.to_vec()).collect();
     let leader = sources.get(leader_index).copied();
     let (laz, lel) = leader.map_or((0.0, 0.0), |s| (s.az_deg, s.el_deg));
+    // 0 dB at the look direction: LCMV gives it unit gain already; dividing makes it
+    // exact and holds for any weights passed in.
+    let look_db = gain_db(
+        leader_weights,
+        &geometry.steering(&Direction::new(laz, lel)),
+    );
+    let rel = |v: Vec<f64>| v.into_iter().map(|g| g - look_db).collect::<Vec<_>>();
     let az_cut = BeamPattern::azimuth_cut(geometry, leader_weights, lel, 1.0);
     let el_cut = BeamPattern::elevation_cut(geometry, leader_weights, laz, 1.0);
+    let at = |az: f64, el: f64| {
+        gain_db(leader_weights, &geometry.steering(&Direction::new(az, el))) - look_db
+    };
+    let beam_at_sources_db = sources.iter().map(|s| at(s.az_deg, s.el_deg)).collect();
+    let (track_az, track_el) = source_track(&sources);
+    let beam_track_db = track_az
+        .iter()
+        .zip(&track_el)
+        .map(|(&a, &e)| at(a, e))
+        .collect();
     Ok(SpectrumRecord {
         t_s,
         az_deg: az,
@@ -185,7 +216,53 @@ pub fn spectrum_record(
         music_db,
         sources,
         leader_index,
-        beam_az_cut_db: az_cut.gain_db.into_iter().next().unwrap_or_default(),
-        beam_el_cut_db: el_cut.gain_db.into_iter().flatten().collect(),
+        beam_az_cut_db: rel(az_cut.gain_db.into_iter().next().unwrap_or_default()),
+        beam_el_cut_db: rel(el_cut.gain_db.into_iter().flatten().collect()),
+        beam_at_sources_db,
+        beam_track_az_deg: track_az,
+        beam_track_el_deg: track_el,
+        beam_track_db,
     })
+}
+
+/// Azimuths 0..360 every degree plus each source's, sorted, with elevations linear in
+/// azimuth between consecutive sources (around the circle; the one source's elevation
+/// everywhere when there is one; the horizon when there are none).
+fn source_track(sources: &[SourceRecord]) -> (Vec<f64>, Vec<f64>) {
+    let mut pts: Vec<(f64, f64)> = sources
+        .iter()
+        .filter(|s| s.az_deg.is_finite() && s.el_deg.is_finite())
+        .map(|s| (s.az_deg.rem_euclid(360.0), s.el_deg))
+        .collect();
+    pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut az: Vec<f64> = (0..360).map(f64::from).collect();
+    az.extend(pts.iter().map(|p| p.0));
+    az.sort_by(f64::total_cmp);
+    az.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
+    let el = az
+        .iter()
+        .map(|&a| {
+            // A source's own azimuth gets its own elevation exactly.
+            if let Some(p) = pts.iter().find(|p| (p.0 - a).abs() < 1e-9) {
+                return p.1;
+            }
+            match pts.len() {
+                0 => 0.0,
+                1 => pts[0].1,
+                n => {
+                    // The source before `a` (cyclically) and the next one after it.
+                    let i = pts.iter().rposition(|p| p.0 <= a).unwrap_or(n - 1);
+                    let (a0, e0) = pts[i];
+                    let (a1, e1) = pts[(i + 1) % n];
+                    let span = (a1 - a0).rem_euclid(360.0);
+                    if span < 1e-9 {
+                        e0
+                    } else {
+                        e0 + (e1 - e0) * (a - a0).rem_euclid(360.0) / span
+                    }
+                }
+            }
+        })
+        .collect();
+    (az, el)
 }

@@ -359,7 +359,9 @@ pub fn detection_threshold(snapshots: usize, samples_per_chip: f64, pfa: f64) ->
 pub struct Identification {
     /// Correlation of each source with the expected code, in source order.
     pub matches: Vec<CodeMatch>,
-    /// The LCMV weights on each source (unit gain on it, nulls on the others).
+    /// The LCMV weights on each source (unit gain on it, nulls on the others); the
+    /// leader's adapted to the covariance without the leader's code (see
+    /// [`identify_with`]).
     pub weights: Vec<CVector>,
     /// Detection threshold used.
     pub threshold: f64,
@@ -417,12 +419,72 @@ pub fn identify_with(
             confidence,
         })
     });
+    // The leader's beam as reported: the same constraints, adapted to interference and
+    // noise only. With the leader (tens of dB above the noise) in R the loading must
+    // be a fraction of ITS power to stop the beam cancelling it through the small
+    // steering error of its estimate, and that loading hides every interferer below
+    // it (an undetected one gets no null). Its despread signature h (direct path,
+    // ground image and element errors alike) removes it exactly: R − hhᴴ is the
+    // covariance of x(n) − h·c(n).
+    if let Some(l) = &leader {
+        let r_in = without_code(
+            r,
+            series,
+            &correlator.chips,
+            correlator.config,
+            l.code_phase,
+        );
+        nulls.clear();
+        nulls.extend(
+            steering
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != l.source_index)
+                .map(|(_, a)| a.clone()),
+        );
+        // Identification's weights stay when R − hhᴴ is not positive definite
+        // (forward–backward averaging can make it so).
+        if let Ok(w) = loaded_cholesky(&r_in, loading)
+            .and_then(|c| lcmv_weights_with(&c, &steering[l.source_index], &nulls))
+        {
+            weights[l.source_index] = w;
+        }
+    }
     Ok(Identification {
         matches,
         weights,
         threshold,
         leader,
     })
+}
+
+/// `R − hhᴴ` with `h = (1/K)·Σₙ x(n)·c_τ(n)` the array's response to the code at phase
+/// `code_phase_chips` (series K × 2M as in [`identify_with`]): the covariance of the
+/// block with that code's signal taken out.
+fn without_code(
+    r: &CMatrix,
+    series: &nalgebra::DMatrix<f64>,
+    chips: &[f64],
+    config: IdentifyConfig,
+    code_phase_chips: f64,
+) -> CMatrix {
+    let (k, m2) = series.shape();
+    let m = m2 / 2;
+    let rho = 1.0 / config.samples_per_chip;
+    let code: Vec<f64> = (0..k)
+        .map(|n| chips[(n as f64 * rho + code_phase_chips + 1e-9).floor() as usize % CODE_LEN])
+        .collect();
+    let dot = |col: usize| -> f64 {
+        series
+            .column(col)
+            .iter()
+            .zip(&code)
+            .map(|(x, c)| x * c)
+            .sum::<f64>()
+            / k.max(1) as f64
+    };
+    let h = CVector::from_iterator(m, (0..m).map(|i| C64::new(dot(i), dot(m + i))));
+    r - &h * h.adjoint()
 }
 
 /// One-shot identification: see [`identify_with`].
