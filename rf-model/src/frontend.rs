@@ -33,8 +33,12 @@
 //! the simulator sent before array frame `seq` has arrived before it processes it.
 //! The MAVLink links are separate connections, so both sides carry cumulative
 //! counts of MAVLink frames sent on them; the receiver of a count waits (with a
-//! bounded timeout) until it has read as many. A real receiver sends `flags` 0 and
-//! zero counts; the companion's counts are then ignored.
+//! bounded timeout) until it has read as many. The counts are also the frame
+//! boundaries: the simulator applies the frames an acknowledgement counts at that
+//! frame's boundary and holds any later ones for the next, so what a companion
+//! sends takes effect at the same simulated time however the bytes were timed. A
+//! real receiver sends `flags` 0 and zero counts; the companion's counts are then
+//! ignored.
 //!
 //! A decoder refuses a frame whose version, kind, length, checksum or contents are
 //! wrong, counts it by reason in [`DecodeStats`], and goes on with the next magic.

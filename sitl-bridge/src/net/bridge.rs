@@ -1018,6 +1018,8 @@ mod tests {
 
     use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, MavCmd, MavResult};
 
+    use super::super::radio::RadioConfig;
+
     use crate::sim::Airframe;
     use crate::world::{CMAC_HOME, WorldConfig};
 
@@ -1120,6 +1122,149 @@ mod tests {
         // The hook looks again after the next step (2.5 ms later).
         let armed = seen.armed_at_s.expect("the vehicle armed");
         assert!((armed - sent - 0.0025).abs() < 1e-9, "armed at {armed}");
+    }
+
+    /// Records, for every frame of the companion (component 191) the hook
+    /// sees, the simulated time of the step the world was at.
+    struct CompanionFrames {
+        now_s: f64,
+        seen: Arc<Mutex<Vec<(&'static str, u32, f64)>>>,
+    }
+
+    impl WorldHook for CompanionFrames {
+        fn after_step(&mut self, world: &mut World, _io: &mut HookIo) {
+            self.now_s = world.time_s();
+        }
+        fn on_gcs_frame(&mut self, _vehicle: usize, header: &MavHeader, msg: &MavMessage) {
+            if let (191, MavMessage::HEARTBEAT(hb)) = (header.component_id, msg) {
+                let seen = &mut self.seen.lock().expect("lock");
+                seen.push(("autopilot link", hb.custom_mode, self.now_s));
+            }
+        }
+        fn on_radio_frame(&mut self, header: &MavHeader, msg: &MavMessage) {
+            if let (191, MavMessage::HEARTBEAT(hb)) = (header.component_id, msg) {
+                let seen = &mut self.seen.lock().expect("lock");
+                seen.push(("radio", hb.custom_mode, self.now_s));
+            }
+        }
+    }
+
+    fn companion_heartbeat(n: u32) -> Vec<u8> {
+        use mavlink::dialects::ardupilotmega::{
+            HEARTBEAT_DATA, MavAutopilot, MavModeFlag, MavState, MavType,
+        };
+        let header = MavHeader {
+            system_id: 1,
+            component_id: 191,
+            sequence: n as u8,
+        };
+        encode_v2(
+            header,
+            &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                // Tells the frames apart.
+                custom_mode: n,
+                mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+                autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+                base_mode: MavModeFlag::empty(),
+                system_status: MavState::MAV_STATE_ACTIVE,
+                mavlink_version: 3,
+            }),
+        )
+    }
+
+    /// The next array frame on `rf` (10 s at most).
+    fn next_array_frame(
+        rf: &mut std::net::TcpStream,
+        d: &mut rf_model::frontend::Decoder,
+    ) -> rf_model::frontend::ArrayFrame {
+        use std::io::Read;
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let mut buf = vec![0u8; 65536];
+        loop {
+            if let Some(Ok(rf_model::frontend::Message::Array(f))) = d.next_message() {
+                return f;
+            }
+            assert!(Instant::now() < deadline, "no array frame within 10 s");
+            match rf.read(&mut buf) {
+                Ok(0) => panic!("the RF port closed"),
+                Ok(n) => d.push(&buf[..n]),
+                Err(_) => {}
+            }
+        }
+    }
+
+    #[test]
+    fn in_lockstep_companion_frames_beyond_the_ack_count_take_effect_at_the_next_frame() {
+        use rf_model::frontend::{Message as RfMessage, encode};
+        use std::io::Write;
+        use std::net::TcpStream;
+
+        let seen = Arc::new(Mutex::new(Vec::new()));
+        let cfg = BridgeConfig {
+            duration_s: Some(5.0),
+            hook: Some(Box::new(CompanionFrames {
+                now_s: 0.0,
+                seen: Arc::clone(&seen),
+            })),
+            radio: RadioConfig::ephemeral(),
+            ..BridgeConfig::new(endpoints(1), ClockMode::Lockstep)
+        };
+        let world = World::new(&WorldConfig::new(1, CMAC_HOME, airframe())).expect("world");
+        let bridge = Bridge::start(world, cfg).expect("bridge starts");
+        let connect = |a: SocketAddr| {
+            let s = TcpStream::connect(a).expect("connect");
+            s.set_read_timeout(Some(Duration::from_millis(20)))
+                .expect("timeout");
+            s
+        };
+        let mut rf = connect(bridge.rf_ports()[0]);
+        let mut ap = connect(bridge.ports()[0].companion);
+        let mut modem = connect(bridge.radio_ports()[0]);
+        let mut d = rf_model::frontend::Decoder::new();
+        let ack = |rf: &mut TcpStream, seq: u32, autopilot: u32, radio: u32| {
+            let sent = LinkCounts { autopilot, radio };
+            rf.write_all(&encode(&RfMessage::Ack { seq, sent }))
+                .expect("ack");
+        };
+        let f = next_array_frame(&mut rf, &mut d);
+        // Acknowledged with nothing written, then a frame on each link, as a
+        // companion answering a MAVLink frame after its ack would send them.
+        ack(&mut rf, f.seq, 0, 0);
+        ap.write_all(&companion_heartbeat(1)).expect("send");
+        modem.write_all(&companion_heartbeat(2)).expect("send");
+        // Wall time for them to arrive while the world steps to the next frame.
+        std::thread::sleep(Duration::from_millis(200));
+        let g = next_array_frame(&mut rf, &mut d);
+        ack(&mut rf, g.seq, 1, 1);
+        let h = next_array_frame(&mut rf, &mut d);
+        ack(&mut rf, h.seq, 1, 1);
+        drop((rf, ap, modem));
+        let summary = bridge.join().expect("clean run");
+        assert_eq!(summary.rf.ack_timeouts, 0);
+
+        let seen = seen.lock().expect("lock");
+        let at = |link: &str| {
+            seen.iter()
+                .find(|(l, n, _)| *l == link && *n > 0)
+                .map(|(_, _, t)| *t)
+                .unwrap_or_else(|| panic!("no {link} heartbeat: {seen:?}"))
+        };
+        let g_s = g.time_us as f64 * 1e-6;
+        // Routed at the boundary of frame g (the ack of g counts it), not at
+        // the step it arrived in (just after frame f).
+        let ap_s = at("autopilot link");
+        assert!(
+            (ap_s - g_s).abs() < 1e-9,
+            "routed at {ap_s} s, frame g at {g_s} s"
+        );
+        // Transmitted at g's boundary, heard by the ground station 20 ms of
+        // latency later: in the step reaching g + 20 ms, whose hook has not
+        // run yet (one 2.5 ms step before).
+        let radio_s = at("radio") + 0.0025;
+        assert!(
+            (radio_s - (g_s + 0.020)).abs() < 1e-9,
+            "heard at {radio_s} s, frame g at {g_s} s"
+        );
     }
 
     #[test]
