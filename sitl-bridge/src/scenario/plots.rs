@@ -42,6 +42,14 @@ pub struct Spectrum {
     pub beam_az_cut_db: Vec<f64>,
     #[serde(default)]
     pub beam_el_cut_db: Vec<f64>,
+    /// The beam's gain at each source's estimated direction, dB (0 at the leader).
+    #[serde(default)]
+    pub beam_at_sources_db: Vec<f64>,
+    /// The pattern along the sources' elevations (through every source), dB.
+    #[serde(default)]
+    pub beam_track_az_deg: Vec<f64>,
+    #[serde(default)]
+    pub beam_track_db: Vec<f64>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -83,6 +91,94 @@ impl Spectrum {
             .map_or(0, |(i, _)| i);
         self.music_db[row].clone()
     }
+}
+
+/// One follower's leader beam as the beam plots draw it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BeamCurve {
+    pub name: String,
+    /// Azimuths (deg, body) and the gain there, dB relative to the look direction.
+    pub az_deg: Vec<f64>,
+    pub gain_db: Vec<f64>,
+    /// The leader's estimated azimuth (the look direction).
+    pub leader_az_deg: Option<f64>,
+    /// The other sources MUSIC estimated: azimuth and the beam's gain at their
+    /// estimated direction, dB.
+    pub estimated: Vec<(f64, f64)>,
+    /// The scenario's interferers' true azimuths in the body frame at that time.
+    pub truth_az_deg: Vec<f64>,
+}
+
+impl Spectrum {
+    /// This spectrum's beam: the cut through every source when the companion wrote
+    /// one, else the cut at the leader's elevation (older files).
+    pub fn beam_curve(&self, name: String, truth_az_deg: Vec<f64>) -> BeamCurve {
+        let (az_deg, gain_db) = if !self.beam_track_db.is_empty()
+            && self.beam_track_db.len() == self.beam_track_az_deg.len()
+        {
+            (self.beam_track_az_deg.clone(), self.beam_track_db.clone())
+        } else {
+            let step = 360.0 / self.beam_az_cut_db.len().max(1) as f64;
+            (
+                (0..self.beam_az_cut_db.len())
+                    .map(|i| i as f64 * step)
+                    .collect(),
+                self.beam_az_cut_db.clone(),
+            )
+        };
+        let estimated = self
+            .sources
+            .iter()
+            .zip(&self.beam_at_sources_db)
+            .enumerate()
+            .filter(|(i, _)| Some(*i) != self.leader_index)
+            .map(|(_, (src, g))| (src.az_deg, *g))
+            .collect();
+        BeamCurve {
+            name,
+            az_deg,
+            gain_db,
+            leader_az_deg: self
+                .leader_index
+                .and_then(|i| self.sources.get(i))
+                .map(|s| s.az_deg),
+            estimated,
+            truth_az_deg,
+        }
+    }
+}
+
+/// The true azimuths (deg, body frame, by the vehicle's heading) from vehicle `v` to
+/// the scenario's interferers at the truth sample nearest `t_s` (moving interferers
+/// placed from the swarm leader as the script places them).
+pub fn true_interferers_az_deg(
+    sc: &super::spec::Scenario,
+    trace: &Trace,
+    v: usize,
+    t_s: f64,
+) -> Vec<f64> {
+    let Some(sample) = trace
+        .samples
+        .iter()
+        .min_by(|a, b| (a.t_s - t_s).abs().total_cmp(&(b.t_s - t_s).abs()))
+    else {
+        return Vec::new();
+    };
+    let l = sc.swarm_leader().unwrap_or(0);
+    let (Some(lp), Some(ly), Some(vp), Some(vy)) = (
+        sample.pos_ned_m.get(l),
+        sample.yaw_rad.get(l),
+        sample.pos_ned_m.get(v),
+        sample.yaw_rad.get(v),
+    ) else {
+        return Vec::new();
+    };
+    (0..sc.interferers.len())
+        .map(|k| {
+            let d = sc.interferer_pos_ned_m(k, lp, *ly) - vp;
+            (d.y.atan2(d.x) - vy).to_degrees().rem_euclid(360.0)
+        })
+        .collect()
 }
 
 type DrawResult = Result<(), String>;
@@ -472,83 +568,203 @@ pub fn music_az_cut(
     )
 }
 
-/// The MVDR beam pattern in dB over azimuth (paper fig. 9/15/16).
-pub fn beam_db(
-    dir: &Path,
-    curves: &[(String, Vec<f64>)],
-    marks: &[f64],
-) -> Result<Vec<String>, String> {
-    az_curve(
-        dir,
-        "beam_pattern_db",
-        "MVDR beam pattern at the leader's elevation",
-        "gain (dB)",
-        curves,
-        marks,
-    )
+/// Lowest gain the beam plots show, dB; deeper nulls sit on this floor.
+const BEAM_FLOOR_DB: f64 = -60.0;
+
+/// What the beam plots say under their title.
+const BEAM_NOTE: &str = "0 dB = look direction (leader); nulls on the estimated interferers; \
+                         above 0 dB: sidelobes where no power arrives (unconstrained)";
+
+/// The MVDR/LCMV beam pattern in dB over azimuth (paper fig. 9/15/16): the
+/// look direction solid, estimated interferers as triangles at their null depth,
+/// true interferer directions dashed.
+pub fn beam_db(dir: &Path, curves: &[BeamCurve]) -> Result<Vec<String>, String> {
+    let all: Vec<f64> = curves
+        .iter()
+        .flat_map(|c| c.gain_db.iter().copied())
+        .filter(|x| x.is_finite())
+        .collect();
+    if all.is_empty() {
+        return Ok(Vec::new());
+    }
+    let hi = all.iter().copied().fold(0.0f64, f64::max) + 3.0;
+    let lo = BEAM_FLOOR_DB;
+    render!(dir, "beam_pattern_db", (1000, 560), |root| {
+        let (top, body) = root.split_vertically(30);
+        top.draw(&Text::new(BEAM_NOTE, (60, 8), ("sans-serif", 14)))
+            .map_err(e2s)?;
+        let mut chart = ChartBuilder::on(&body)
+            .caption(
+                "leader beam pattern (LCMV) through the sources' elevations",
+                ("sans-serif", 22),
+            )
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..360.0, lo..hi)
+            .map_err(e2s)?;
+        chart
+            .configure_mesh()
+            .x_desc("azimuth (deg, body)")
+            .y_desc("gain rel. look direction (dB)")
+            .draw()
+            .map_err(e2s)?;
+        chart
+            .draw_series(LineSeries::new(
+                vec![(0.0, 0.0), (360.0, 0.0)],
+                BLACK.mix(0.5).stroke_width(1),
+            ))
+            .map_err(e2s)?;
+        for (k, c) in curves.iter().enumerate() {
+            let col = color(k);
+            if let Some(a) = c.leader_az_deg {
+                chart
+                    .draw_series(LineSeries::new(
+                        vec![(a, lo), (a, hi)],
+                        col.mix(0.6).stroke_width(1),
+                    ))
+                    .map_err(e2s)?;
+            }
+            for a in &c.truth_az_deg {
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        vec![(*a, lo), (*a, hi)],
+                        6,
+                        4,
+                        col.stroke_width(1),
+                    ))
+                    .map_err(e2s)?;
+            }
+            chart
+                .draw_series(LineSeries::new(
+                    c.az_deg
+                        .iter()
+                        .zip(&c.gain_db)
+                        .map(|(a, g)| (*a, g.clamp(lo, hi))),
+                    col.stroke_width(2),
+                ))
+                .map_err(e2s)?
+                .label(c.name.clone())
+                .legend(legend_key(col));
+            chart
+                .draw_series(
+                    c.estimated
+                        .iter()
+                        .map(|(a, g)| TriangleMarker::new((*a, g.clamp(lo, hi)), 7, col.filled())),
+                )
+                .map_err(e2s)?;
+            chart
+                .draw_series(c.estimated.iter().map(|(a, g)| {
+                    let label = if *g <= lo {
+                        format!("< {lo:.0} dB")
+                    } else {
+                        format!("{g:.0} dB")
+                    };
+                    Text::new(
+                        label,
+                        (*a + 2.0, (g.clamp(lo, hi) + 6.0).min(hi)),
+                        ("sans-serif", 13).into_font().color(&col),
+                    )
+                }))
+                .map_err(e2s)?;
+        }
+        // Legend entries for the marks (drawn off the plot area).
+        chart
+            .draw_series(std::iter::empty::<TriangleMarker<(f64, f64), i32>>())
+            .map_err(e2s)?
+            .label("estimated interferer (gain there)")
+            .legend(|(x, y)| TriangleMarker::new((x + 9, y), 6, BLACK.filled()));
+        chart
+            .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+            .map_err(e2s)?
+            .label("true interferer direction")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 7, y)], BLACK.stroke_width(1)));
+        chart
+            .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+            .map_err(e2s)?
+            .label("look direction (leader, estimated)")
+            .legend(|(x, y)| PathElement::new(vec![(x + 9, y - 6), (x + 9, y + 6)], BLACK));
+        draw_legend(&mut chart, SeriesLabelPosition::LowerRight)?;
+        Ok(())
+    })
 }
 
-/// The MVDR beam pattern in polar form, radius = gain in dB above −40 dB
-/// (paper fig. 8/13/14).
-pub fn beam_polar(dir: &Path, curves: &[(String, Vec<f64>)]) -> Result<Vec<String>, String> {
-    if curves.iter().all(|(_, c)| c.is_empty()) {
+/// The same beams in polar form, radius = gain in dB above the floor (paper
+/// fig. 8/13/14), with the same marks.
+pub fn beam_polar(dir: &Path, curves: &[BeamCurve]) -> Result<Vec<String>, String> {
+    if curves.iter().all(|c| c.gain_db.is_empty()) {
         return Ok(Vec::new());
     }
     const FLOOR_DB: f64 = -40.0;
     let peak = curves
         .iter()
-        .flat_map(|(_, c)| c.iter().copied())
+        .flat_map(|c| c.gain_db.iter().copied())
         .filter(|x| x.is_finite())
-        .fold(f64::MIN, f64::max);
+        .fold(0.0f64, f64::max);
     let r_max = (peak - FLOOR_DB).max(1.0);
-    render!(dir, "beam_pattern_polar", (800, 800), |root| {
-        let lim = r_max * 1.1;
-        let mut chart = ChartBuilder::on(root)
-            .caption("MVDR beam pattern (polar, dB)", ("sans-serif", 22))
+    let polar = |az_deg: f64, r: f64| {
+        let a = az_deg.to_radians();
+        (r * a.sin(), r * a.cos())
+    };
+    render!(dir, "beam_pattern_polar", (800, 860), |root| {
+        let (top, body) = root.split_vertically(30);
+        top.draw(&Text::new(
+            "bold ring: 0 dB = look direction (dot); centre: -40 dB or deeper",
+            (20, 8),
+            ("sans-serif", 14),
+        ))
+        .map_err(e2s)?;
+        let lim = r_max * 1.12;
+        let mut chart = ChartBuilder::on(&body)
+            .caption("leader beam pattern (polar, dB)", ("sans-serif", 22))
             .margin(20)
             .build_cartesian_2d(-lim..lim, -lim..lim)
             .map_err(e2s)?;
         // Rings every 10 dB and spokes every 30°; 0° (the body's nose) up,
-        // clockwise as the azimuth convention.
+        // clockwise as the azimuth convention; the 0 dB ring bold.
         for k in 1..=((r_max / 10.0).ceil() as usize) {
             let r = (k as f64 * 10.0).min(r_max);
-            let ring: Vec<(f64, f64)> = (0..=360)
-                .map(|d| {
-                    let a = (d as f64).to_radians();
-                    (r * a.sin(), r * a.cos())
-                })
-                .collect();
+            let ring: Vec<(f64, f64)> = (0..=360).map(|d| polar(d as f64, r)).collect();
             chart
                 .draw_series(LineSeries::new(ring, BLACK.mix(0.2)))
                 .map_err(e2s)?;
         }
+        let ring0: Vec<(f64, f64)> = (0..=360).map(|d| polar(d as f64, -FLOOR_DB)).collect();
+        chart
+            .draw_series(LineSeries::new(ring0, BLACK.mix(0.7).stroke_width(2)))
+            .map_err(e2s)?;
         for d in (0..360).step_by(30) {
-            let a = (d as f64).to_radians();
             chart
                 .draw_series(LineSeries::new(
-                    vec![(0.0, 0.0), (r_max * a.sin(), r_max * a.cos())],
+                    vec![(0.0, 0.0), polar(d as f64, r_max)],
                     BLACK.mix(0.2),
                 ))
                 .map_err(e2s)?;
             chart
                 .draw_series(std::iter::once(Text::new(
                     format!("{d}°"),
-                    (1.05 * r_max * a.sin(), 1.05 * r_max * a.cos()),
+                    polar(d as f64, 1.06 * r_max),
                     ("sans-serif", 13),
                 )))
                 .map_err(e2s)?;
         }
-        for (k, (name, c)) in curves.iter().enumerate() {
+        for (k, c) in curves.iter().enumerate() {
             let col = color(k);
-            let step = 360.0 / c.len().max(1) as f64;
+            for a in &c.truth_az_deg {
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        vec![(0.0, 0.0), polar(*a, r_max)],
+                        6,
+                        4,
+                        col.stroke_width(1),
+                    ))
+                    .map_err(e2s)?;
+            }
             let mut pts: Vec<(f64, f64)> = c
+                .az_deg
                 .iter()
-                .enumerate()
-                .map(|(i, db)| {
-                    let r = (db - FLOOR_DB).max(0.0);
-                    let a = (i as f64 * step).to_radians();
-                    (r * a.sin(), r * a.cos())
-                })
+                .zip(&c.gain_db)
+                .map(|(a, db)| polar(*a, (db - FLOOR_DB).max(0.0)))
                 .collect();
             if let Some(first) = pts.first().copied() {
                 pts.push(first);
@@ -556,9 +772,43 @@ pub fn beam_polar(dir: &Path, curves: &[(String, Vec<f64>)]) -> Result<Vec<Strin
             chart
                 .draw_series(LineSeries::new(pts, col.stroke_width(2)))
                 .map_err(e2s)?
-                .label(name.clone())
+                .label(c.name.clone())
                 .legend(legend_key(col));
+            chart
+                .draw_series(c.estimated.iter().map(|(a, g)| {
+                    TriangleMarker::new(polar(*a, (g - FLOOR_DB).max(0.0)), 7, col.filled())
+                }))
+                .map_err(e2s)?;
+            chart
+                .draw_series(
+                    c.leader_az_deg
+                        .map(|a| Circle::new(polar(a, -FLOOR_DB), 6, col.filled())),
+                )
+                .map_err(e2s)?;
+            chart
+                .draw_series(c.estimated.iter().map(|(a, g)| {
+                    Text::new(
+                        if *g <= FLOOR_DB {
+                            format!("{a:.0}°: < {FLOOR_DB:.0} dB")
+                        } else {
+                            format!("{a:.0}°: {g:.0} dB")
+                        },
+                        polar(*a, 0.55 * r_max),
+                        ("sans-serif", 13).into_font().color(&col),
+                    )
+                }))
+                .map_err(e2s)?;
         }
+        chart
+            .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+            .map_err(e2s)?
+            .label("true interferer direction")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 7, y)], BLACK.stroke_width(1)));
+        chart
+            .draw_series(std::iter::empty::<TriangleMarker<(f64, f64), i32>>())
+            .map_err(e2s)?
+            .label("estimated interferer (gain there)")
+            .legend(|(x, y)| TriangleMarker::new((x + 9, y), 6, BLACK.filled()));
         draw_legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         Ok(())
     })

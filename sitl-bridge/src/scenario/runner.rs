@@ -727,7 +727,8 @@ fn draw_plots(sc: &Scenario, dir: &Path, trace: &metrics::Trace) -> Vec<String> 
                 }
                 let who = format!("vehicle {i} ({})", sc.vehicles[i].ifc);
                 cuts.push((who.clone(), s.az_cut_db()));
-                beams.push((who, s.beam_az_cut_db.clone()));
+                let truth = plots::true_interferers_az_deg(sc, trace, i, s.t_s);
+                beams.push(s.beam_curve(who, truth));
                 if let Some(l) = s.leader_index.and_then(|k| s.sources.get(k)) {
                     marks.push(l.az_deg);
                 }
@@ -737,7 +738,7 @@ fn draw_plots(sc: &Scenario, dir: &Path, trace: &metrics::Trace) -> Vec<String> 
     }
     if !cuts.is_empty() {
         add(plots::music_az_cut(dir, &cuts, &marks));
-        add(plots::beam_db(dir, &beams, &marks));
+        add(plots::beam_db(dir, &beams));
         add(plots::beam_polar(dir, &beams));
     }
     files
