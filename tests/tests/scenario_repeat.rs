@@ -7,16 +7,14 @@ mod scenario_common;
 use scenario_common::{run_ok, temp_dir};
 use swarm_e2e::workspace_root;
 
-/// Issue 5: lockstep runs repeat exactly. They do on a quiet machine, but not yet
-/// under load: the figures then differ in the sixth digit (seen in CI:
-/// min_separation_m 2.683579 against 2.683582 m). Some input still reaches the
-/// world or a companion at a point that depends on timing; holding the companions'
-/// periodic sends until their first array frame was tried and did not close it (the
-/// runs still differed under four busy loops). Applying the companions' frames only
-/// at array-frame boundaries, exactly as many as each ack counts, is the next thing
-/// to try.
+/// Issue 5: lockstep runs repeat exactly, on a quiet machine and under load (CI
+/// runs tests side by side on 2 cores). What makes it hold: every companion frame
+/// takes effect at an array-frame boundary, exactly as many as the companion's
+/// acknowledgement counts (the bridge holds the rest for the next boundary), and
+/// the companion acts only on array frames: its clock is the frames' time from
+/// the first frame to the end of the RF connection, and MAVLink frames are
+/// handled at the next array frame in a fixed order.
 #[test]
-#[ignore = "repeats on a quiet machine; under parallel load the runs differ in the sixth digit (see the comment)"]
 fn two_lockstep_runs_of_one_seed_give_the_same_summary() {
     let dir = temp_dir("repeat");
     // A short arrow: 30 s, judged from 20 s.

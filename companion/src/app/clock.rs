@@ -98,6 +98,11 @@ impl MissionClock {
         self.lockstep || self.holding(wall)
     }
 
+    /// Whether the clock is held at 0 waiting for the first frame at `wall`.
+    pub fn in_start_hold(&self, wall: Instant) -> bool {
+        self.holding(wall)
+    }
+
     fn holding(&self, wall: Instant) -> bool {
         self.last_frame.is_none() && self.hold_until.is_some_and(|u| wall < u)
     }

@@ -140,6 +140,9 @@ pub struct App {
     radio_heard: HashMap<u8, f64>,
     radio_gcs_until_s: f64,
     waiting_logged_s: Option<f64>,
+    /// Wall instant of the last "waiting" line during the start hold (mission
+    /// time stands at 0 then).
+    hold_logged: Option<Instant>,
     intervals_requested: bool,
     wrong_freq_warned: bool,
     frames_processed: u64,
@@ -337,6 +340,7 @@ impl App {
             radio_heard: HashMap::new(),
             radio_gcs_until_s: f64::NEG_INFINITY,
             waiting_logged_s: None,
+            hold_logged: None,
             intervals_requested: false,
             wrong_freq_warned: false,
             frames_processed: 0,
@@ -918,6 +922,20 @@ impl App {
             // The start hold ran out, or the lockstep simulator left.
             let now = self.clock.now_s(wall);
             self.handle_deferred(now);
+        }
+        if self.clock.in_start_hold(wall)
+            && self.vehicle.heartbeat.is_none()
+            && self.hold_logged.is_none_or(|t| {
+                wall.saturating_duration_since(t) >= Duration::from_secs_f64(WAITING_LOG_INTERVAL_S)
+            })
+        {
+            // Only a log line: nothing is sent before the first frame.
+            info!(
+                "waiting for autopilot heartbeat on {} (periodic messages wait for the first array frame, {} s at most)",
+                self.cfg.autopilot,
+                FIRST_FRAME_GRACE.as_secs()
+            );
+            self.hold_logged = Some(wall);
         }
         // While frames flow, periodic work is driven by frame time (lockstep).
         if !self.clock.frames_flowing(wall) {

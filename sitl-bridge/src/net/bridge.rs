@@ -1124,11 +1124,14 @@ mod tests {
         assert!((armed - sent - 0.0025).abs() < 1e-9, "armed at {armed}");
     }
 
+    /// (link, the heartbeat's custom_mode, simulated time of the step).
+    type Seen191 = Vec<(&'static str, u32, f64)>;
+
     /// Records, for every frame of the companion (component 191) the hook
     /// sees, the simulated time of the step the world was at.
     struct CompanionFrames {
         now_s: f64,
-        seen: Arc<Mutex<Vec<(&'static str, u32, f64)>>>,
+        seen: Arc<Mutex<Seen191>>,
     }
 
     impl WorldHook for CompanionFrames {
