@@ -90,6 +90,7 @@ fn rig() -> Rig {
         &LeaderTrack {
             pos: leader,
             vel_ned_mps: Vector3::new(5.0, 0.0, 0.0),
+            accel_ned_mss: None,
             yaw_deg: 0.0,
             sender_time_s: 0.0,
             receive_time_s: 0.0,

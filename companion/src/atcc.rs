@@ -15,10 +15,13 @@ use rf_model::{IfcError, IfcId};
 use crate::guidance::LeaderTrack;
 use crate::guidance::frames::yaw_of_quaternion;
 
-/// FOLLOW_TARGET est_capabilities bits: position, velocity, attitude + rates.
+/// FOLLOW_TARGET est_capabilities bits always sent: position, velocity, attitude +
+/// rates. [`CAP_ACC`] is added when the ATCC carries an acceleration.
 pub const EST_CAPABILITIES: u8 = 1 | 2 | 8;
 const CAP_POS: u8 = 1;
 const CAP_VEL: u8 = 2;
+/// est_capabilities bit 2: `acc` holds the sender's acceleration.
+pub const CAP_ACC: u8 = 4;
 const CAP_ATT: u8 = 8;
 const NOBODY: u8 = 0xFF;
 
@@ -86,6 +89,9 @@ pub struct Atcc {
     pub pos: GeoPoint,
     /// Velocity NED, m/s.
     pub vel_ned_mps: Vector3<f64>,
+    /// Acceleration NED, m/s², measured on board (`acc`, est_capabilities bit 2);
+    /// `None` = unknown.
+    pub accel_ned_mss: Option<Vector3<f64>>,
     /// Attitude quaternion [w, x, y, z] (all zero = unknown).
     pub attitude_q: [f32; 4],
     /// Body rates (roll, pitch, yaw), rad/s.
@@ -127,8 +133,9 @@ pub enum AtccError {
 }
 
 impl Atcc {
-    /// The FOLLOW_TARGET carrying this ATCC (acc = 0, est_capabilities = pos, vel,
-    /// att). Non-finite values go out as 0 (unknown), never as NaN.
+    /// The FOLLOW_TARGET carrying this ATCC (est_capabilities = pos, vel, att, and
+    /// acc when the acceleration is known; acc = 0 otherwise). Non-finite values go
+    /// out as 0 (unknown), never as NaN; a non-finite acceleration is not sent.
     pub fn to_follow_target(&self) -> FOLLOW_TARGET_DATA {
         let (ft, fg) = self.follow.map_or((NOBODY, NOBODY), |f| (f.tier, f.group));
         let custom_state = u64::from(self.ifc.tier)
@@ -146,6 +153,10 @@ impl Atcc {
                 0
             }
         };
+        let acc = self
+            .accel_ned_mss
+            .map(|a| a.map(|v| v as f32))
+            .filter(|a| a.iter().all(|v| v.is_finite()));
         FOLLOW_TARGET_DATA {
             timestamp: self.time_ms,
             custom_state,
@@ -157,16 +168,17 @@ impl Atcc {
                 f(self.vel_ned_mps.y),
                 f(self.vel_ned_mps.z),
             ],
-            acc: [0.0; 3],
+            acc: acc.map_or([0.0; 3], |a| [a.x, a.y, a.z]),
             attitude_q: self.attitude_q.map(clean),
             rates: self.rates.map(clean),
             position_cov: self.pos_var.map(clean),
-            est_capabilities: EST_CAPABILITIES,
+            est_capabilities: EST_CAPABILITIES | if acc.is_some() { CAP_ACC } else { 0 },
         }
     }
 
     /// The ATCC in a FOLLOW_TARGET from system `sysid`. Missing velocity or attitude
-    /// (per est_capabilities) read as zero (unknown).
+    /// (per est_capabilities) read as zero (unknown), a missing acceleration as
+    /// `None`.
     pub fn from_follow_target(sysid: u8, m: &FOLLOW_TARGET_DATA) -> Result<Atcc, AtccError> {
         if m.est_capabilities & CAP_POS == 0 {
             return Err(AtccError::NoPosition {
@@ -191,8 +203,12 @@ impl Atcc {
         finite("alt", &[m.alt])?;
         let has_vel = m.est_capabilities & CAP_VEL != 0;
         let has_att = m.est_capabilities & CAP_ATT != 0;
+        let has_acc = m.est_capabilities & CAP_ACC != 0;
         if has_vel {
             finite("vel", &m.vel)?;
+        }
+        if has_acc {
+            finite("acc", &m.acc)?;
         }
         if has_att {
             finite("attitude_q", &m.attitude_q)?;
@@ -229,6 +245,13 @@ impl Atcc {
             } else {
                 Vector3::zeros()
             },
+            accel_ned_mss: has_acc.then(|| {
+                Vector3::new(
+                    f64::from(m.acc[0]),
+                    f64::from(m.acc[1]),
+                    f64::from(m.acc[2]),
+                )
+            }),
             attitude_q: if has_att { m.attitude_q } else { [0.0; 4] },
             rates: if has_att { m.rates } else { [0.0; 3] },
             pos_var: m.position_cov,
@@ -257,6 +280,7 @@ impl Atcc {
         LeaderTrack {
             pos: self.pos,
             vel_ned_mps: v,
+            accel_ned_mss: self.accel_ned_mss,
             yaw_deg,
             sender_time_s: self.time_ms as f64 * 1e-3,
             receive_time_s,
@@ -284,6 +308,7 @@ mod tests {
             beacon_power_dbm: -7,
             pos: GeoPoint::new(-35.363_261_9, 149.165_230_1, 612.5),
             vel_ned_mps: Vector3::new(5.0, -0.25, 0.5),
+            accel_ned_mss: Some(Vector3::new(-2.5, 0.75, -0.125)),
             attitude_q: quaternion_of_euler(0.02, -0.1, 120f64.to_radians()),
             rates: [0.01, -0.02, 0.3],
             pos_var: [0.5, 0.5, 1.2],
@@ -296,8 +321,21 @@ mod tests {
         let m = sample().to_follow_target();
         // tier 3, group 2, follows 2.2, flags 0b1101, power −7 dBm = 0xF9.
         assert_eq!(m.custom_state, 0x0000_F90D_0202_0203);
-        assert_eq!(m.est_capabilities, 11);
-        assert_eq!(m.acc, [0.0; 3]);
+        // pos, vel, acc, att.
+        assert_eq!(m.est_capabilities, 15);
+        assert_eq!(m.acc, [-2.5, 0.75, -0.125]);
+        let unknown = Atcc {
+            accel_ned_mss: None,
+            ..sample()
+        }
+        .to_follow_target();
+        assert_eq!((unknown.est_capabilities, unknown.acc), (11, [0.0; 3]));
+        let nan = Atcc {
+            accel_ned_mss: Some(Vector3::new(0.0, f64::NAN, 0.0)),
+            ..sample()
+        }
+        .to_follow_target();
+        assert_eq!((nan.est_capabilities, nan.acc), (11, [0.0; 3]));
         let nobody = Atcc {
             follow: None,
             ifc: IfcId::SWARM_LEADER,
@@ -323,12 +361,22 @@ mod tests {
         assert!((b.pos.lon_deg - a.pos.lon_deg).abs() < 1e-7);
         assert!((b.pos.alt_m - 612.5).abs() < 1e-4);
         assert!((b.vel_ned_mps - a.vel_ned_mps).norm() < 1e-6);
+        assert_eq!(b.accel_ned_mss, a.accel_ned_mss);
         assert!((b.yaw_deg().expect("attitude") - 120.0).abs() < 1e-3);
         for bits in 0..64u8 {
             assert_eq!(AtccFlags::from_bits(bits).bits(), bits);
         }
         let t = b.leader_track(124.0);
         assert!((t.sender_time_s - 123.456).abs() < 1e-9 && t.beacon_power_dbm == -7.0);
+        assert_eq!(t.accel_ned_mss, Some(Vector3::new(-2.5, 0.75, -0.125)));
+        // Without the acc bit the field is unknown, whatever it holds.
+        let mut m = a.to_follow_target();
+        m.est_capabilities &= !CAP_ACC;
+        let c = Atcc::from_follow_target(3, &m).expect("valid");
+        assert_eq!(
+            (c.accel_ned_mss, c.leader_track(0.0).accel_ned_mss),
+            (None, None)
+        );
         assert!((t.yaw_deg - 120.0).abs() < 1e-3);
     }
 
@@ -360,6 +408,12 @@ mod tests {
             e.to_string(),
             "FOLLOW_TARGET from system 3: vel is not finite"
         );
+        let mut m = good.clone();
+        m.acc[2] = f32::INFINITY;
+        assert!(matches!(
+            Atcc::from_follow_target(3, &m),
+            Err(AtccError::NotFinite { field: "acc", .. })
+        ));
         let mut m = good.clone();
         m.alt = f32::INFINITY;
         assert!(matches!(

@@ -146,6 +146,7 @@ fn fly_path(
                 LeaderTrack {
                     pos: frame.geo_of(&(l_then + b_l + n_l)),
                     vel_ned_mps: v_then,
+                    accel_ned_mss: None,
                     yaw_deg: yaw_then,
                     sender_time_s: t,
                     receive_time_s: t + RADIO_LATENCY_S,
@@ -365,6 +366,7 @@ fn track(t: f64, north_m: f64) -> LeaderTrack {
     LeaderTrack {
         pos: frame.geo_of(&Vector3::new(north_m, 0.0, -10.0)),
         vel_ned_mps: Vector3::new(5.0, 0.0, 0.0),
+        accel_ned_mss: None,
         yaw_deg: 0.0,
         sender_time_s: t,
         receive_time_s: t,
@@ -816,4 +818,233 @@ impl TrackAt {
             ..self.0
         }
     }
+}
+
+#[test]
+fn the_leaders_measured_acceleration_is_fed_forward_and_extrapolated_with() {
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, 0.0),
+        link_latency_s: 0.1,
+        accel_ff_deadband_mss: 0.0,
+        ..GuidanceConfig::default()
+    };
+    // Braking at 2.5 m/s² (and sinking at 0.5 m/s²) while flying north at 5 m/s.
+    let a = Vector3::new(-2.5, 0.0, 0.5);
+    for mode in [GuidanceMode::Doa, GuidanceMode::GpsOnly] {
+        let mut g = Guidance::new(GuidanceConfig { mode, ..cfg });
+        let mut tr = track(10.0, 50.0);
+        tr.accel_ned_mss = Some(a);
+        g.on_atcc(&tr, 10.05);
+        let sp = g
+            .update(&own_at(46.0, 10.3), 10.3)
+            .setpoint
+            .expect("following");
+        // The same law in both modes: 0.4 s carried with the acceleration,
+        // 50 + 5·0.4 − ½·2.5·0.4² = 51.8 m, velocity 5 − 2.5·0.4 = 4 m/s.
+        let p = ned(&sp);
+        assert!(
+            (p - Vector3::new(51.8 - 3.0, 0.0, -10.0 + 0.04)).norm() < 0.01,
+            "{mode:?}: {p}"
+        );
+        assert!(
+            (sp.vel_ned_mps - Vector3::new(4.0, 0.0, 0.2)).norm() < 1e-9,
+            "{mode:?}: {}",
+            sp.vel_ned_mps
+        );
+        assert!(
+            (sp.accel_ned_mss - a).norm() < 1e-9,
+            "{mode:?}: {}",
+            sp.accel_ned_mss
+        );
+    }
+
+    // Bounded by max_leader_accel_mss; off with accel_feed_forward = false.
+    let mut g = Guidance::new(GuidanceConfig {
+        max_leader_accel_mss: 1.0,
+        ..cfg
+    });
+    let mut tr = track(10.0, 50.0);
+    tr.accel_ned_mss = Some(Vector3::new(-4.0, 3.0, 0.0));
+    g.on_atcc(&tr, 10.05);
+    let sp = g
+        .update(&own_at(46.0, 10.3), 10.3)
+        .setpoint
+        .expect("following");
+    assert!((sp.accel_ned_mss - Vector3::new(-0.8, 0.6, 0.0)).norm() < 1e-9);
+    let mut g = Guidance::new(GuidanceConfig {
+        accel_feed_forward: false,
+        ..cfg
+    });
+    g.on_atcc(&tr, 10.05);
+    let sp = g
+        .update(&own_at(46.0, 10.3), 10.3)
+        .setpoint
+        .expect("following");
+    assert_eq!(sp.accel_ned_mss, Vector3::zeros());
+
+    // The deadband (default 1 m/s² horizontally) is taken off: 2.5 → 1.5 m/s²,
+    // and a leader holding against gusts (0.8 m/s²) feeds nothing forward. The
+    // extrapolation keeps the whole acceleration.
+    for (a_x, want_x) in [(-2.5, -1.5), (-0.8, 0.0)] {
+        let mut g = Guidance::new(GuidanceConfig {
+            accel_ff_deadband_mss: 1.0,
+            ..cfg
+        });
+        let mut tr = track(10.0, 50.0);
+        tr.accel_ned_mss = Some(Vector3::new(a_x, 0.0, 0.0));
+        g.on_atcc(&tr, 10.05);
+        let sp = g
+            .update(&own_at(46.0, 10.3), 10.3)
+            .setpoint
+            .expect("following");
+        assert!(
+            (sp.accel_ned_mss.x - want_x).abs() < 1e-9,
+            "{a_x}: {}",
+            sp.accel_ned_mss
+        );
+        assert!((sp.vel_ned_mps.x - (5.0 + a_x * 0.4)).abs() < 1e-9);
+    }
+
+    // An ATCC without `acc`: velocities differenced for the extrapolation only
+    // (too noisy to fly on), no feed-forward.
+    let mut g = Guidance::new(cfg);
+    g.on_atcc(&track(10.0, 50.0), 10.0);
+    let mut tr = track(10.1, 50.5);
+    tr.vel_ned_mps = Vector3::new(4.75, 0.0, 0.0);
+    g.on_atcc(&tr, 10.1);
+    let sp = g
+        .update(&own_at(46.0, 10.3), 10.3)
+        .setpoint
+        .expect("following");
+    assert_eq!(sp.accel_ned_mss, Vector3::zeros());
+    assert!((sp.vel_ned_mps.x - (4.75 - 2.5 * 0.3)).abs() < 1e-9);
+
+    // An ATCC with a non-finite acceleration is refused whole.
+    let mut g = Guidance::new(cfg);
+    let mut tr = track(10.0, 50.0);
+    tr.accel_ned_mss = Some(Vector3::new(f64::NAN, 0.0, 0.0));
+    g.on_atcc(&tr, 10.05);
+    assert_eq!(g.counters().atcc_refused, 1);
+    assert!(g.leader().is_none());
+}
+
+#[test]
+fn turning_with_a_measured_acceleration_feeds_the_centripetal_term_of_the_offset() {
+    // Leader heading east and turning at 30°/s (differenced from two ATCCs);
+    // the follower's place 3 m behind swings round with it.
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, 0.0),
+        mode: GuidanceMode::GpsOnly,
+        link_latency_s: 0.0,
+        ..GuidanceConfig::default()
+    };
+    let mut g = Guidance::new(cfg);
+    let mut tr = track(10.0, 50.0);
+    tr.vel_ned_mps = Vector3::zeros();
+    tr.accel_ned_mss = Some(Vector3::zeros());
+    tr.yaw_deg = 87.0;
+    g.on_atcc(&tr, 10.0);
+    tr.sender_time_s = 10.1;
+    tr.receive_time_s = 10.1;
+    tr.yaw_deg = 90.0;
+    g.on_atcc(&tr, 10.1);
+    let sp = g
+        .update(&own_at(50.0, 10.1), 10.1)
+        .setpoint
+        .expect("following");
+    // Offset in NED (0, −3, 0); ω = 30°/s: centripetal −ω²·offset = (0, 3ω², 0),
+    // towards the leader.
+    let w = 30f64.to_radians();
+    assert!(
+        (sp.accel_ned_mss - Vector3::new(0.0, 3.0 * w * w, 0.0)).norm() < 1e-6,
+        "{}",
+        sp.accel_ned_mss
+    );
+}
+
+/// Forward acceleration of a stop and go at 2.7 m/s², ramped at 5.4 m/s³: brake
+/// from 2 m/s at 3 s, hover, accelerate back to 2 m/s from 7 s.
+fn stop_and_go_accel_mss(t: f64) -> f64 {
+    let (a, ramp_s, hold_s) = (2.7, 0.5, (2.0 - 2.7 * 0.5) / 2.7);
+    let pulse = |t0: f64| {
+        let x = t - t0;
+        if !(0.0..2.0 * ramp_s + hold_s).contains(&x) {
+            0.0
+        } else if x < ramp_s {
+            a * x / ramp_s
+        } else if x < ramp_s + hold_s {
+            a
+        } else {
+            a * (2.0 * ramp_s + hold_s - x) / ramp_s
+        }
+    };
+    pulse(7.0) - pulse(3.0)
+}
+
+#[test]
+fn the_own_acceleration_is_estimated_through_a_stop_and_go() {
+    use companion::guidance::AccelEstimator;
+    const G: f64 = 9.806_65;
+    const DT: f64 = 0.02; // GLOBAL_POSITION_INT and ATTITUDE at 50 Hz
+    let mut rng = Gauss(ChaCha8Rng::seed_from_u64(11));
+    for heading_deg in [0.0f64, 120.0] {
+        let yaw = heading_deg.to_radians();
+        let fwd = Vector3::new(yaw.cos(), yaw.sin(), 0.0);
+        // A 2 m/s headwind; the airframe's drag per kg: 0.075 s⁻¹ linear, 0.015 m⁻¹
+        // quadratic (the default airframe's 0.15 N·s/m and 0.03 N·s²/m² on 2 kg).
+        let wind: f64 = -2.0;
+        let mut est = AccelEstimator::new();
+        let mut v: f64 = 2.0;
+        let (mut sq, mut n, mut worst, mut worst_diff) = (0.0, 0, 0.0f64, 0.0f64);
+        let mut v_prev_q: Option<f64> = None;
+        for k in 0..=(12.0 / DT) as usize {
+            let t = k as f64 * DT;
+            let a = stop_and_go_accel_mss(t);
+            let air = v - wind;
+            let drag = -0.075 * air - 0.015 * air.abs() * air;
+            // The autopilot tilts for the thrust that gives `a` against the drag;
+            // its attitude estimate carries 0.1° of noise.
+            let pitch = -((a - drag) / G).atan() + 0.1f64.to_radians() * rng.draw();
+            let roll = 0.1f64.to_radians() * rng.draw();
+            // GLOBAL_POSITION_INT carries cm/s.
+            let v_q = (v * 100.0).round() / 100.0;
+            est.update(t, fwd * v_q, roll, pitch, yaw);
+            if t >= 2.0 {
+                let e = est.accel_ned_mss().expect("settled") - fwd * a;
+                sq += e.norm_squared();
+                worst = worst.max(e.norm());
+                n += 1;
+                // What differencing the reported velocity at 50 Hz would give.
+                if let Some(p) = v_prev_q {
+                    worst_diff = worst_diff.max(((v_q - p) / DT - a).abs());
+                }
+            } else if t < 1.0 {
+                assert!(est.accel_ned_mss().is_none(), "settling at {t}");
+            }
+            v_prev_q = Some(v_q);
+            v += a * DT;
+        }
+        let rms = (sq / n as f64).sqrt();
+        eprintln!(
+            "stop and go at heading {heading_deg}°: acceleration error RMS {rms:.3} m/s², \
+             worst {worst:.3} m/s² (differenced velocity at 50 Hz: worst {worst_diff:.3} m/s²)"
+        );
+        // Seed 11; bounds about 1.5× the measured errors.
+        assert!(rms < 0.15, "RMS {rms}");
+        assert!(worst < 0.4, "worst {worst}");
+        assert!(
+            worst < 0.7 * worst_diff,
+            "{worst} vs differenced {worst_diff}"
+        );
+    }
+    // A gap restarts it: nothing is given out until it has settled again.
+    let mut est = AccelEstimator::new();
+    for k in 0..100 {
+        est.update(k as f64 * DT, Vector3::zeros(), 0.0, 0.0, 0.0);
+    }
+    assert!(est.accel_ned_mss().is_some());
+    est.update(10.0, Vector3::zeros(), 0.0, 0.0, 0.0);
+    assert!(est.accel_ned_mss().is_none());
+    est.update(10.02, Vector3::new(f64::NAN, 0.0, 0.0), 0.0, 0.0, 0.0);
+    assert!(est.accel_ned_mss().is_none());
 }

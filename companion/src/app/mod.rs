@@ -35,8 +35,8 @@ use crate::config::{COMPANION_COMPID, Config, ConfigError};
 use crate::df::{Criterion, DfConfig, DfPipeline, FrameResult, MusicConfig, SourceCount};
 use crate::guidance::frames::{quaternion_of_euler, rotate_body_to_ned};
 use crate::guidance::{
-    DoaFix, FollowState, FsAction, Guidance, GuidanceConfig, GuidanceMode, GuidanceOutput,
-    OwnState, setpoint_message,
+    AccelEstimator, DoaFix, FollowState, FsAction, Guidance, GuidanceConfig, GuidanceMode,
+    GuidanceOutput, OwnState, setpoint_message,
 };
 use crate::link::{
     Inbound, LinkConfig, LinkEvent, MavLink, RfEvent, RfLink, Signer, SigningConfig, encode_v2,
@@ -108,6 +108,8 @@ pub struct App {
     guidance_base: GuidanceConfig,
     guidance: Guidance,
     vehicle: VehicleState,
+    /// The own acceleration for the ATCC, from the autopilot's attitude and velocity.
+    own_accel: AccelEstimator,
     commands: Commands,
     clock: MissionClock,
     geometry: ArrayGeometry,
@@ -306,6 +308,7 @@ impl App {
             guidance_base,
             guidance: Guidance::new(gcfg),
             vehicle: VehicleState::default(),
+            own_accel: AccelEstimator::new(),
             commands: Commands::default(),
             // With an RF front-end the first frame may be a lockstep one: hold the
             // clock (and everything periodic) for it.
@@ -428,6 +431,18 @@ impl App {
         let from_own_system = h.system_id == u32::from(self.sysid);
         if from_own_system && h.component_id != COMPANION_COMPID {
             let first = self.vehicle.on_message(h.component_id, &inb.msg, now);
+            if let (MavMessage::GLOBAL_POSITION_INT(p), Some((a, _))) =
+                (&inb.msg, &self.vehicle.attitude)
+            {
+                let vel_ned_mps = Vector3::new(f64::from(p.vx), f64::from(p.vy), f64::from(p.vz));
+                self.own_accel.update(
+                    f64::from(p.time_boot_ms) * 1e-3,
+                    vel_ned_mps / 100.0,
+                    f64::from(a.roll),
+                    f64::from(a.pitch),
+                    f64::from(a.yaw),
+                );
+            }
             if first {
                 info!(
                     "autopilot heartbeat from {}.{} ({}, {})",
@@ -1158,6 +1173,7 @@ impl App {
                 f64::from(p.vy) / 100.0,
                 f64::from(p.vz) / 100.0,
             ),
+            accel_ned_mss: self.own_accel.accel_ned_mss(),
             attitude_q: quaternion_of_euler(
                 f64::from(a.roll),
                 f64::from(a.pitch),

@@ -83,10 +83,13 @@ struct DoaLeader {
     fix_time_s: f64,
 }
 
-/// The leader's acceleration and turn rate from its last two ATCCs.
+/// The leader's acceleration (its ATCC's, else from its last two ATCCs) and turn
+/// rate (from its last two ATCCs).
 #[derive(Debug, Clone, Copy, Default)]
 struct LeaderMotion {
     accel_ned_mss: Vector3<f64>,
+    /// The acceleration was measured on board the leader (clean enough to fly on).
+    accel_measured: bool,
     yaw_rate_dps: f64,
 }
 
@@ -95,6 +98,8 @@ struct LeaderMotion {
 struct LeaderNow {
     ned_m: Vector3<f64>,
     vel_ned_mps: Vector3<f64>,
+    /// The acceleration to feed forward (zero unless measured on board).
+    accel_ff_ned_mss: Vector3<f64>,
     yaw_deg: f64,
     yaw_rate_dps: f64,
 }
@@ -227,6 +232,7 @@ impl Guidance {
         ]
         .iter()
         .chain(track.vel_ned_mps.iter())
+        .chain(track.accel_ned_mss.iter().flatten())
         .all(|v| v.is_finite());
         if !finite
             || track.pos.lat_deg.abs() > 90.0
@@ -243,26 +249,39 @@ impl Guidance {
                 return;
             }
         }
+        let a_max = self.cfg.max_leader_accel_mss.max(0.0);
+        let bounded = |a: Vector3<f64>| {
+            if a.norm() > a_max {
+                a * (a_max / a.norm())
+            } else {
+                a
+            }
+        };
         self.motion = match &self.leader {
             // Differences over one ATCC period; a gap of more than a second says
             // nothing about the motion now.
             Some(prev) if (1e-3..=1.0).contains(&(track.sender_time_s - prev.sender_time_s)) => {
                 let dt = track.sender_time_s - prev.sender_time_s;
-                let a = (track.vel_ned_mps - prev.vel_ned_mps) / dt;
-                let a_max = self.cfg.max_leader_accel_mss.max(0.0);
                 let r_max = self.cfg.max_leader_yaw_rate_dps.max(0.0);
+                let raw = bounded(
+                    track
+                        .accel_ned_mss
+                        .unwrap_or((track.vel_ned_mps - prev.vel_ned_mps) / dt),
+                );
                 LeaderMotion {
-                    accel_ned_mss: if a.norm() > a_max {
-                        a * (a_max / a.norm())
-                    } else {
-                        a
-                    },
+                    accel_ned_mss: raw,
+                    accel_measured: track.accel_ned_mss.is_some(),
                     yaw_rate_dps: (rf_model::geometry::wrap_deg_180(track.yaw_deg - prev.yaw_deg)
                         / dt)
                         .clamp(-r_max, r_max),
                 }
             }
-            _ => LeaderMotion::default(),
+            // The leader's own measurement needs no previous ATCC.
+            _ => LeaderMotion {
+                accel_ned_mss: track.accel_ned_mss.map_or(Vector3::zeros(), bounded),
+                accel_measured: track.accel_ned_mss.is_some(),
+                yaw_rate_dps: 0.0,
+            },
         };
         self.leader = Some(*track);
         self.atcc_heard_s = Some(now_s);
@@ -490,12 +509,12 @@ impl Guidance {
         let age = now_s - last_seen;
         let mut obstacles = self.neighbour_obstacles(&frame, now_s);
 
-        let (sp_ned, vel, yaw_deg, err, rel, state) = if age <= self.cfg.follow_timeout_s {
+        let (sp_ned, vel, accel, yaw_deg, err, rel, state) = if age <= self.cfg.follow_timeout_s {
             let atcc_fresh = self
                 .atcc_heard_s
                 .is_some_and(|t| now_s - t <= self.cfg.follow_timeout_s);
             let now = self.leader_at(&frame, &leader, now_s);
-            let (leader_ned, leader_vel, yaw_deg, yaw_rate_dps, rel) = if atcc_fresh {
+            let (leader_ned, leader_vel, leader_accel, yaw_deg, yaw_rate_dps, rel) = if atcc_fresh {
                 match self.rel {
                     Some(f) if doa_used && now_s - f.at_s <= self.cfg.doa_max_age_s => {
                         // The array's relative vector, carried to now.
@@ -505,6 +524,7 @@ impl Guidance {
                         (
                             ned,
                             now.vel_ned_mps,
+                            now.accel_ff_ned_mss,
                             now.yaw_deg,
                             now.yaw_rate_dps,
                             RelSource::Doa,
@@ -520,6 +540,7 @@ impl Guidance {
                         (
                             ned,
                             now.vel_ned_mps,
+                            now.accel_ff_ned_mss,
                             now.yaw_deg,
                             now.yaw_rate_dps,
                             RelSource::Gps,
@@ -531,11 +552,19 @@ impl Guidance {
                 // not carried on for seconds).
                 let dt = self.clamp_extrapolation(now_s - d.fix_time_s);
                 let ned = d.ned_m + d.vel_ned_mps * dt;
-                (ned, d.vel_ned_mps, leader.yaw_deg, 0.0, RelSource::Doa)
+                (
+                    ned,
+                    d.vel_ned_mps,
+                    Vector3::zeros(),
+                    leader.yaw_deg,
+                    0.0,
+                    RelSource::Doa,
+                )
             } else {
                 // Seen on the array before any usable fix: fly on the last ATCC.
                 (
                     now.ned_m,
+                    Vector3::zeros(),
                     Vector3::zeros(),
                     leader.yaw_deg,
                     0.0,
@@ -546,15 +575,23 @@ impl Guidance {
             let r = leader_ned - own_ned;
             let r_des = -offset_ned;
             // The offset turns with the leader's heading: its rate of change is fed
-            // forward with the leader's velocity.
+            // forward with the leader's velocity, and (with the leader's measured
+            // acceleration) its centripetal acceleration −ω²·offset.
             let w = yaw_rate_dps.to_radians();
             let turn_vel = Vector3::new(-w * offset_ned.y, w * offset_ned.x, 0.0);
+            let accel_ff = if self.motion.accel_measured && self.cfg.accel_feed_forward {
+                beyond_deadband(leader_accel, self.cfg.accel_ff_deadband_mss)
+                    - w * w * Vector3::new(offset_ned.x, offset_ned.y, 0.0)
+            } else {
+                Vector3::zeros()
+            };
             obstacles.push((leader_ned, leader_vel));
             self.hold = None;
             self.fs_sent = false;
             (
                 own_ned + (r - r_des),
                 leader_vel + turn_vel,
+                accel_ff,
                 yaw_deg,
                 (r - r_des).norm(),
                 rel,
@@ -574,6 +611,7 @@ impl Guidance {
             };
             (
                 hold.ned_m,
+                Vector3::zeros(),
                 Vector3::zeros(),
                 hold.yaw_deg,
                 f64::NAN,
@@ -595,10 +633,11 @@ impl Guidance {
         self.state = state;
         let fly = !matches!(state, FollowState::Failsafe(FsAction::Rtl | FsAction::Land));
         let setpoint = fly.then(|| {
-            let (p, v) = self.separate(sp_ned, vel, own_ned, &obstacles);
+            let (p, v, a) = self.separate(sp_ned, vel, accel, own_ned, &obstacles);
             Setpoint {
                 pos: frame.geo_of(&p),
                 vel_ned_mps: v,
+                accel_ned_mss: a,
                 yaw_deg: rf_model::geometry::wrap_deg_360(yaw_deg),
             }
         });
@@ -706,6 +745,11 @@ impl Guidance {
                 + leader.vel_ned_mps * dt
                 + 0.5 * m.accel_ned_mss * dt * dt,
             vel_ned_mps: leader.vel_ned_mps + m.accel_ned_mss * dt,
+            accel_ff_ned_mss: if m.accel_measured {
+                m.accel_ned_mss
+            } else {
+                Vector3::zeros()
+            },
             yaw_deg: leader.yaw_deg + m.yaw_rate_dps * dt,
             yaw_rate_dps: m.yaw_rate_dps,
         }
@@ -748,17 +792,18 @@ impl Guidance {
     }
 
     /// Moves `p` radially out of every obstacle's minimum-separation sphere and
-    /// drops the velocity component that would close on it again.
+    /// drops the velocity and acceleration components that would close on it again.
     fn separate(
         &mut self,
         p: Vector3<f64>,
         vel: Vector3<f64>,
+        accel: Vector3<f64>,
         own_ned: Vector3<f64>,
         obstacles: &[(Vector3<f64>, Vector3<f64>)],
-    ) -> (Vector3<f64>, Vector3<f64>) {
+    ) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
         let min = self.cfg.min_separation_m;
         if min.is_nan() || min <= 0.0 || obstacles.is_empty() {
-            return (p, vel);
+            return (p, vel, accel);
         }
         // Slightly beyond, so that rounding in the global conversion stays outside.
         let target = min * (1.0 + 1e-6) + 1e-6;
@@ -811,10 +856,10 @@ impl Guidance {
             }
         }
         if !pushed {
-            return (p, vel);
+            return (p, vel, accel);
         }
         self.counters.separation_pushes += 1;
-        let mut v = vel;
+        let (mut v, mut a) = (vel, accel);
         for (o, ov) in obstacles {
             let d = q - o;
             if d.norm() < min * 1.01 && d.norm() > 1e-9 {
@@ -823,9 +868,24 @@ impl Guidance {
                 if closing < 0.0 {
                     v -= closing * n;
                 }
+                let closing_a = a.dot(&n);
+                if closing_a < 0.0 {
+                    a -= closing_a * n;
+                }
             }
         }
-        (q, v)
+        (q, v, a)
+    }
+}
+
+/// The part of an acceleration beyond `deadband_mss` of horizontal magnitude (the
+/// whole vector scaled down by it; zero inside it).
+fn beyond_deadband(a: Vector3<f64>, deadband_mss: f64) -> Vector3<f64> {
+    let n = a.xy().norm();
+    if n <= deadband_mss.max(0.0) {
+        Vector3::zeros()
+    } else {
+        a * (1.0 - deadband_mss.max(0.0) / n)
     }
 }
 

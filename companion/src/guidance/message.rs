@@ -6,12 +6,11 @@ use mavlink::dialects::ardupilotmega::{
 
 use super::Setpoint;
 
-/// Position + velocity + yaw used; acceleration and yaw rate ignored, each group
-/// fully (ArduCopter reads a partly ignored group as used and refuses the mix).
-pub const SETPOINT_TYPE_MASK: Tm = Tm::POSITION_TARGET_TYPEMASK_AX_IGNORE
-    .union(Tm::POSITION_TARGET_TYPEMASK_AY_IGNORE)
-    .union(Tm::POSITION_TARGET_TYPEMASK_AZ_IGNORE)
-    .union(Tm::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE);
+/// Position + velocity + acceleration + yaw used; yaw rate ignored (2048). All three
+/// groups are used whole: ArduCopter reads a partly ignored group as used and
+/// refuses the mix, and takes position, velocity and acceleration together as
+/// `set_destination_posvelaccel` (a zero acceleration is a valid feed-forward).
+pub const SETPOINT_TYPE_MASK: Tm = Tm::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
 
 /// The message for `sp` in MAV_FRAME_GLOBAL_INT (altitude AMSL), yaw in radians in
 /// (−π, π]. `None` when any value is not finite or the position is off the globe,
@@ -26,6 +25,7 @@ pub fn setpoint_message(
     let finite = [sp.pos.lat_deg, sp.pos.lon_deg, sp.pos.alt_m, sp.yaw_deg]
         .iter()
         .chain(sp.vel_ned_mps.iter())
+        .chain(sp.accel_ned_mss.iter())
         .all(|v| v.is_finite());
     if !finite || sp.pos.lat_deg.abs() > 90.0 || sp.pos.lon_deg.abs() > 180.0 {
         return None;
@@ -37,7 +37,8 @@ pub fn setpoint_message(
     };
     let alt = sp.pos.alt_m as f32;
     let vel = sp.vel_ned_mps.map(|v| v as f32);
-    if !alt.is_finite() || !vel.iter().all(|v| v.is_finite()) {
+    let acc = sp.accel_ned_mss.map(|v| v as f32);
+    if !alt.is_finite() || !vel.iter().chain(acc.iter()).all(|v| v.is_finite()) {
         return None;
     }
     Some(SET_POSITION_TARGET_GLOBAL_INT_DATA {
@@ -48,9 +49,9 @@ pub fn setpoint_message(
         vx: vel.x,
         vy: vel.y,
         vz: vel.z,
-        afx: 0.0,
-        afy: 0.0,
-        afz: 0.0,
+        afx: acc.x,
+        afy: acc.y,
+        afz: acc.z,
         yaw: yaw as f32,
         yaw_rate: 0.0,
         type_mask: SETPOINT_TYPE_MASK,
@@ -73,17 +74,22 @@ mod tests {
         Setpoint {
             pos: GeoPoint::new(-35.363_261_4, 149.165_230_6, 604.25),
             vel_ned_mps: Vector3::new(5.0, -0.5, 0.25),
+            accel_ned_mss: Vector3::new(-2.5, 0.75, -0.125),
             yaw_deg: 270.0,
         }
     }
 
     #[test]
-    fn the_type_mask_uses_position_velocity_and_yaw_only() {
+    fn the_type_mask_uses_position_velocity_acceleration_and_yaw() {
         // Bits: 0-2 position, 3-5 velocity, 6-8 acceleration, 9 force, 10 yaw,
         // 11 yaw rate (MAVLink POSITION_TARGET_TYPEMASK).
-        assert_eq!(SETPOINT_TYPE_MASK.bits(), 0b1001_1100_0000);
-        assert_eq!(SETPOINT_TYPE_MASK.bits(), 2496);
+        assert_eq!(SETPOINT_TYPE_MASK.bits(), 0b1000_0000_0000);
+        assert_eq!(SETPOINT_TYPE_MASK.bits(), 2048);
         let m = setpoint_message(&sp(), 2, 1, 1234).expect("valid");
+        assert!(
+            m.type_mask
+                .contains(Tm::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+        );
         for used in [
             Tm::POSITION_TARGET_TYPEMASK_X_IGNORE,
             Tm::POSITION_TARGET_TYPEMASK_Y_IGNORE,
@@ -91,6 +97,9 @@ mod tests {
             Tm::POSITION_TARGET_TYPEMASK_VX_IGNORE,
             Tm::POSITION_TARGET_TYPEMASK_VY_IGNORE,
             Tm::POSITION_TARGET_TYPEMASK_VZ_IGNORE,
+            Tm::POSITION_TARGET_TYPEMASK_AX_IGNORE,
+            Tm::POSITION_TARGET_TYPEMASK_AY_IGNORE,
+            Tm::POSITION_TARGET_TYPEMASK_AZ_IGNORE,
             Tm::POSITION_TARGET_TYPEMASK_YAW_IGNORE,
             Tm::POSITION_TARGET_TYPEMASK_FORCE_SET,
         ] {
@@ -112,6 +121,7 @@ mod tests {
         assert_eq!(m.lon_int, 1_491_652_306);
         assert!((m.alt - 604.25).abs() < 1e-4);
         assert_eq!((m.vx, m.vy, m.vz), (5.0, -0.5, 0.25));
+        assert_eq!((m.afx, m.afy, m.afz), (-2.5, 0.75, -0.125));
         // 270° is −90° in MAVLink's radians.
         assert!(
             (f64::from(m.yaw) + std::f64::consts::FRAC_PI_2).abs() < 1e-6,
@@ -147,6 +157,12 @@ mod tests {
         assert!(setpoint_message(&bad, 1, 1, 0).is_none());
         let mut bad = sp();
         bad.vel_ned_mps.x = 1e300; // finite in f64, infinite as f32
+        assert!(setpoint_message(&bad, 1, 1, 0).is_none());
+        let mut bad = sp();
+        bad.accel_ned_mss.z = f64::NAN;
+        assert!(setpoint_message(&bad, 1, 1, 0).is_none());
+        let mut bad = sp();
+        bad.accel_ned_mss.x = -1e300;
         assert!(setpoint_message(&bad, 1, 1, 0).is_none());
     }
 }

@@ -11,11 +11,13 @@
 //! time in SITL); the leader's ATCC `sender_time_s` is read on the same clock when
 //! [`GuidanceConfig::sender_clock_shared`] is set.
 
+pub mod accel;
 mod follow;
 pub mod frames;
 mod message;
 mod offset;
 
+pub use accel::AccelEstimator;
 pub use follow::{Guidance, GuidanceCounters};
 
 pub use message::{SETPOINT_TYPE_MASK, setpoint_message};
@@ -116,6 +118,9 @@ pub struct LeaderTrack {
     pub pos: GeoPoint,
     /// Velocity NED, m/s.
     pub vel_ned_mps: Vector3<f64>,
+    /// Acceleration NED, m/s², as the leader measured it on board (FOLLOW_TARGET
+    /// `acc`); `None` when its ATCC does not carry one.
+    pub accel_ned_mss: Option<Vector3<f64>>,
     /// Heading, degrees clockwise from north.
     pub yaw_deg: f64,
     /// The ATCC timestamp on the leader's mission clock, s.
@@ -251,9 +256,21 @@ pub struct GuidanceConfig {
     pub fs_timeout_s: f64,
     /// The failsafe action (FOLL_FS_ACTION).
     pub fs_action: FsAction,
-    /// Bound on the leader acceleration taken from two ATCC velocities, m/s² (0 =
-    /// extrapolate with velocity only).
+    /// Bound on the leader acceleration (its ATCC's `acc`, else the difference of
+    /// two ATCC velocities), m/s² (0 = extrapolate with velocity only, and no
+    /// acceleration feed-forward).
     pub max_leader_accel_mss: f64,
+    /// Send the leader's acceleration as the setpoint's acceleration feed-forward,
+    /// when its ATCC carries a measured one (never the difference of two ATCC
+    /// velocities: too noisy to fly on).
+    pub accel_feed_forward: bool,
+    /// Horizontal leader acceleration below which nothing is fed forward, and
+    /// which is taken off larger ones, m/s². A leader holding its place tilts
+    /// against every gust: its measured acceleration then is mostly its own
+    /// disturbance rejection, which a follower copying it only wobbles with
+    /// (measured in `arrow`, 0.3 m/s turbulence); its manoeuvres (2.7 m/s² at a
+    /// waypoint stop) pass nearly whole.
+    pub accel_ff_deadband_mss: f64,
     /// Bound on the leader turn rate taken from two ATCC headings, deg/s (0 = hold
     /// the heading of the last ATCC).
     pub max_leader_yaw_rate_dps: f64,
@@ -290,6 +307,8 @@ impl Default for GuidanceConfig {
             fs_timeout_s: 10.0,
             fs_action: FsAction::Rtl,
             max_leader_accel_mss: 8.0,
+            accel_feed_forward: true,
+            accel_ff_deadband_mss: 1.0,
             max_leader_yaw_rate_dps: 180.0,
             max_extrapolation_s: 1.0,
             neighbour_timeout_s: 3.0,
@@ -305,6 +324,8 @@ pub struct Setpoint {
     pub pos: GeoPoint,
     /// Velocity feed-forward NED, m/s.
     pub vel_ned_mps: Vector3<f64>,
+    /// Acceleration feed-forward NED, m/s² (zero when there is none to give).
+    pub accel_ned_mss: Vector3<f64>,
     /// Heading, degrees clockwise from north.
     pub yaw_deg: f64,
 }
