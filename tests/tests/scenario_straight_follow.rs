@@ -26,9 +26,13 @@ fn straight_follow_chain_is_flown_with_f2_following_f1() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// Issue 5: with RTK GPS the 0.5 m chain holds under 0.15 m RMS. Not met yet.
+/// Issue 5: with RTK GPS the 0.5 m chain holds under 0.15 m RMS. Met by F1, not
+/// yet by F2: from F2 its leader F1 and the swarm leader lie in one direction
+/// (63° below), F1's fix comes at 1–6 dB SINR and now and then at the mirrored
+/// elevation (DoA error 38.8° RMS), and the 6 m GPS gate (sized for standalone
+/// GPS) lets those fixes through on RTK.
 #[test]
-#[ignore = "straight-follow RMS measured 0.116 m (F1) and 0.225 m (F2, two tiers down), bound 0.15 m: the waypoint-stop transients are left"]
+#[ignore = "straight-follow RMS measured 0.148 m (F1) and 0.231 m (F2, whose DoA on F1 is 38.8° RMS off), bound 0.15 m"]
 fn straight_follow_holds_under_0_15_m_on_rtk() {
     let out = temp_dir("straight-follow-tight");
     let s = run_ok(&scenario("straight-follow"), &out, 18760, &[]);
