@@ -28,6 +28,11 @@ use crate::roles::{BeaconMode, follow_tg_param, tg_param};
 /// Default IFC chip rate of the SITL RF feed, chips/s (v4 contracts: 2 samples/chip
 /// at 2.0e6 S/s).
 pub const DEFAULT_CHIP_RATE_HZ: f64 = 1.0e6;
+
+/// Default rate of the vehicle's position forwarded on the radio for ground stations,
+/// Hz: MAVProxy's default stream rate. Followers use the ATCC, not this; on a
+/// 100-vehicle swarm every extra hertz is 100 more frames per second on one channel.
+pub const DEFAULT_RADIO_POSITION_RATE_HZ: f64 = 4.0;
 /// Default frame time after which `spectrum.json` is written, s.
 pub const DEFAULT_SPECTRUM_AT_S: f64 = 20.0;
 /// The companion's MAVLink component id (MAV_COMP_ID_ONBOARD_COMPUTER).
@@ -275,6 +280,9 @@ pub struct Config {
     pub chip_rate_hz: f64,
     /// Expected one-way radio latency used to extrapolate the leader's ATCC, s.
     pub link_latency_s: f64,
+    /// Rate of the autopilot's GLOBAL_POSITION_INT forwarded on the radio for ground
+    /// stations, Hz (0: never).
+    pub radio_position_rate_hz: f64,
     /// Log level (RUST_LOG wins).
     pub log_level: LogLevel,
     /// Direction finding.
@@ -355,6 +363,8 @@ struct RadioSection {
     atcc_rate_hz: Option<Num>,
     /// Expected one-way latency, s.
     latency_s: Option<Num>,
+    /// The autopilot's GLOBAL_POSITION_INT forwarded on the radio, Hz.
+    position_rate_hz: Option<Num>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -780,6 +790,15 @@ impl Config {
         let link_latency_s = cx
             .num("radio.latency_s", &file.radio.latency_s, 0.0, 2.0, "s")?
             .unwrap_or(0.02);
+        let radio_position_rate_hz = cx
+            .num(
+                "radio.position_rate_hz",
+                &file.radio.position_rate_hz,
+                0.0,
+                50.0,
+                "Hz",
+            )?
+            .unwrap_or(DEFAULT_RADIO_POSITION_RATE_HZ);
 
         // [rf]
         let airframe = args.airframe.clone().or(file.rf.airframe.clone());
@@ -1009,6 +1028,7 @@ impl Config {
             spectrum_at_s,
             chip_rate_hz,
             link_latency_s,
+            radio_position_rate_hz,
             log_level,
             df,
             offset,

@@ -71,6 +71,7 @@ signing_key = "passphrase:swarm"
 accept_unsigned_telemetry = true
 atcc_rate_hz = 10
 latency_s = 0.05
+position_rate_hz = 1
 [rf]
 address = "tcp:10.0.0.2:5766"
 chip_rate_hz = 2e6
@@ -109,6 +110,7 @@ spectrum_at_s = 5
     assert!(c.signing_key.is_some() && c.accept_unsigned_telemetry);
     assert_eq!(c.chip_rate_hz, 2e6);
     assert_eq!(c.link_latency_s, 0.05);
+    assert_eq!(c.radio_position_rate_hz, 1.0);
     assert_eq!(c.params_file, PathBuf::from("state.toml"));
     assert_eq!(c.telemetry_dir, Some(PathBuf::from("tele")));
     assert_eq!(c.spectrum_at_s, 5.0);
@@ -180,6 +182,13 @@ fn out_of_range_values_name_key_line_and_range() {
     assert_eq!(
         e.to_string(),
         "test.toml:4: beacon.power_dbm = 99: expected -40 ..= 30 dBm"
+    );
+    let e = resolve("[radio]\nposition_rate_hz = 60\n", &[])
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        e,
+        "test.toml:2: radio.position_rate_hz = 60: expected 0 ..= 50 Hz"
     );
     let e = resolve("[follow]\nifc = \"1.5\"\n", &[])
         .unwrap_err()

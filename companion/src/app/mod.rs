@@ -173,30 +173,48 @@ async fn recv_rf(link: &mut Option<RfLink>) -> Option<RfEvent> {
     }
 }
 
+/// The next delivery of a signal stream; never, when it could not be made.
+#[cfg(unix)]
+async fn recv_signal(s: &mut Option<tokio::signal::unix::Signal>) -> Option<()> {
+    match s {
+        Some(s) => s.recv().await,
+        None => std::future::pending().await,
+    }
+}
+
 /// Runs the companion until Ctrl-C or SIGTERM.
 pub async fn run(cfg: Config) -> Result<(), AppError> {
     let mut app = App::start(cfg)?;
     let mut tick = tokio::time::interval(Duration::from_millis(10));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    // The signal streams are made once: a `ctrl_c()` future made on every wake
+    // registers a new listener each time, and a follower wakes thousands of times a
+    // second on a big swarm's radio traffic.
     #[cfg(unix)]
     let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+    #[cfg(unix)]
+    let mut interrupt =
+        tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt()).ok();
     loop {
         #[cfg(unix)]
         let terminated = async {
-            match term.as_mut() {
-                Some(t) => t.recv().await,
-                None => std::future::pending().await,
+            tokio::select! {
+                Some(()) = recv_signal(&mut term) => "terminated",
+                Some(()) = recv_signal(&mut interrupt) => "interrupted",
+                else => std::future::pending::<&str>().await,
             }
         };
         #[cfg(not(unix))]
-        let terminated = std::future::pending::<Option<()>>();
+        let terminated = async {
+            let _ = tokio::signal::ctrl_c().await;
+            "interrupted"
+        };
         let wake = tokio::select! {
             ev = app.ap.recv() => Wake::Autopilot(ev),
             ev = recv_link(&mut app.radio) => Wake::Radio(ev),
             ev = recv_rf(&mut app.rf) => Wake::Rf(ev),
             _ = tick.tick() => Wake::Tick,
-            _ = tokio::signal::ctrl_c() => Wake::Stop("interrupted"),
-            _ = terminated => Wake::Stop("terminated"),
+            why = terminated => Wake::Stop(why),
         };
         match wake {
             Wake::Autopilot(Some(ev)) => app.on_link_event(LinkKind::Autopilot, ev),
@@ -325,7 +343,7 @@ impl App {
             deferred: VecDeque::new(),
             heartbeat_every: Every::hz(1.0),
             atcc_every: Every::hz(atcc_rate),
-            gpi_forward_every: Every::hz(atcc_rate),
+            gpi_forward_every: Every::hz(cfg.radio_position_rate_hz),
             setpoint_every: Every::hz(sp_rate),
             status_every: Every::hz(1.0),
             drops_every: Every::new(10.0),
@@ -489,7 +507,9 @@ impl App {
         let forward = if from_own_system {
             match &inb.msg {
                 MavMessage::HEARTBEAT(_) => true,
-                MavMessage::GLOBAL_POSITION_INT(_) => self.gpi_forward_every.due(now),
+                MavMessage::GLOBAL_POSITION_INT(_) => {
+                    self.cfg.radio_position_rate_hz > 0.0 && self.gpi_forward_every.due(now)
+                }
                 msg => match mavlink::Message::target_system_id(msg) {
                     Some(t) if t != self.sysid && t != 0 => self.radio_heard.contains_key(&t),
                     // Untargeted replies (COMMAND_ACK, PARAM_VALUE, MISSION_*) go back
@@ -1237,7 +1257,6 @@ impl App {
             .set_hz(f64::from(self.params.get("FOLL_SP_RATE").unwrap_or(20.0)));
         let atcc = f64::from(self.params.get("ATCC_RATE").unwrap_or(5.0));
         self.atcc_every.set_hz(atcc);
-        self.gpi_forward_every.set_hz(atcc);
         self.update_beacon(now);
     }
 
