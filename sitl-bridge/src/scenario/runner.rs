@@ -34,6 +34,11 @@ use crate::world::{World, WorldConfig};
 
 /// How long companions get to connect before the run is abandoned, wall s.
 const CONNECT_TIMEOUT: Duration = Duration::from_secs(60);
+/// Nice value of the companions in a real-time run. The world stands in for the
+/// physics, which never waits; at equal priority a hundred busy companion processes
+/// get a hundred shares of the CPU to the world thread's one, and the world falls
+/// behind (`scale`: 0.76× real time at equal priority, 1.00× with this).
+const REALTIME_COMPANION_NICE: i32 = 10;
 
 /// Which guidance the companions fly.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -560,6 +565,25 @@ pub fn fly(
     })
 }
 
+/// Runs the spawned process at nice `nice` (best effort: if the system refuses, it
+/// runs at the runner's priority).
+fn lower_priority(cmd: &mut Command, nice: i32) {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::unix::process::CommandExt;
+        // SAFETY: the closure runs in the child between fork and exec and only calls
+        // setpriority(2), which is async-signal-safe; it touches no memory of ours.
+        unsafe {
+            cmd.pre_exec(move || {
+                let _ = libc::setpriority(libc::PRIO_PROCESS, 0, nice);
+                Ok(())
+            });
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = (cmd, nice);
+}
+
 /// Starts (or waits for) the companions, releases the world, follows it to
 /// the end. Returns the running companions and the wall time of the flight.
 fn drive(
@@ -598,17 +622,19 @@ fn drive(
                 path: logp.clone(),
                 source,
             })?;
-            let child = Command::new(&bin)
-                .args(companion_args(sc, i, bridge, dir, guidance))
+            let mut cmd = Command::new(&bin);
+            cmd.args(companion_args(sc, i, bridge, dir, guidance))
                 .stdin(Stdio::null())
                 .stdout(out)
-                .stderr(err)
-                .spawn()
-                .map_err(|source| RunError::Spawn {
-                    binary: bin.clone(),
-                    vehicle: i,
-                    source,
-                })?;
+                .stderr(err);
+            if matches!(opts.clock, ClockMode::RealTime { .. }) {
+                lower_priority(&mut cmd, REALTIME_COMPANION_NICE);
+            }
+            let child = cmd.spawn().map_err(|source| RunError::Spawn {
+                binary: bin.clone(),
+                vehicle: i,
+                source,
+            })?;
             companions.children.push((i, child, logp));
         }
     }
