@@ -216,6 +216,36 @@ macro_rules! render {
     }};
 }
 
+/// A chart over body azimuth 0..360° with `y` on the vertical axis, its mesh drawn.
+fn azimuth_chart<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    y: std::ops::Range<f64>,
+    y_desc: &str,
+) -> Result<
+    ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    String,
+> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0.0..360.0, y)
+        .map_err(e2s)?;
+    chart
+        .configure_mesh()
+        .x_desc("azimuth (deg, body)")
+        .y_desc(y_desc)
+        .draw()
+        .map_err(e2s)?;
+    Ok(chart)
+}
+
 /// The legend key of a series drawn in `col`: a short line.
 fn legend_key(col: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
     move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(2))
@@ -512,19 +542,7 @@ fn az_curve(
     let lo = all.iter().copied().fold(f64::MAX, f64::min).max(hi - 60.0);
     let (lo, hi) = padded(lo, hi);
     render!(dir, stem, (1000, 500), |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, ("sans-serif", 22))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(55)
-            .build_cartesian_2d(0.0..360.0, lo..hi)
-            .map_err(e2s)?;
-        chart
-            .configure_mesh()
-            .x_desc("azimuth (deg, body)")
-            .y_desc(y_desc)
-            .draw()
-            .map_err(e2s)?;
+        let mut chart = azimuth_chart(root, title, lo..hi, y_desc)?;
         for m in marks {
             chart
                 .draw_series(LineSeries::new(
@@ -593,22 +611,12 @@ pub fn beam_db(dir: &Path, curves: &[BeamCurve]) -> Result<Vec<String>, String> 
         let (top, body) = root.split_vertically(30);
         top.draw(&Text::new(BEAM_NOTE, (60, 8), ("sans-serif", 14)))
             .map_err(e2s)?;
-        let mut chart = ChartBuilder::on(&body)
-            .caption(
-                "leader beam pattern (LCMV) through the sources' elevations",
-                ("sans-serif", 22),
-            )
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(55)
-            .build_cartesian_2d(0.0..360.0, lo..hi)
-            .map_err(e2s)?;
-        chart
-            .configure_mesh()
-            .x_desc("azimuth (deg, body)")
-            .y_desc("gain rel. look direction (dB)")
-            .draw()
-            .map_err(e2s)?;
+        let mut chart = azimuth_chart(
+            &body,
+            "leader beam pattern (LCMV) through the sources' elevations",
+            lo..hi,
+            "gain rel. look direction (dB)",
+        )?;
         chart
             .draw_series(LineSeries::new(
                 vec![(0.0, 0.0), (360.0, 0.0)],
