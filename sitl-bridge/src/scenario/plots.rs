@@ -265,6 +265,32 @@ fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
         .map_err(e2s)
 }
 
+/// Legend-only entries for the beam plots' marks: estimated interferers, true
+/// interferer directions and, when drawn, the look direction.
+fn beam_mark_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate<From = (f64, f64)>>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    look_direction: bool,
+) -> Result<(), String> {
+    chart
+        .draw_series(std::iter::empty::<TriangleMarker<(f64, f64), i32>>())
+        .map_err(e2s)?
+        .label("estimated interferer (gain there)")
+        .legend(|(x, y)| TriangleMarker::new((x + 9, y), 6, BLACK.filled()));
+    chart
+        .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+        .map_err(e2s)?
+        .label("true interferer direction")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 7, y)], BLACK.stroke_width(1)));
+    if look_direction {
+        chart
+            .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+            .map_err(e2s)?
+            .label("look direction (leader, estimated)")
+            .legend(|(x, y)| PathElement::new(vec![(x + 9, y - 6), (x + 9, y + 6)], BLACK));
+    }
+    Ok(())
+}
+
 fn color(i: usize) -> RGBColor {
     const C: [RGBColor; 8] = [
         RGBColor(31, 119, 180),
@@ -677,21 +703,7 @@ pub fn beam_db(dir: &Path, curves: &[BeamCurve]) -> Result<Vec<String>, String> 
                 .map_err(e2s)?;
         }
         // Legend entries for the marks (drawn off the plot area).
-        chart
-            .draw_series(std::iter::empty::<TriangleMarker<(f64, f64), i32>>())
-            .map_err(e2s)?
-            .label("estimated interferer (gain there)")
-            .legend(|(x, y)| TriangleMarker::new((x + 9, y), 6, BLACK.filled()));
-        chart
-            .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
-            .map_err(e2s)?
-            .label("true interferer direction")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 7, y)], BLACK.stroke_width(1)));
-        chart
-            .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
-            .map_err(e2s)?
-            .label("look direction (leader, estimated)")
-            .legend(|(x, y)| PathElement::new(vec![(x + 9, y - 6), (x + 9, y + 6)], BLACK));
+        beam_mark_legend(&mut chart, true)?;
         draw_legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         Ok(())
     })
@@ -807,16 +819,7 @@ pub fn beam_polar(dir: &Path, curves: &[BeamCurve]) -> Result<Vec<String>, Strin
                 }))
                 .map_err(e2s)?;
         }
-        chart
-            .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
-            .map_err(e2s)?
-            .label("true interferer direction")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 7, y)], BLACK.stroke_width(1)));
-        chart
-            .draw_series(std::iter::empty::<TriangleMarker<(f64, f64), i32>>())
-            .map_err(e2s)?
-            .label("estimated interferer (gain there)")
-            .legend(|(x, y)| TriangleMarker::new((x + 9, y), 6, BLACK.filled()));
+        beam_mark_legend(&mut chart, false)?;
         draw_legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         Ok(())
     })
