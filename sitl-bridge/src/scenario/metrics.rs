@@ -218,6 +218,36 @@ pub fn offset_error(s: &TruthSample, v: usize, e: &Expectation) -> Vector3<f64> 
     s.pos_ned_m[v] - (s.pos_ned_m[e.leader] + rot * e.offset_frd_m)
 }
 
+/// The truth as CSV, one row per sample and vehicle: `t_s,vehicle,n_m,e_m,d_m,yaw_deg`
+/// (true position NED from home and heading), then for a follower the leader it is
+/// judged against and its offset error NED (`leader,err_n_m,err_e_m,err_d_m`; empty
+/// for a vehicle that follows nobody at that time).
+pub fn truth_csv(trace: &Trace) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::from("t_s,vehicle,n_m,e_m,d_m,yaw_deg,leader,err_n_m,err_e_m,err_d_m\n");
+    for s in &trace.samples {
+        for (v, p) in s.pos_ned_m.iter().enumerate() {
+            let _ = write!(
+                out,
+                "{:.3},{v},{:.4},{:.4},{:.4},{:.2}",
+                s.t_s,
+                p.x,
+                p.y,
+                p.z,
+                s.yaw_rad[v].to_degrees().rem_euclid(360.0)
+            );
+            match trace.expectation(v, s.t_s) {
+                Some(e) => {
+                    let d = offset_error(s, v, e);
+                    let _ = writeln!(out, ",{},{:.4},{:.4},{:.4}", e.leader, d.x, d.y, d.z);
+                }
+                None => out.push_str(",,,,\n"),
+            }
+        }
+    }
+    out
+}
+
 /// The true direction from follower `v` to its leader in the leader's
 /// heading frame, as the paper's preset angles (az, el) in degrees.
 pub fn true_angles(s: &TruthSample, v: usize, e: &Expectation) -> (f64, f64) {
@@ -443,6 +473,32 @@ mod tests {
         assert!((offset_error(&s, 1, &e).norm() - 0.5).abs() < 1e-9);
         let (az, _) = true_angles(&s, 1, &e);
         assert!((az - 0.5f64.atan2(2.0).to_degrees()).abs() < 1e-9, "{az}");
+    }
+
+    #[test]
+    fn truth_csv_has_a_row_per_vehicle_and_the_followers_error() {
+        // Leader heading east, its follower 0.5 m north of its place 2 m behind.
+        let trace = Trace {
+            samples: vec![sample(
+                1.5,
+                &[[0.0, 0.0, -10.0], [0.5, -2.0, -10.0]],
+                &[90.0, 90.0],
+            )],
+            initial: vec![None, Some(expect([-2.0, 0.0, 0.0]))],
+            changes: Vec::new(),
+            exclusions: Vec::new(),
+            ifc: vec!["1.0".into(), "2.1".into()],
+        };
+        let csv = truth_csv(&trace);
+        let rows: Vec<&str> = csv.lines().collect();
+        assert_eq!(
+            rows,
+            [
+                "t_s,vehicle,n_m,e_m,d_m,yaw_deg,leader,err_n_m,err_e_m,err_d_m",
+                "1.500,0,0.0000,0.0000,-10.0000,90.00,,,,",
+                "1.500,1,0.5000,-2.0000,-10.0000,90.00,0,0.5000,0.0000,0.0000",
+            ]
+        );
     }
 
     #[test]

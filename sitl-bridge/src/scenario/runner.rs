@@ -536,6 +536,10 @@ pub fn fly(
         tracing::warn!("{}: {e}", script_log.display());
     }
     let trace = log.trace;
+    let truth_path = dir.join("truth.csv");
+    if let Err(e) = std::fs::write(&truth_path, metrics::truth_csv(&trace)) {
+        tracing::warn!("{}: {e}", truth_path.display());
+    }
     let mut logs = Vec::with_capacity(n);
     for i in 0..n {
         let frames = metrics::read_frames_jsonl(
