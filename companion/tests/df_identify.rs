@@ -28,6 +28,17 @@ fn pipeline() -> DfPipeline {
     .unwrap()
 }
 
+/// The pipeline with the elevation sector of a stacked formation (±85°).
+fn steep_pipeline() -> DfPipeline {
+    let mut config = DfConfig {
+        expected_ifc: Some(expected()),
+        ..DfConfig::default()
+    };
+    config.music.el_min_deg = -85.0;
+    config.music.el_max_deg = 85.0;
+    DfPipeline::new(&default_array(), config).unwrap()
+}
+
 fn random_dirs(rng: &mut ChaCha8Rng, n: usize) -> Vec<Direction> {
     loop {
         let d: Vec<Direction> = (0..n)
@@ -143,4 +154,108 @@ fn the_source_with_the_code_is_named_among_other_codes() {
         min_conf = min_conf.min(named.confidence);
     }
     println!("leader correlation >= {min_corr:.3}, confidence >= {min_conf:.3}");
+}
+
+/// A stacked follower (paper §5.2 flown in tiers) sees the vehicle it follows and,
+/// twice as far and in line with it, that vehicle's own leader: one direction, two
+/// codes, the far one 6 dB weaker. The source MUSIC finds there carries both; the
+/// leader's power (for its RSSI range) must be its code's alone. Seeds 30 000–30 019;
+/// bound 0.8 dB: over 256 chips (two periods and two chips) the other code leaks at
+/// most (2·17 + 2)/256 = 0.14 of its amplitude, half the leader's, so ±0.6 dB; noise
+/// adds about 0.1 dB.
+#[test]
+fn the_leader_power_leaves_out_a_beacon_in_line_with_it() {
+    let array = default_array();
+    let mut p = steep_pipeline();
+    let dir = Direction::new(2.0, -63.0);
+    let leader_dbm = 30.0;
+    let (mut worst_db, mut code_sum_db, mut source_sum_db) = (0.0f64, 0.0, 0.0);
+    let trials = 20;
+    for trial in 0..trials {
+        let sources = [
+            Source::new(dir, leader_dbm, Waveform::Ifc { id: expected() }),
+            Source::new(
+                dir,
+                leader_dbm - 6.0,
+                Waveform::Ifc {
+                    id: IfcId::new(1, 0).unwrap(),
+                },
+            ),
+        ];
+        let frame = p
+            .process(&snapshots(&array, &sources, 256, 30_000 + trial))
+            .unwrap();
+        let l = frame
+            .leader
+            .unwrap_or_else(|| panic!("trial {trial}: no leader"));
+        assert!(l.dir.angle_to_deg(&dir) < 1.0, "trial {trial}: {:?}", l.dir);
+        let code_db = 10.0 * l.code_power.log10() - leader_dbm;
+        worst_db = worst_db.max(code_db.abs());
+        code_sum_db += code_db;
+        source_sum_db += frame.sources[l.source_index].power_dbm - leader_dbm;
+    }
+    let (code_mean_db, source_excess_db) =
+        (code_sum_db / trials as f64, source_sum_db / trials as f64);
+    assert!(worst_db < 0.8, "leader code power off by {worst_db:.2} dB");
+    assert!(
+        code_mean_db.abs() < 0.2,
+        "leader code power biased {code_mean_db:+.2} dB"
+    );
+    // The source's own power counts both beacons: +0.97 dB for a quarter more.
+    assert!(
+        (source_excess_db - 0.97).abs() < 0.3,
+        "the source power includes the in-line beacon: {source_excess_db:+.2} dB"
+    );
+    println!(
+        "code power within {worst_db:.2} dB (mean {code_mean_db:+.2}); source power {source_excess_db:+.2} dB"
+    );
+}
+
+/// On two rings half a wavelength apart a steep source and its mirror through the
+/// array plane, (az, −el), differ by a fraction of a turn between the rings. Given
+/// the mirror as the source's direction (as MUSIC sometimes returns it), the leader's
+/// own despread signature puts it back; given the right one, it stays. Elevations
+/// ±20° to ±80°, 50 dB per element as in close formation, seeds 31 000–31 007; bound
+/// 1° (the estimate given is exact).
+#[test]
+fn the_leaders_code_tells_a_steep_source_from_its_mirror() {
+    use companion::df::{IdentifyConfig, identify_leader, sample_covariance};
+    let array = default_array();
+    let elevations = [-80.0, -63.0, -40.0, -20.0, 20.0, 40.0, 63.0, 80.0];
+    for (trial, el) in (0u64..).zip(elevations) {
+        let truth = Direction::new(10.0 + 40.0 * trial as f64, el);
+        let mirror = Direction::new(truth.az_deg, -el);
+        let other = Direction::new(truth.az_deg + 150.0, 5.0);
+        let sources = [
+            Source::new(truth, 50.0, Waveform::Ifc { id: expected() }),
+            Source::new(
+                other,
+                40.0,
+                Waveform::Ifc {
+                    id: IfcId::new(2, 3).unwrap(),
+                },
+            ),
+        ];
+        let x = snapshots(&array, &sources, 256, 31_000 + trial);
+        let r = sample_covariance(&x).unwrap();
+        for (given, want_mirrored) in [(mirror, true), (truth, false)] {
+            let id = identify_leader(
+                IdentifyConfig::new(expected()),
+                &array,
+                &x,
+                &r,
+                &[given, other],
+            )
+            .unwrap();
+            let l = id
+                .leader
+                .unwrap_or_else(|| panic!("el {el}: no leader {:?}", id.matches));
+            assert!(
+                l.dir.angle_to_deg(&truth) < 1.0 && l.mirrored == want_mirrored,
+                "el {el}, given {given:?}: {:?} (mirrored {})",
+                l.dir,
+                l.mirrored
+            );
+        }
+    }
 }

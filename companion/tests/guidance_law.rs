@@ -549,6 +549,11 @@ fn the_array_alone_keeps_following_in_a_radio_outage() {
             }
             let own = own_at(0.0, t);
             g.on_doa(Some(fix_towards(Vector3::new(3.0, 0.0, 0.0), t)), &own, t);
+            if mode == GuidanceMode::Doa {
+                // The range taken for the fix: the beacon's 3 m, with the radio or without.
+                let r = g.fix_range_m().expect("fix used");
+                assert!((r - 3.0).abs() < 1e-6, "t {t}: {r}");
+            }
             last = Some(g.update(&own, t));
         }
         let out = last.expect("ran");
@@ -588,6 +593,7 @@ fn bad_fixes_are_counted_not_flown() {
         1.0,
     );
     assert_eq!(g.counters().doa_outliers, 1);
+    assert_eq!(g.fix_range_m(), None, "a refused fix has no range");
     let mut weak = fix_towards(Vector3::new(3.0, 0.5, 0.0), 1.02);
     weak.sinr_db = 1.0;
     g.on_doa(Some(weak), &own, 1.02);

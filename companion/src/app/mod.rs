@@ -825,8 +825,10 @@ impl App {
         };
         let own = self.own_state(now);
         let fix = result.as_ref().and_then(|r| DoaFix::from_frame(r, now));
+        self.last_range_m = None;
         if let Some(own) = &own {
             self.guidance.on_doa(fix, own, now);
+            self.last_range_m = self.guidance.fix_range_m();
         }
         if fix.is_some() {
             self.last_fix = fix;

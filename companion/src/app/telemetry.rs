@@ -32,7 +32,8 @@ pub struct LeaderRecord {
     pub ifc: String,
     pub sinr_db: f64,
     pub correlation: f64,
-    /// Range the guidance used (RSSI / GPS fusion), m.
+    /// Range the guidance took for this fix (RSSI / GPS fusion), m; none when the
+    /// fix was not used (gated, or no leader track yet).
     pub range_m: Option<f64>,
 }
 

@@ -88,6 +88,16 @@ pub struct LeaderEstimate {
     /// Output SINR of the leader beamformer, dB, from the despread correlation
     /// `ρ²/(1 − ρ²)` (the code's share of the output power against the rest).
     pub sinr_db: f64,
+    /// The power of the leader's code per element, linear (the sources' power unit):
+    /// `|aᴴh|²/|a|⁴`, its despread signature h projected on its steering vector a.
+    /// Unlike a source's least-squares power it leaves out whatever else arrives from
+    /// the leader's direction: another vehicle's beacon in line with it counts in the
+    /// source power but not here. (Not `ρ²·wᴴRw`: the adaptive beam cancels part of
+    /// a strong leader through the small error of its estimated direction.)
+    pub code_power: f64,
+    /// The leader's code fits the mirror (az, −el) of its MUSIC source better than the
+    /// source itself, and `dir` is that mirror (see [`identify_with`]).
+    pub mirrored: bool,
     /// `(ρ − max(threshold, ρ_runner_up)) / (1 − threshold)`, clamped to [0, 1]: 0 at
     /// the threshold or when another source correlates as well, 1 for a perfect,
     /// unique match.
@@ -369,15 +379,34 @@ pub struct Identification {
     pub leader: Option<LeaderEstimate>,
 }
 
+/// Where the leader may be: the array, to steer at a candidate direction, and the
+/// elevation sector searched (a mirrored candidate outside it is not considered).
+#[derive(Debug, Clone, Copy)]
+pub struct LeaderSearch<'a> {
+    pub geometry: &'a rf_model::ArrayGeometry,
+    pub el_min_deg: f64,
+    pub el_max_deg: f64,
+}
+
 /// Beamform at each of `dirs` (steering vectors `steering`, nulls on the others) from
 /// covariance `r`, correlate the block (as real time series, K × 2M: see
 /// `CovarianceWorkspace::series`) with the expected code and name the leader.
+///
+/// The leader's direction is then checked against its mirror through the array's
+/// x–y plane, (az, −el), by the leader's own despread signature h (see
+/// [`code_signature`]): the direction whose steering vector a explains h better,
+/// `|aᴴ R_in⁻¹ h|² / aᴴ R_in⁻¹ a` with `R_in = R − hhᴴ`, wins. For an array with
+/// little vertical aperture (two stacked rings half a wavelength apart) a steep
+/// source and its mirror differ by a fraction of a turn of phase between the rings,
+/// and a source in line with the leader, or a ground image, can tip MUSIC to the
+/// wrong one; h carries the leader's code only, so the others do not.
 pub fn identify_with(
     correlator: &mut CodeCorrelator,
     series: &nalgebra::DMatrix<f64>,
     r: &CMatrix,
     dirs: &[Direction],
     steering: &[CVector],
+    search: LeaderSearch<'_>,
 ) -> Result<Identification, DfError> {
     let loading = correlator.config.loading_rel;
     let chol = loaded_cholesky(r, loading)?;
@@ -416,6 +445,8 @@ pub fn identify_with(
             correlation: m.correlation,
             code_phase: m.code_phase,
             sinr_db: 10.0 * (r2 / (1.0 - r2)).log10(),
+            code_power: 0.0, // from its signature, below
+            mirrored: false,
             confidence,
         })
     });
@@ -426,14 +457,26 @@ pub fn identify_with(
     // it (an undetected one gets no null). Its despread signature h (direct path,
     // ground image and element errors alike) removes it exactly: R − hhᴴ is the
     // covariance of x(n) − h·c(n).
-    if let Some(l) = &leader {
-        let r_in = without_code(
-            r,
-            series,
-            &correlator.chips,
-            correlator.config,
-            l.code_phase,
-        );
+    let mut leader = leader;
+    if let Some(l) = &mut leader {
+        let h = code_signature(series, &correlator.chips, correlator.config, l.code_phase);
+        let r_in = r - &h * h.adjoint();
+        // Not positive definite (forward–backward averaging can make it so): the
+        // mirror check goes unwhitened and identification's weights stay.
+        let chol_in = loaded_cholesky(&r_in, loading).ok();
+        let mut a = steering[l.source_index].clone();
+        let mirror = Direction::new(l.dir.az_deg, -l.dir.el_deg);
+        if l.dir.el_deg.abs() > MIRROR_MIN_EL_DEG
+            && (search.el_min_deg..=search.el_max_deg).contains(&mirror.el_deg)
+        {
+            let a_m = search.geometry.steering(&mirror);
+            if signature_fit(chol_in.as_ref(), &a_m, &h) > signature_fit(chol_in.as_ref(), &a, &h) {
+                l.dir = mirror;
+                l.mirrored = true;
+                a = a_m;
+            }
+        }
+        l.code_power = a.dotc(&h).norm_sqr() / a.norm_squared().powi(2).max(1e-300);
         nulls.clear();
         nulls.extend(
             steering
@@ -442,10 +485,9 @@ pub fn identify_with(
                 .filter(|(j, _)| *j != l.source_index)
                 .map(|(_, a)| a.clone()),
         );
-        // Identification's weights stay when R − hhᴴ is not positive definite
-        // (forward–backward averaging can make it so).
-        if let Ok(w) = loaded_cholesky(&r_in, loading)
-            .and_then(|c| lcmv_weights_with(&c, &steering[l.source_index], &nulls))
+        if let Some(w) = chol_in
+            .as_ref()
+            .and_then(|c| lcmv_weights_with(c, &a, &nulls).ok())
         {
             weights[l.source_index] = w;
         }
@@ -458,16 +500,38 @@ pub fn identify_with(
     })
 }
 
-/// `R − hhᴴ` with `h = (1/K)·Σₙ x(n)·c_τ(n)` the array's response to the code at phase
-/// `code_phase_chips` (series K × 2M as in [`identify_with`]): the covariance of the
-/// block with that code's signal taken out.
-fn without_code(
-    r: &CMatrix,
+/// Below this elevation a source and its mirror are too close to tell apart, and
+/// to matter, deg.
+const MIRROR_MIN_EL_DEG: f64 = 5.0;
+
+/// How well steering vector `a` explains the signature `h`: `|aᴴ R_in⁻¹ h|² / aᴴ R_in⁻¹ a`
+/// (whitened by the interference-plus-noise covariance when its factor is given,
+/// else `|aᴴh|²/|a|²`).
+fn signature_fit(chol_in: Option<&super::mvdr::LoadedCholesky>, a: &CVector, h: &CVector) -> f64 {
+    match chol_in {
+        Some(c) => {
+            let ri_a = c.solve(a);
+            let den = a.dotc(&ri_a).re;
+            if den > 0.0 {
+                ri_a.dotc(h).norm_sqr() / den
+            } else {
+                0.0
+            }
+        }
+        None => a.dotc(h).norm_sqr() / a.norm_squared().max(1e-300),
+    }
+}
+
+/// `h = (1/K)·Σₙ x(n)·c_τ(n)`, the array's response to the code at phase
+/// `code_phase_chips` (series K × 2M as in [`identify_with`]): the despread signature
+/// of the source that carries it (direct path, ground image and element errors
+/// alike), with every other code and the noise averaged down by K.
+fn code_signature(
     series: &nalgebra::DMatrix<f64>,
     chips: &[f64],
     config: IdentifyConfig,
     code_phase_chips: f64,
-) -> CMatrix {
+) -> CVector {
     let (k, m2) = series.shape();
     let m = m2 / 2;
     let rho = 1.0 / config.samples_per_chip;
@@ -483,8 +547,7 @@ fn without_code(
             .sum::<f64>()
             / k.max(1) as f64
     };
-    let h = CVector::from_iterator(m, (0..m).map(|i| C64::new(dot(i), dot(m + i))));
-    r - &h * h.adjoint()
+    CVector::from_iterator(m, (0..m).map(|i| C64::new(dot(i), dot(m + i))))
 }
 
 /// One-shot identification: see [`identify_with`].
@@ -499,7 +562,12 @@ pub fn identify_leader(
     let steering: Vec<CVector> = dirs.iter().map(|d| geometry.steering(d)).collect();
     let mut ws = super::covariance::CovarianceWorkspace::new(x.nrows(), x.ncols());
     ws.load(x);
-    identify_with(&mut correlator, &ws.series, r, dirs, &steering)
+    let search = LeaderSearch {
+        geometry,
+        el_min_deg: -90.0,
+        el_max_deg: 90.0,
+    };
+    identify_with(&mut correlator, &ws.series, r, dirs, &steering, search)
 }
 
 #[cfg(test)]

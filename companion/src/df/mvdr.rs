@@ -67,6 +67,13 @@ pub fn loaded_cholesky(r: &CMatrix, loading_rel: f64) -> Result<LoadedCholesky, 
 #[derive(Debug, Clone)]
 pub struct LoadedCholesky(nalgebra::Cholesky<C64, nalgebra::Dyn>);
 
+impl LoadedCholesky {
+    /// `(R + δI)⁻¹·b`.
+    pub fn solve(&self, b: &CVector) -> CVector {
+        self.0.solve(b)
+    }
+}
+
 /// [`lcmv_weights`] from a precomputed [`loaded_cholesky`].
 pub fn lcmv_weights_with(
     chol: &LoadedCholesky,

@@ -5,7 +5,9 @@
 use super::covariance::{CovarianceWorkspace, centro_symmetric_exchange, forward_backward};
 use super::detect::{SourceCount, count_sources, max_resolvable};
 use super::eig::HermitianEigen;
-use super::identify::{CodeCorrelator, IdentifyConfig, LeaderEstimate, identify_with};
+use super::identify::{
+    CodeCorrelator, IdentifyConfig, LeaderEstimate, LeaderSearch, identify_with,
+};
 use super::music::{Music2d, MusicConfig};
 use super::{CMatrix, CVector, DfError, Snapshots, sample_covariance_into};
 use rf_model::{ArrayGeometry, C64, Direction, IfcId};
@@ -211,7 +213,13 @@ impl DfPipeline {
 
         let (leader, correlations, leader_weights) = match self.correlator.as_mut() {
             Some(corr) if !sources.is_empty() => {
-                let id = identify_with(corr, &self.cov_ws.series, &self.r, &dirs, &steering)?;
+                let search = LeaderSearch {
+                    geometry: &self.geometry,
+                    el_min_deg: self.config.music.el_min_deg,
+                    el_max_deg: self.config.music.el_max_deg,
+                };
+                let id =
+                    identify_with(corr, &self.cov_ws.series, &self.r, &dirs, &steering, search)?;
                 let weights = id.leader.map(|l| id.weights[l.source_index].clone());
                 let c = id.matches.iter().map(|m| m.correlation).collect();
                 (id.leader, c, weights)

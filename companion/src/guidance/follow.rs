@@ -132,6 +132,8 @@ pub struct Guidance {
     last_fix_s: Option<f64>,
     gate_misses: u32,
     doa_leader: Option<DoaLeader>,
+    /// The range taken for the fix of the last `on_doa` call, if it was used.
+    fix_range_m: Option<f64>,
     hold: Option<HoldPoint>,
     state: FollowState,
     fs_sent: bool,
@@ -155,6 +157,7 @@ impl Guidance {
             last_fix_s: None,
             gate_misses: 0,
             doa_leader: None,
+            fix_range_m: None,
             hold: None,
             state: FollowState::Idle,
             fs_sent: false,
@@ -287,6 +290,13 @@ impl Guidance {
         self.atcc_heard_s = Some(now_s);
     }
 
+    /// The range (m) the guidance took for the fix given to the last
+    /// [`Guidance::on_doa`] (RSSI and GPS blended, or RSSI alone without the radio);
+    /// `None` when that fix was not used.
+    pub fn fix_range_m(&self) -> Option<f64> {
+        self.fix_range_m
+    }
+
     /// Another vehicle's position (from its ATCC) for the separation guard.
     pub fn on_neighbour(&mut self, id: u8, pos: GeoPoint, vel_ned_mps: Vector3<f64>, now_s: f64) {
         let finite = [pos.lat_deg, pos.lon_deg, pos.alt_m, now_s]
@@ -309,6 +319,7 @@ impl Guidance {
     /// own state nearest the frame.
     pub fn on_doa(&mut self, fix: Option<DoaFix>, own: &OwnState, now_s: f64) {
         self.push_own(own);
+        self.fix_range_m = None;
         let Some(fix) = fix else { return };
         if self.cfg.mode == GuidanceMode::GpsOnly {
             return;
@@ -355,6 +366,7 @@ impl Guidance {
         let atcc_fresh = self
             .atcc_heard_s
             .is_some_and(|t| now_s - t <= self.cfg.follow_timeout_s);
+        let fix_range;
         if atcc_fresh {
             let then = self.leader_at(&frame, &leader, fix.time_s);
             let leader_ned = then.ned_m;
@@ -372,6 +384,7 @@ impl Guidance {
                 self.counters.doa_outliers += 1;
                 return;
             }
+            fix_range = rho;
             // The relative vector, predicted over the frame gap by the relative
             // velocity (small in formation) and low-passed.
             let v_rel = then.vel_ned_mps - at.vel_ned_mps;
@@ -420,6 +433,7 @@ impl Guidance {
                 self.counters.doa_refused += 1;
                 return;
             }
+            fix_range = rho_rssi;
             let raw = at.ned_m + rho_rssi * u;
             if let Some(d) = self.doa_leader
                 && fix.time_s > d.fix_time_s
@@ -451,6 +465,7 @@ impl Guidance {
             });
         }
         self.counters.doa_accepted += 1;
+        self.fix_range_m = Some(fix_range);
         self.last_fix_s = Some(fix.time_s);
         self.doa_seen_s = Some(now_s);
     }

@@ -151,7 +151,8 @@ pub struct OwnState {
 pub struct DoaFix {
     /// Direction towards the leader, body frame (FRD azimuth/elevation).
     pub dir: Direction,
-    /// The leader's received power per element, dBm.
+    /// The leader's received power per element, dBm: its code's power, so that a
+    /// beacon in line with it does not make it look nearer.
     pub power_dbm: f64,
     /// The leader's SINR after the beamformer, dB.
     pub sinr_db: f64,
@@ -163,10 +164,9 @@ impl DoaFix {
     /// The leader fix of a pipeline result, if the leader was identified.
     pub fn from_frame(result: &FrameResult, time_s: f64) -> Option<Self> {
         let leader = result.leader.as_ref()?;
-        let power_dbm = result.sources.get(leader.source_index)?.power_dbm;
         Some(Self {
             dir: leader.dir,
-            power_dbm,
+            power_dbm: 10.0 * leader.code_power.max(1e-30).log10(),
             sinr_db: leader.sinr_db,
             time_s,
         })
