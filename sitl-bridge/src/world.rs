@@ -17,6 +17,7 @@
 //! wind. Parameters set over MAVLink reach the controller and the wind at the
 //! next autopilot update.
 
+use std::collections::BTreeMap;
 use std::str::FromStr;
 use std::time::{SystemTime, UNIX_EPOCH};
 
@@ -170,6 +171,12 @@ pub struct WorldConfig {
     /// Each vehicle's spawn point, world NED from home, metres (a scenario's
     /// layout); `None`: the grid of `spacing_m`.
     pub spawn_ned_m: Option<Vec<Vector3<f64>>>,
+    /// Flight-controller parameters (ArduPilot names and units, the keys of an
+    /// airframe's `[vehicle.params]`) set on vehicle i's autopilot at start, over the
+    /// airframe's, as a SITL instance's `--defaults` file would; index i, none beyond
+    /// the list. A name the controller does not have, or a value out of its range,
+    /// is refused by [`World::new`].
+    pub vehicle_params: Vec<BTreeMap<String, f32>>,
 }
 
 /// Vehicles a world can hold: system ids 1 ..= 254 (255 is the usual GCS id).
@@ -198,6 +205,7 @@ impl WorldConfig {
                 .map_or(0.0, |d| d.as_secs_f64()),
             interferers: Vec::new(),
             spawn_ned_m: None,
+            vehicle_params: Vec::new(),
         }
     }
 }
@@ -437,6 +445,14 @@ impl World {
                 // The wind and GPS the world starts with are what SIM_WIND_* and
                 // SIM_GPS_* report.
                 let mut params = table.clone();
+                let mut cp_i = cp.clone();
+                for (name, &v) in cfg.vehicle_params.get(i).into_iter().flatten() {
+                    cp_i.set(name, v)
+                        .map_err(|e| WorldError::Params(format!("vehicle {i}: {name}: {e}")))?;
+                    params
+                        .set(name, f64::from(v))
+                        .map_err(|e| WorldError::Params(format!("vehicle {i}: {name}: {e}")))?;
+                }
                 let gps = sim.gps_preset();
                 for (name, v) in [
                     ("SIM_WIND_SPD", cfg.wind.speed_mps),
@@ -452,17 +468,17 @@ impl World {
                     }
                 }
                 let autopilot = Autopilot::new((i + 1) as u8, ap_home, NUM_CHANS, params);
-                Vehicle {
+                Ok(Vehicle {
                     sim,
-                    controller: FlightController::new(af, cp.clone()),
+                    controller: FlightController::new(af, cp_i),
                     autopilot,
                     target: ControlTarget::Idle { armed: false },
                     motor_cmd: [0.0; 4],
                     frame: LocalFrame::new(home),
                     spawn_ned_m,
-                }
+                })
             })
-            .collect();
+            .collect::<Result<Vec<_>, WorldError>>()?;
         Ok(Self {
             vehicles,
             env,
@@ -786,6 +802,40 @@ mod tests {
         assert!(a_true.z < -2.0, "it took off: {a_true:?}");
         let (_, c_nav) = run(8);
         assert_ne!(a_nav, c_nav, "another seed, other GPS errors");
+    }
+
+    #[test]
+    fn vehicle_params_set_that_vehicles_controller_and_table_only() {
+        let mut cfg = WorldConfig::new(3, CMAC_HOME, airframe());
+        cfg.vehicle_params = vec![
+            BTreeMap::new(),
+            BTreeMap::from([
+                ("PSC_JERK_XY".to_string(), 15.0),
+                ("WPNAV_ACCEL".to_string(), 500.0),
+            ]),
+        ];
+        let world = World::new(&cfg).expect("world");
+        let jerk = |i: usize| {
+            let v = &world.vehicles()[i];
+            (
+                v.controller().params().get("PSC_JERK_XY"),
+                v.autopilot().params().get("PSC_JERK_XY"),
+            )
+        };
+        assert_eq!(jerk(0), (Some(5.0), Some(5.0)), "ArduCopter's default");
+        assert_eq!(jerk(1), (Some(15.0), Some(15.0)));
+        assert_eq!(jerk(2), (Some(5.0), Some(5.0)), "none beyond the list");
+        assert_eq!(
+            world.vehicles()[1].autopilot().params().get("WPNAV_ACCEL"),
+            Some(500.0)
+        );
+
+        for (name, value) in [("PSC_JERK_XX", 5.0), ("PSC_JERK_XY", 99.0)] {
+            let mut bad = WorldConfig::new(2, CMAC_HOME, airframe());
+            bad.vehicle_params = vec![BTreeMap::new(), BTreeMap::from([(name.to_string(), value)])];
+            let e = World::new(&bad).err().expect("refused").to_string();
+            assert!(e.contains("vehicle 1") && e.contains(name), "{e}");
+        }
     }
 
     #[test]

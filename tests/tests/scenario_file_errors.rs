@@ -79,6 +79,36 @@ fn a_value_out_of_range_says_what_is_accepted() {
 }
 
 #[test]
+fn a_follower_parameter_the_controller_refuses_is_named_with_its_line() {
+    let dir = temp_dir("follower-params");
+    for (name, from, to, says) in [
+        (
+            "param-typo",
+            "PSC_JERK_XY = 15.0",
+            "PSC_JERK_XX = 15.0",
+            "PSC_JERK_XX",
+        ),
+        (
+            "param-range",
+            "WPNAV_ACCEL = 500.0",
+            "WPNAV_ACCEL = 5000.0",
+            "500",
+        ),
+    ] {
+        let p = variant(&dir, name, |t| t.replace(from, to));
+        let err = refused(&p);
+        let line = line_of(&p, to);
+        let key = to.split(' ').next().expect("key");
+        assert!(
+            err.contains(&format!("{name}.toml:{line}"))
+                && err.contains(&format!("`follower_params.{key}`"))
+                && err.contains(says),
+            "{err}"
+        );
+    }
+}
+
+#[test]
 fn a_missing_key_is_named() {
     let dir = temp_dir("missing");
     let p = variant(&dir, "missing", |t| t.replace("settle_s = 25.0", ""));

@@ -452,6 +452,17 @@ pub fn fly(
     wc.wind = sc.wind.clone();
     wc.seed = sc.seed;
     wc.spawn_ned_m = Some(sc.vehicles.iter().map(|v| v.spawn_ned_m).collect());
+    wc.vehicle_params = sc
+        .vehicles
+        .iter()
+        .map(|v| {
+            if v.leader.is_some() {
+                sc.follower_params.clone()
+            } else {
+                std::collections::BTreeMap::new()
+            }
+        })
+        .collect();
     wc.interferers = initial_interferers(sc);
     // Fixed, not now: GPS time reaches the companions, and the run must repeat.
     wc.start_unix_s = sc.start_unix_s;

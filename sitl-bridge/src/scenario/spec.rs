@@ -100,6 +100,8 @@ struct RawScenario {
     mission: Option<Spanned<RawMission>>,
     #[serde(default, rename = "event")]
     events: Vec<Spanned<RawEvent>>,
+    #[serde(default)]
+    follower_params: BTreeMap<String, Spanned<f64>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -527,6 +529,11 @@ pub struct Scenario {
     pub mission: Option<MissionSpec>,
     /// Sorted by time.
     pub events: Vec<Event>,
+    /// Flight-controller parameters (ArduPilot names and units, the keys of an
+    /// airframe's `[vehicle.params]`) every vehicle that follows a leader at the start
+    /// gets over the airframe's: its autopilot's `--defaults`. The leader keeps the
+    /// airframe's and flies its mission as it would alone.
+    pub follower_params: BTreeMap<String, f32>,
 }
 
 /// Where scenario-relative names (`airframe = "default"`) are looked up.
@@ -821,6 +828,21 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
             Some(p)
         }
     };
+    // Checked against the controller's table, as the airframe's own overrides are.
+    let mut follower_params = BTreeMap::new();
+    let mut probe = crate::control::ControlParams::for_airframe(&airframe);
+    for (name, v) in &raw.follower_params {
+        let x = *v.get_ref() as f32;
+        probe.set(name, x).map_err(|e| {
+            cx.err_at(
+                &format!("follower_params.{name}"),
+                v.span(),
+                v.get_ref().to_string(),
+                e.to_string(),
+            )
+        })?;
+        follower_params.insert(name.clone(), x);
+    }
     let span_m = Scenario::airframe_span_m(&airframe);
     let min_separation_m = cx.range("min_separation_m", &raw.min_separation_m, 0.0, 1000.0, "m")?;
     if min_separation_m < span_m {
@@ -1354,6 +1376,7 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
         interferers,
         mission,
         events,
+        follower_params,
     };
     check_spacing(&scenario)?;
     Ok(scenario)
