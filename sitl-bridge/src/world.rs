@@ -833,7 +833,10 @@ mod tests {
         for (name, value) in [("PSC_JERK_XX", 5.0), ("PSC_JERK_XY", 99.0)] {
             let mut bad = WorldConfig::new(2, CMAC_HOME, airframe());
             bad.vehicle_params = vec![BTreeMap::new(), BTreeMap::from([(name.to_string(), value)])];
-            let e = World::new(&bad).err().expect("refused").to_string();
+            let Err(e) = World::new(&bad) else {
+                panic!("{name} = {value} was accepted");
+            };
+            let e = e.to_string();
             assert!(e.contains("vehicle 1") && e.contains(name), "{e}");
         }
     }
