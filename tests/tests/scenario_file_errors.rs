@@ -84,15 +84,15 @@ fn a_follower_parameter_the_controller_refuses_is_named_with_its_line() {
     for (name, from, to, says) in [
         (
             "param-typo",
-            "PSC_JERK_XY = 15.0",
-            "PSC_JERK_XX = 15.0",
-            "PSC_JERK_XX",
+            "PSC_JERK_XY = 20.0",
+            "PSC_JERK_XX = 20.0",
+            "no parameter named `PSC_JERK_XX`",
         ),
         (
             "param-range",
-            "WPNAV_ACCEL = 500.0",
-            "WPNAV_ACCEL = 5000.0",
-            "500",
+            "PSC_JERK_XY = 20.0",
+            "PSC_JERK_XY = 99.0",
+            "expected 1 ..= 50 m/s/s/s",
         ),
     ] {
         let p = variant(&dir, name, |t| t.replace(from, to));
