@@ -447,11 +447,11 @@ impl World {
                 let mut params = table.clone();
                 let mut cp_i = cp.clone();
                 for (name, &v) in cfg.vehicle_params.get(i).into_iter().flatten() {
-                    cp_i.set(name, v)
-                        .map_err(|e| WorldError::Params(format!("vehicle {i}: {name}: {e}")))?;
-                    params
-                        .set(name, f64::from(v))
-                        .map_err(|e| WorldError::Params(format!("vehicle {i}: {name}: {e}")))?;
+                    let refused = |e: &dyn std::fmt::Display| {
+                        WorldError::Params(format!("vehicle {i}: {name}: {e}"))
+                    };
+                    cp_i.set(name, v).map_err(|e| refused(&e))?;
+                    params.set(name, f64::from(v)).map_err(|e| refused(&e))?;
                 }
                 let gps = sim.gps_preset();
                 for (name, v) in [

@@ -130,7 +130,6 @@ pub struct App {
     drops_every: Every,
     last_output: Option<GuidanceOutput>,
     last_fix: Option<DoaFix>,
-    last_range_m: Option<f64>,
     leader_heard_s: Option<f64>,
     followers: HashMap<u8, f64>,
     beacon: Option<BeaconSettings>,
@@ -349,7 +348,6 @@ impl App {
             drops_every: Every::new(10.0),
             last_output: None,
             last_fix: None,
-            last_range_m: None,
             leader_heard_s: None,
             followers: HashMap::new(),
             beacon: None,
@@ -825,10 +823,8 @@ impl App {
         };
         let own = self.own_state(now);
         let fix = result.as_ref().and_then(|r| DoaFix::from_frame(r, now));
-        self.last_range_m = None;
         if let Some(own) = &own {
             self.guidance.on_doa(fix, own, now);
-            self.last_range_m = self.guidance.fix_range_m();
         }
         if fix.is_some() {
             self.last_fix = fix;
@@ -896,7 +892,8 @@ impl App {
                 ifc: l.ifc.to_string(),
                 sinr_db: l.sinr_db,
                 correlation: l.correlation,
-                range_m: self.last_range_m,
+                // Without an own state this frame's fix never reached the guidance.
+                range_m: own.and(self.guidance.fix_range_m()),
             }
         });
         let rec = FrameRecord {
