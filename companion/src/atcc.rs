@@ -40,6 +40,13 @@ pub struct AtccFlags {
     pub holding: bool,
     /// bit 5: in failsafe.
     pub failsafe: bool,
+    /// bit 6: `timestamp` is UNIX time in ms (the sender's autopilot's
+    /// SYSTEM_TIME), at the instant of the position; clear: the sender's mission
+    /// clock in ms (docs/autopilot-integration.md, "Time base").
+    pub unix_time: bool,
+    /// bit 7: the sender's vehicle is airborne (its autopilot's landed state, or
+    /// more than 1 m above home).
+    pub airborne: bool,
 }
 
 impl AtccFlags {
@@ -52,13 +59,15 @@ impl AtccFlags {
             self.following,
             self.holding,
             self.failsafe,
+            self.unix_time,
+            self.airborne,
         ]
         .iter()
         .enumerate()
         .fold(0, |acc, (i, &on)| acc | (u8::from(on) << i))
     }
 
-    /// From the flag byte (bits 6 and 7 ignored).
+    /// From the flag byte.
     pub fn from_bits(b: u8) -> Self {
         let bit = |i: u8| b & (1 << i) != 0;
         Self {
@@ -68,6 +77,8 @@ impl AtccFlags {
             following: bit(3),
             holding: bit(4),
             failsafe: bit(5),
+            unix_time: bit(6),
+            airborne: bit(7),
         }
     }
 }
@@ -98,7 +109,8 @@ pub struct Atcc {
     pub rates: [f32; 3],
     /// Position variance [σ²_n, σ²_e, σ²_d], m² (0 = unknown).
     pub pos_var: [f32; 3],
-    /// The sender's mission clock, ms.
+    /// When the position was valid: UNIX time in ms when `flags.unix_time`, else
+    /// the sender's mission clock in ms.
     pub time_ms: u64,
 }
 
@@ -110,6 +122,12 @@ pub enum AtccError {
         "FOLLOW_TARGET from system {sysid} has no position (est_capabilities {caps:#x}, expected bit 0 set)"
     )]
     NoPosition { sysid: u8, caps: u8 },
+    /// Latitude and longitude both 0: an autopilot without a position yet (ArduPilot
+    /// streams zeros until its EKF has an origin). No sender may broadcast it.
+    #[error(
+        "FOLLOW_TARGET from system {sysid} is at 0°, 0° (a vehicle without a position yet)"
+    )]
+    NoFix { sysid: u8 },
     /// Latitude/longitude outside ±90°/±180°.
     #[error("FOLLOW_TARGET from system {sysid}: lat {lat} / lon {lon} degE7 is off the globe")]
     OffGlobe { sysid: u8, lat: i32, lon: i32 },
@@ -185,6 +203,9 @@ impl Atcc {
                 sysid,
                 caps: m.est_capabilities,
             });
+        }
+        if m.lat == 0 && m.lon == 0 {
+            return Err(AtccError::NoFix { sysid });
         }
         if m.lat.unsigned_abs() > 900_000_000 || m.lon.unsigned_abs() > 1_800_000_000 {
             return Err(AtccError::OffGlobe {
@@ -363,7 +384,7 @@ mod tests {
         assert!((b.vel_ned_mps - a.vel_ned_mps).norm() < 1e-6);
         assert_eq!(b.accel_ned_mss, a.accel_ned_mss);
         assert!((b.yaw_deg().expect("attitude") - 120.0).abs() < 1e-3);
-        for bits in 0..64u8 {
+        for bits in 0..=255u8 {
             assert_eq!(AtccFlags::from_bits(bits).bits(), bits);
         }
         let t = b.leader_track(124.0);
@@ -426,6 +447,11 @@ mod tests {
             Atcc::from_follow_target(3, &m),
             Err(AtccError::OffGlobe { .. })
         ));
+        let mut m = good.clone();
+        (m.lat, m.lon, m.alt) = (0, 0, 0.0);
+        let e = Atcc::from_follow_target(3, &m).unwrap_err();
+        assert_eq!(e, AtccError::NoFix { sysid: 3 });
+        assert!(e.to_string().contains("0°, 0°"), "{e}");
         let mut m = good.clone();
         m.est_capabilities = 0;
         assert!(matches!(

@@ -20,7 +20,7 @@ use rf_model::IfcId;
 use serde::Deserialize;
 use toml::Spanned;
 
-use crate::guidance::{FsAction, GuidanceMode, Offset};
+use crate::guidance::{FsAction, GuidanceMode, Offset, SetpointFrame};
 use crate::link::{ADDRESS_FORMS, Address, SigningKey};
 use crate::params::{ParamSpec, Params};
 use crate::roles::{BeaconMode, follow_tg_param, tg_param};
@@ -99,6 +99,24 @@ pub struct RunArgs {
     #[arg(long, value_name = "FILE")]
     pub airframe: Option<PathBuf>,
 
+    /// Setpoint message: `local-ned` (SET_POSITION_TARGET_LOCAL_NED from the EKF
+    /// origin: position, velocity, acceleration) or `global-int`
+    /// (SET_POSITION_TARGET_GLOBAL_INT; ArduCopter drops its acceleration)
+    /// [follow.setpoint_frame; FOLL_SP_FRAME; default local-ned].
+    #[arg(long, value_name = "local-ned|global-int", value_parser = parse_setpoint_frame)]
+    pub setpoint_frame: Option<SetpointFrame>,
+
+    /// MAVLink system id of the leader's vehicle; its ATCC is taken only from it
+    /// (default: whoever carries the leader's IFC). Never this vehicle's own
+    /// [follow.leader_sysid; FOLL_SYSID].
+    #[arg(long, value_name = "ID")]
+    pub leader_sysid: Option<u8>,
+
+    /// Take off by itself (MAV_CMD_NAV_TAKEOFF) when armed in GUIDED on the ground
+    /// and the leader is airborne [follow.auto_takeoff; FOLL_AUTO_TKOFF].
+    #[arg(long)]
+    pub auto_takeoff: bool,
+
     /// Guidance: `doa` (array direction fused with GPS) or `gps-only` (the array is
     /// ignored; the baseline) [follow.guidance; FOLL_GUIDANCE].
     #[arg(long, value_name = "doa|gps-only", value_parser = parse_guidance)]
@@ -137,6 +155,15 @@ pub struct RunArgs {
     /// `companion=debug`) wins when set [log.level; default info].
     #[arg(long, value_name = "LEVEL")]
     pub log_level: Option<LogLevel>,
+}
+
+/// `--setpoint-frame`'s parser.
+fn parse_setpoint_frame(s: &str) -> Result<SetpointFrame, String> {
+    match s {
+        "local-ned" => Ok(SetpointFrame::LocalNed),
+        "global-int" => Ok(SetpointFrame::GlobalInt),
+        _ => Err(format!("`{s}`: expected local-ned or global-int")),
+    }
 }
 
 /// `--guidance`'s parser.
@@ -291,6 +318,11 @@ pub struct Config {
     pub offset: Option<OffsetSpec>,
     /// Companion parameters given explicitly.
     pub params: ParamOverrides,
+    /// Whether the autopilot, radio and RF addresses were given (command line or
+    /// file); otherwise they are sitl-bridge's defaults for the instance.
+    pub autopilot_given: bool,
+    pub radio_given: bool,
+    pub rf_given: bool,
 }
 
 /// What is wrong with the configuration.
@@ -391,6 +423,10 @@ struct FollowSection {
     offset_m: Option<Spanned<[f64; 3]>>,
     preset: Option<Spanned<PresetToml>>,
     guidance: Option<GuidanceMode>,
+    setpoint_frame: Option<SetpointFrame>,
+    leader_sysid: Option<Num>,
+    takeoff_alt_m: Option<Num>,
+    auto_takeoff: Option<bool>,
     setpoint_rate_hz: Option<Num>,
     timeout_s: Option<Num>,
     fs_timeout_s: Option<Num>,
@@ -888,6 +924,51 @@ impl Config {
                 (None, None) => None,
             },
         };
+        if let Some(fr) = args.setpoint_frame.or(f.setpoint_frame) {
+            params.set("FOLL_SP_FRAME", fr.param());
+        }
+        match args.leader_sysid {
+            Some(l) if l == sysid => {
+                return Err(opt_err(
+                    "leader-sysid",
+                    l,
+                    format!(
+                        "the leader's system id, not this vehicle's own ({sysid}); every ArduCopter SITL defaults to SYSID_THISMAV 1: give each vehicle its own"
+                    ),
+                ));
+            }
+            Some(l) if l == 0 || l == 255 => {
+                return Err(opt_err("leader-sysid", l, "1 ..= 254"));
+            }
+            Some(l) => params.set("FOLL_SYSID", f32::from(l)),
+            None => {
+                if let Some(l) = cx.int("follow.leader_sysid", &f.leader_sysid, 1, 254)? {
+                    if l == u32::from(sysid) {
+                        let v = f.leader_sysid.as_ref().map_or(0, |v| v.span().start);
+                        return Err(cx.err(
+                            "follow.leader_sysid",
+                            v,
+                            l.to_string(),
+                            &format!(
+                                "the leader's system id, not this vehicle's own ({sysid}); every ArduCopter SITL defaults to SYSID_THISMAV 1: give each vehicle its own"
+                            ),
+                        ));
+                    }
+                    params.set("FOLL_SYSID", l as f32);
+                }
+            }
+        }
+        cx.param(
+            "follow.takeoff_alt_m",
+            "FOLL_TKOFF_ALT",
+            &f.takeoff_alt_m,
+            &mut params,
+        )?;
+        if args.auto_takeoff || f.auto_takeoff == Some(true) {
+            params.set("FOLL_AUTO_TKOFF", 1.0);
+        } else if f.auto_takeoff == Some(false) {
+            params.set("FOLL_AUTO_TKOFF", 0.0);
+        }
         let guidance = args.guidance.or(f.guidance);
         if let Some(g) = guidance {
             params.set(
@@ -1033,6 +1114,9 @@ impl Config {
             df,
             offset,
             params,
+            autopilot_given: args.autopilot.is_some() || file.autopilot.address.is_some(),
+            radio_given: args.radio.is_some() || file.radio.address.is_some(),
+            rf_given: args.rf.is_some() || file.rf.address.is_some(),
         })
     }
 

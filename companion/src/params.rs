@@ -180,6 +180,42 @@ pub const PARAMS: &[ParamSpec] = &[
         description: "Weight of the beacon's RSSI range against the GPS range along the DoA",
         param_type: REAL32,
     },
+    ParamSpec {
+        name: "FOLL_SP_FRAME",
+        default: 0.0,
+        min: 0.0,
+        max: 1.0,
+        unit: "",
+        description: "Setpoint message: 0 SET_POSITION_TARGET_LOCAL_NED from the EKF origin (position, velocity, acceleration), 1 SET_POSITION_TARGET_GLOBAL_INT (ArduCopter ignores its acceleration)",
+        param_type: INT32,
+    },
+    ParamSpec {
+        name: "FOLL_SYSID",
+        default: 0.0,
+        min: 0.0,
+        max: 254.0,
+        unit: "",
+        description: "MAVLink system id of the leader's vehicle; 0 = whoever carries the leader's IFC; never this vehicle's own",
+        param_type: INT32,
+    },
+    ParamSpec {
+        name: "FOLL_TKOFF_ALT",
+        default: 2.5,
+        min: 0.5,
+        max: 100.0,
+        unit: "m",
+        description: "Height above home below which setpoints are never sent (a takeoff is left to finish), and the least height of the companion's own takeoff",
+        param_type: REAL32,
+    },
+    ParamSpec {
+        name: "FOLL_AUTO_TKOFF",
+        default: 0.0,
+        min: 0.0,
+        max: 1.0,
+        unit: "",
+        description: "1: take off by itself (MAV_CMD_NAV_TAKEOFF) when armed in GUIDED on the ground and the leader is airborne",
+        param_type: INT32,
+    },
 ];
 
 /// A change made by [`Params::set`].
@@ -624,7 +660,7 @@ mod tests {
     #[test]
     fn the_table_is_well_formed() {
         let p = Params::new();
-        assert_eq!(p.count(), 15);
+        assert_eq!(p.count(), 19);
         for (i, (spec, v)) in p.iter().enumerate() {
             assert!(
                 spec.name.len() <= 16,
@@ -640,7 +676,7 @@ mod tests {
             assert_eq!(p.by_index(i).map(|(s, _)| s.name), Some(spec.name));
             assert!(check(spec, v).is_ok(), "default of {} refused", spec.name);
         }
-        assert!(p.by_index(15).is_none());
+        assert!(p.by_index(19).is_none());
         // Every name the accessors use exists.
         for name in [
             "IFC_TG",

@@ -270,3 +270,43 @@ fn the_binary_exits_2_on_a_config_with_an_unknown_key() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_leader_sysid_is_refused_when_it_is_our_own() {
+    // Every ArduCopter SITL is SYSID_THISMAV 1: the leader's id must differ.
+    let e = resolve("", &["--sysid", "1", "--leader-sysid", "1"]).unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        msg.starts_with("--leader-sysid 1: expected the leader's system id, not this vehicle's own (1)"),
+        "{msg}"
+    );
+    let e = resolve("[follow]\nleader_sysid = 3\n", &["--sysid", "3"]).unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        msg.starts_with("test.toml:2: follow.leader_sysid = 3: expected the leader's system id"),
+        "{msg}"
+    );
+    let c = resolve("[follow]\nleader_sysid = 1\n", &["--sysid", "2"]).unwrap();
+    assert_eq!(c.params.get("FOLL_SYSID"), Some(1.0));
+}
+
+#[test]
+fn setpoint_frame_takeoff_keys_and_given_endpoints() {
+    let c = resolve("", &[]).unwrap();
+    assert_eq!(c.params.get("FOLL_SP_FRAME"), None, "the parameter's default");
+    assert!(!c.autopilot_given && !c.radio_given && !c.rf_given);
+    let c = resolve(
+        "[follow]\nsetpoint_frame = \"global-int\"\ntakeoff_alt_m = 4\nauto_takeoff = true\n[radio]\naddress = \"none\"\n",
+        &["--autopilot", "serial:/dev/ttyAMA0:921600"],
+    )
+    .unwrap();
+    assert_eq!(c.params.get("FOLL_SP_FRAME"), Some(1.0));
+    assert_eq!(c.params.get("FOLL_TKOFF_ALT"), Some(4.0));
+    assert_eq!(c.params.get("FOLL_AUTO_TKOFF"), Some(1.0));
+    assert!(c.autopilot_given && c.radio_given && !c.rf_given);
+    let c = resolve("", &["--setpoint-frame", "local-ned", "--auto-takeoff"]).unwrap();
+    assert_eq!(c.params.get("FOLL_SP_FRAME"), Some(0.0));
+    assert_eq!(c.params.get("FOLL_AUTO_TKOFF"), Some(1.0));
+    let e = resolve("[follow]\ntakeoff_alt_m = 0.1\n", &[]).unwrap_err();
+    assert!(e.to_string().contains("follow.takeoff_alt_m = 0.1"), "{e}");
+}

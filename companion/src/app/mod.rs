@@ -6,14 +6,22 @@
 //! - [`vehicle`]: the vehicle's state from its autopilot; commands with retries.
 //! - [`radio`]: signing policy and routing between the radio and the autopilot.
 //! - [`params_proto`]: the MAVLink parameter protocol for component 191.
+//! - [`navstate`]: when the autopilot's position is valid; the EKF origin.
+//! - [`timebase`]: the ATCC's time base (UNIX time, per-sender offsets).
+//! - [`takeoff`]: when setpoints may go out around a takeoff; the own takeoff.
+//! - [`target_check`]: whether the autopilot took the setpoints sent.
 //! - [`status`]: the status line and drop counters.
 //! - [`telemetry`]: `--telemetry DIR` output.
 
 pub mod clock;
+pub mod navstate;
 pub mod params_proto;
 pub mod radio;
 pub mod status;
+pub mod takeoff;
+pub mod target_check;
 pub mod telemetry;
+pub mod timebase;
 pub mod vehicle;
 
 use std::collections::{HashMap, VecDeque};
@@ -36,7 +44,7 @@ use crate::df::{Criterion, DfConfig, DfPipeline, FrameResult, MusicConfig, Sourc
 use crate::guidance::frames::{quaternion_of_euler, rotate_body_to_ned};
 use crate::guidance::{
     AccelEstimator, DoaFix, FollowState, FsAction, Guidance, GuidanceConfig, GuidanceMode,
-    GuidanceOutput, OwnState, setpoint_message,
+    GuidanceOutput, OwnState, SetpointFrame, setpoint_message, setpoint_message_local_ned,
 };
 use crate::link::{
     Inbound, LinkConfig, LinkEvent, MavLink, RfEvent, RfLink, Signer, SigningConfig, encode_v2,
@@ -44,7 +52,11 @@ use crate::link::{
 use crate::params::Params;
 use crate::roles::{BeaconMode, beacon_wanted, leader_of};
 use clock::{Every, FIRST_FRAME_GRACE, MissionClock};
+use navstate::NavState;
 use params_proto::{ParamServer, Via};
+use takeoff::{Flight, Takeoff};
+use target_check::TargetCheck;
+use timebase::TimeBase;
 use radio::{RefusalLog, SigningPolicy};
 use status::{Drops, StatusInputs};
 use telemetry::{FrameRecord, LeaderRecord, SourceRecord, Telemetry};
@@ -65,6 +77,11 @@ pub const RADIO_GCS_WINDOW_S: f64 = 5.0;
 pub const WAITING_LOG_INTERVAL_S: f64 = 5.0;
 /// Link id of the radio's own signed frames; forwarded autopilot frames use the next.
 const RADIO_LINK_ID: u8 = 0;
+/// A link not connected this long after the start is reported (then every
+/// [`WARN_REPEAT_S`]), s (mission clock).
+pub const LINK_GRACE_S: f64 = 5.0;
+/// A warning of the same kind is repeated at most this often, s.
+pub const WARN_REPEAT_S: f64 = 10.0;
 
 /// Why the companion could not start.
 #[derive(Debug, thiserror::Error)]
@@ -147,6 +164,20 @@ pub struct App {
     intervals_requested: bool,
     wrong_freq_warned: bool,
     frames_processed: u64,
+    /// Position validity and the EKF origin.
+    nav: NavState,
+    /// UNIX time and the other senders' clock offsets.
+    timebase: TimeBase,
+    /// The takeoff rule and the own takeoff.
+    takeoff: Takeoff,
+    /// Whether the autopilot took the setpoints sent.
+    target_check: TargetCheck,
+    /// The leader's last ATCC said airborne.
+    leader_airborne: bool,
+    /// Last warnings, mission time: setpoint not taken, system id clash, links.
+    target_warned_s: Option<f64>,
+    clash_warned_s: Option<f64>,
+    links_warned_s: Option<f64>,
 }
 
 /// What the select loop woke up for.
@@ -253,6 +284,14 @@ impl App {
             params
                 .set(name, *value)
                 .map_err(|e| AppError::Params(format!("{name} = {value}: {e}")))?;
+        }
+        if let Some(v) = params.get("FOLL_SYSID")
+            && let Some(e) = params_proto::own_sysid_as_leader("FOLL_SYSID", v, sysid)
+        {
+            return Err(AppError::Params(format!(
+                "{e} (this companion is --sysid {sysid}; the leader's vehicle is FOLL_SYSID, from {} or the command line)",
+                cfg.params_file.display()
+            )));
         }
         let geometry = cfg.array()?;
         let telemetry = match &cfg.telemetry_dir {
@@ -363,6 +402,14 @@ impl App {
             intervals_requested: false,
             wrong_freq_warned: false,
             frames_processed: 0,
+            nav: NavState::default(),
+            timebase: TimeBase::default(),
+            takeoff: Takeoff::default(),
+            target_check: TargetCheck::default(),
+            leader_airborne: false,
+            target_warned_s: None,
+            clash_warned_s: None,
+            links_warned_s: None,
             cfg,
         };
         app.update_beacon(0.0);
@@ -397,6 +444,8 @@ impl App {
                     LinkKind::Autopilot => {
                         // A new connection may be a restarted autopilot: ask again.
                         self.vehicle.on_disconnect();
+                        self.nav.on_disconnect();
+                        self.timebase.on_disconnect();
                         self.commands.clear();
                         self.intervals_requested = false;
                     }
@@ -412,6 +461,8 @@ impl App {
                 );
                 if kind == LinkKind::Autopilot {
                     self.vehicle.on_disconnect();
+                    self.nav.on_disconnect();
+                    self.timebase.on_disconnect();
                     self.commands.clear();
                     self.intervals_requested = false;
                 }
@@ -447,8 +498,32 @@ impl App {
         let from_own_system = h.system_id == u32::from(self.sysid);
         if from_own_system && h.component_id != COMPANION_COMPID {
             let first = self.vehicle.on_message(h.component_id, &inb.msg, now);
+            if let Some(o) = self.nav.on_message(&inb.msg, now) {
+                self.anchor(o);
+            }
+            match &inb.msg {
+                MavMessage::SYSTEM_TIME(st) => self.timebase.on_system_time(st),
+                MavMessage::GLOBAL_POSITION_INT(p) if self.nav.position_valid(p) => {
+                    self.timebase.on_own_position(p.time_boot_ms, now);
+                }
+                MavMessage::POSITION_TARGET_LOCAL_NED(r) => {
+                    let m = self.target_check.on_local(r, now);
+                    self.on_target_mismatch(m, "POSITION_TARGET_LOCAL_NED", now);
+                }
+                MavMessage::POSITION_TARGET_GLOBAL_INT(r) => {
+                    if let Some(o) = self.nav.origin() {
+                        let home = self.home_amsl_m();
+                        let frame = rf_model::geo::LocalFrame::new(o.pos);
+                        let m = self.target_check.on_global(r, &frame, home, now);
+                        self.on_target_mismatch(m, "POSITION_TARGET_GLOBAL_INT", now);
+                    }
+                }
+                MavMessage::COMMAND_ACK(ack) => self.takeoff.on_ack(ack, now),
+                _ => {}
+            }
             if let (MavMessage::GLOBAL_POSITION_INT(p), Some((a, _))) =
                 (&inb.msg, &self.vehicle.attitude)
+                && self.nav.position_valid(p)
             {
                 let vel_ned_mps = Vector3::new(f64::from(p.vx), f64::from(p.vy), f64::from(p.vz));
                 self.own_accel.update(
@@ -554,7 +629,27 @@ impl App {
     fn on_radio_frame(&mut self, inb: Inbound, now: f64) {
         let sender = (inb.header.system_id as u8, inb.header.component_id);
         if sender.0 == self.sysid && sender.1 == COMPANION_COMPID {
-            return; // our own frame echoed
+            // Our own frame echoed — unless it is another vehicle's ATCC under our
+            // system id (every ArduCopter SITL defaults to SYSID_THISMAV 1).
+            if let MavMessage::FOLLOW_TARGET(ft) = &inb.msg
+                && let Ok(a) = Atcc::from_follow_target(sender.0, ft)
+                && a.ifc != self.role.own
+            {
+                self.drops.sysid_clash += 1;
+                if self.clash_warned_s.is_none_or(|t| now - t >= WARN_REPEAT_S) {
+                    self.clash_warned_s = Some(now);
+                    let text = format!(
+                        "radio: an ATCC of IFC {} comes from system {} — this vehicle's own id: two vehicles share SYSID_THISMAV {}; give each autopilot its own (ArduCopter SITL defaults to 1) and --sysid to match; its ATCCs are ignored",
+                        a.ifc, sender.0, sender.0
+                    );
+                    warn!("{text}");
+                    self.statustext(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("Follow: sysid {} used twice", sender.0),
+                    );
+                }
+            }
+            return;
         }
         if let Some(why) = self.policy.check(&inb.msg, inb.signature) {
             self.drops.radio_refused += 1;
@@ -581,6 +676,9 @@ impl App {
             handled = self.handle_for_companion(&inb, Via::Radio, now);
         }
         if radio::radio_to_autopilot(&inb.msg, self.sysid, COMPANION_COMPID) {
+            if let MavMessage::COMMAND_LONG(c) = &inb.msg {
+                self.takeoff.on_command(c, now);
+            }
             self.ap.send_raw(inb.raw.clone());
             self.radio_gcs_until_s = now + RADIO_GCS_WINDOW_S;
         } else if !handled {
@@ -678,9 +776,19 @@ impl App {
         if atcc.follow == Some(self.role.own) {
             self.followers.insert(sysid, now);
         }
-        if Some(atcc.ifc) == self.role.leader && sysid != self.sysid {
-            self.guidance.on_atcc(&atcc.leader_track(now), now);
+        let (sender_s, _) =
+            self.timebase
+                .sender_time_s(sysid, atcc.time_ms, atcc.flags.unix_time, now);
+        let leader_sysid = self.leader_sysid();
+        if Some(atcc.ifc) == self.role.leader
+            && sysid != self.sysid
+            && leader_sysid.is_none_or(|s| s == sysid)
+        {
+            let mut track = atcc.leader_track(now);
+            track.sender_time_s = sender_s;
+            self.guidance.on_atcc(&track, now);
             self.leader_heard_s = Some(now);
+            self.leader_airborne = atcc.flags.airborne;
         } else {
             self.guidance
                 .on_neighbour(sysid, atcc.pos, atcc.vel_ned_mps, now);
@@ -1013,6 +1121,22 @@ impl App {
         for (dest, msg) in self.server.poll_with(&self.params) {
             self.send_on(dest, &msg);
         }
+        if let Some(o) = self.nav.poll(now) {
+            warn!(
+                "no GPS_GLOBAL_ORIGIN from the autopilot after {} s of valid positions; falling back",
+                navstate::ORIGIN_WAIT_S
+            );
+            self.anchor(o);
+        }
+        self.auto_takeoff(now);
+        if now >= LINK_GRACE_S && self.links_warned_s.is_none_or(|t| now - t >= 3.0 * WARN_REPEAT_S)
+        {
+            let missing = self.missing_links();
+            if !missing.is_empty() {
+                warn!("{}", missing.join("; "));
+                self.links_warned_s = Some(now);
+            }
+        }
         self.followers.retain(|_, t| now - *t <= FOLLOWER_WINDOW_S);
         self.update_beacon(now);
         if self.atcc_every.due(now) {
@@ -1031,6 +1155,9 @@ impl App {
             if self.setpoint_every.due(now) {
                 sent = self.send_setpoint(&out, now);
             }
+        } else {
+            // Nothing computed from an invalid or stale position is kept.
+            self.last_output = None;
         }
         self.setpoint_times.retain(|t| now - t < 1.0);
         if self.status_every.due(now) {
@@ -1048,33 +1175,156 @@ impl App {
         sent
     }
 
-    fn blocked_reason(&self) -> Option<&'static str> {
+    /// What keeps setpoints from going out at `now`, if anything.
+    fn blocked_reason(&mut self, now: f64) -> Option<String> {
         if self.vehicle.heartbeat.is_none() {
-            Some("no autopilot heartbeat")
-        } else if self.role.leader.is_none() {
-            Some("no leader")
-        } else if !self.vehicle.armed() {
-            Some("not armed")
-        } else if !self.vehicle.airborne() {
-            Some("on the ground")
-        } else if !self.vehicle.guided() {
-            Some("not in GUIDED")
-        } else {
-            None
+            return Some("no autopilot heartbeat".into());
+        }
+        if self.role.leader.is_none() {
+            return Some("no leader".into());
+        }
+        let last = self.vehicle.position.as_ref().map(|(p, _)| p);
+        if let Some(w) = self.nav.waiting_for(last, now) {
+            return Some(format!("waiting for {w}"));
+        }
+        let flight = self.flight();
+        let safe = f64::from(self.params.get("FOLL_TKOFF_ALT").unwrap_or(2.5));
+        if let Err(h) = self.takeoff.gate(&flight, safe, now) {
+            return Some(h.describe());
+        }
+        if !self.vehicle.guided() {
+            return Some("not in GUIDED".into());
+        }
+        None
+    }
+
+    /// The vehicle for the takeoff rule.
+    fn flight(&self) -> Flight {
+        let height_m = self
+            .vehicle
+            .position
+            .as_ref()
+            .filter(|(p, _)| self.nav.position_valid(p))
+            .map(|(p, _)| f64::from(p.relative_alt) / 1000.0);
+        Flight {
+            armed: self.vehicle.armed(),
+            guided: self.vehicle.guided(),
+            landed: self.vehicle.landed,
+            height_m,
         }
     }
 
+    /// Home's altitude AMSL from the last valid position (alt − relative_alt), m.
+    fn home_amsl_m(&self) -> Option<f64> {
+        self.vehicle
+            .position
+            .as_ref()
+            .filter(|(p, _)| self.nav.position_valid(p))
+            .map(|(p, _)| f64::from(p.alt - p.relative_alt) / 1000.0)
+    }
+
+    /// FOLL_SYSID: the leader's vehicle, if pinned.
+    fn leader_sysid(&self) -> Option<u8> {
+        match self.params.get("FOLL_SYSID") {
+            Some(v) if v >= 1.0 => Some(v as u8),
+            _ => None,
+        }
+    }
+
+    /// FOLL_SP_FRAME.
+    fn setpoint_frame(&self) -> SetpointFrame {
+        self.params
+            .get("FOLL_SP_FRAME")
+            .and_then(SetpointFrame::from_param)
+            .unwrap_or_default()
+    }
+
+    /// The local frame's origin was set or moved: guidance follows.
+    fn anchor(&mut self, o: navstate::Origin) {
+        info!(
+            "local frame anchored at {:.7}, {:.7}, {:.2} m AMSL: {}; {} from there",
+            o.pos.lat_deg,
+            o.pos.lon_deg,
+            o.pos.alt_m,
+            o.source.describe(),
+            self.setpoint_frame().name()
+        );
+        self.guidance.set_origin(o.pos);
+    }
+
+    /// A report that the autopilot did not take the setpoint: counted, logged and
+    /// told on STATUSTEXT (at most every [`WARN_REPEAT_S`]).
+    fn on_target_mismatch(&mut self, m: Option<target_check::Mismatch>, report: &str, now: f64) {
+        let Some(m) = m else { return };
+        self.drops.target_accel_dropped = self.target_check.accel_dropped;
+        self.drops.target_position_off = self.target_check.position_off;
+        if self.target_warned_s.is_some_and(|t| now - t < WARN_REPEAT_S) {
+            return;
+        }
+        self.target_warned_s = Some(now);
+        let frame = self.setpoint_frame();
+        let hint = match (m, frame) {
+            (target_check::Mismatch::AccelDropped { .. }, SetpointFrame::GlobalInt) => {
+                " (ArduCopter flies SET_POSITION_TARGET_GLOBAL_INT without its acceleration; FOLL_SP_FRAME 0 sends LOCAL_NED)"
+            }
+            (target_check::Mismatch::PositionOff { .. }, SetpointFrame::LocalNed) => {
+                " (is the local origin the autopilot's EKF origin?)"
+            }
+            _ => "",
+        };
+        warn!(
+            "{}{hint}; {} of {} reports so far",
+            m.describe(report),
+            self.target_check.accel_dropped + self.target_check.position_off,
+            self.target_check.reports
+        );
+        let short = match m {
+            target_check::Mismatch::AccelDropped { .. } => "Follow: setpoint accel dropped",
+            target_check::Mismatch::PositionOff { .. } => "Follow: setpoint pos not taken",
+        };
+        self.statustext(MavSeverity::MAV_SEVERITY_WARNING, short);
+    }
+
     fn send_setpoint(&mut self, out: &GuidanceOutput, now: f64) -> bool {
-        if self.blocked_reason().is_some() {
+        if self.blocked_reason(now).is_some() {
             return false;
         }
-        let Some(sp) = out.setpoint else { return false };
+        let Some(mut sp) = out.setpoint else { return false };
+        let Some(origin) = self.guidance.origin() else {
+            return false;
+        };
+        // Never below the safe height above home (a leader still low, or landing).
+        let safe = f64::from(self.params.get("FOLL_TKOFF_ALT").unwrap_or(2.5));
+        if let Some(home) = self.home_amsl_m()
+            && sp.pos.alt_m < home + safe
+        {
+            sp.pos.alt_m = home + safe;
+            sp.vel_ned_mps.z = sp.vel_ned_mps.z.min(0.0);
+            sp.accel_ned_mss.z = sp.accel_ned_mss.z.min(0.0);
+            self.drops.setpoint_floored += 1;
+        }
         let target_comp = self.vehicle.heartbeat.map_or(1, |h| h.compid);
         let time_boot_ms = (now * 1000.0) as u32;
-        match setpoint_message(&sp, self.sysid, target_comp, time_boot_ms) {
+        let frame = rf_model::geo::LocalFrame::new(origin);
+        let msg = match self.setpoint_frame() {
+            SetpointFrame::LocalNed => {
+                setpoint_message_local_ned(&sp, &frame, self.sysid, target_comp, time_boot_ms)
+                    .map(MavMessage::SET_POSITION_TARGET_LOCAL_NED)
+            }
+            SetpointFrame::GlobalInt => {
+                setpoint_message(&sp, self.sysid, target_comp, time_boot_ms)
+                    .map(MavMessage::SET_POSITION_TARGET_GLOBAL_INT)
+            }
+        };
+        match msg {
             Some(m) => {
-                self.ap.send(&MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m));
+                self.ap.send(&m);
                 self.setpoint_times.push_back(now);
+                self.target_check.on_sent(target_check::Sent {
+                    at_s: now,
+                    pos_ned_m: frame.ned_of(&sp.pos),
+                    accel_ned_mss: sp.accel_ned_mss,
+                });
                 true
             }
             None => {
@@ -1082,6 +1332,81 @@ impl App {
                 false
             }
         }
+    }
+
+    /// FOLL_AUTO_TKOFF: the own takeoff once the leader is up.
+    fn auto_takeoff(&mut self, now: f64) {
+        let enabled = self.params.get("FOLL_AUTO_TKOFF") == Some(1.0);
+        if !enabled || self.role.leader.is_none() {
+            return;
+        }
+        let timeout = f64::from(self.params.get("FOLL_TIMEOUT").unwrap_or(3.0));
+        let leader_up = self.leader_airborne
+            && self.leader_heard_s.is_some_and(|t| now - t <= timeout);
+        let offset_down = f64::from(self.params.get("FOLL_OFS_Z").unwrap_or(0.0));
+        let wanted = match (self.guidance.leader(), self.home_amsl_m()) {
+            (Some(l), Some(home)) => Some(l.pos.alt_m - offset_down - home),
+            _ => None,
+        };
+        let safe = f64::from(self.params.get("FOLL_TKOFF_ALT").unwrap_or(2.5));
+        let flight = self.flight();
+        if let Some(alt) = self
+            .takeoff
+            .auto(enabled, &flight, leader_up, wanted, safe, now)
+        {
+            info!("leader airborne: taking off to {alt:.1} m (FOLL_AUTO_TKOFF)");
+            let target = self.vehicle.heartbeat.map_or(1, |h| h.compid);
+            self.commands.submit(
+                "takeoff",
+                vehicle::command_long(
+                    self.sysid,
+                    target,
+                    mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_NAV_TAKEOFF,
+                    [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt as f32],
+                ),
+            );
+            self.statustext(
+                MavSeverity::MAV_SEVERITY_INFO,
+                &format!("Follow: takeoff to {alt:.1} m"),
+            );
+        }
+    }
+
+    /// Links that are not connected, each with its address (and a word on the
+    /// SITL default when it was not given).
+    fn missing_links(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        let sitl = |given: bool| {
+            if given {
+                ""
+            } else {
+                " (sitl-bridge's default; give the address)"
+            }
+        };
+        if !self.ap.stats().connected {
+            out.push(format!(
+                "autopilot {} not connected{}",
+                self.cfg.autopilot,
+                sitl(self.cfg.autopilot_given)
+            ));
+        }
+        if let (Some(r), Some(a)) = (&self.radio, &self.cfg.radio)
+            && !r.stats().connected
+        {
+            out.push(format!(
+                "radio {a} not connected{}",
+                sitl(self.cfg.radio_given)
+            ));
+        }
+        if let (Some(r), Some(a)) = (&self.rf, &self.cfg.rf)
+            && !r.link_stats().connected
+        {
+            out.push(format!(
+                "RF front-end {a} not connected{}",
+                sitl(self.cfg.rf_given)
+            ));
+        }
+        out
     }
 
     fn command_failsafe(&mut self, action: FsAction) {
@@ -1124,16 +1449,36 @@ impl App {
             ("ATTITUDE interval", 30, STREAM_RATE_HZ),
             ("EXTENDED_SYS_STATE interval", 245, 5.0),
             ("HOME_POSITION interval", 242, 1.0),
+            // The EKF origin: ArduPilot sends it only once it has one.
+            ("GPS_GLOBAL_ORIGIN interval", 49, 1.0),
+            ("GPS_RAW_INT interval", 24, 2.0),
+            ("EKF_STATUS_REPORT interval", 193, 2.0),
+            ("SYSTEM_TIME interval", 2, 1.0),
+            // What the autopilot flies, to check it took the setpoints.
+            ("POSITION_TARGET_LOCAL_NED interval", 85, 5.0),
+            ("POSITION_TARGET_GLOBAL_INT interval", 87, 2.0),
         ] {
             self.commands.submit(
                 what,
                 vehicle::set_message_interval(self.sysid, target, id, rate),
             );
         }
+        // And at once, where the autopilot has them.
+        for (what, id) in [("GPS_GLOBAL_ORIGIN request", 49u32), ("HOME_POSITION request", 242)] {
+            self.commands.submit(
+                what,
+                vehicle::request_message(self.sysid, target, id),
+            );
+        }
     }
 
+    /// The own state for guidance: only a valid position, and only once the local
+    /// frame is anchored.
     fn own_state(&self, now: f64) -> Option<OwnState> {
         let (p, a) = self.vehicle.fresh(now)?;
+        if !self.nav.position_valid(p) || self.guidance.origin().is_none() {
+            return None;
+        }
         Some(OwnState {
             pos: GeoPoint::new(
                 f64::from(p.lat) / 1e7,
@@ -1165,6 +1510,12 @@ impl App {
         let Some((p, a)) = self.vehicle.fresh(now) else {
             return;
         };
+        // Never a position the autopilot does not have (zeros before the EKF origin).
+        if !self.nav.position_valid(p) {
+            return;
+        }
+        let taken_s = self.vehicle.position.as_ref().map_or(now, |(_, t)| *t);
+        let (time_ms, unix_time) = self.timebase.stamp_ms(p.time_boot_ms, taken_s);
         let out = self.last_output;
         let state = out.map(|o| o.state);
         let atcc = Atcc {
@@ -1180,6 +1531,8 @@ impl App {
                 following: state == Some(FollowState::Follow),
                 holding: state == Some(FollowState::Hold),
                 failsafe: matches!(state, Some(FollowState::Failsafe(_))),
+                unix_time,
+                airborne: self.vehicle.armed() && self.vehicle.airborne(),
             },
             beacon_power_dbm: self.params.get("BCN_POWER").unwrap_or(0.0).round() as i8,
             pos: GeoPoint::new(
@@ -1200,7 +1553,7 @@ impl App {
             ),
             rates: [a.rollspeed, a.pitchspeed, a.yawspeed],
             pos_var: [0.0; 3],
-            time_ms: (now * 1000.0).round() as u64,
+            time_ms,
         };
         radio.send(&MavMessage::FOLLOW_TARGET(atcc.to_follow_target()));
     }
@@ -1270,22 +1623,27 @@ impl App {
             .filter(|f| now - f.time_s <= SEEN_WINDOW_S)
             .map(|f| (f.dir.az_deg, f.dir.el_deg, f.sinr_db));
         let timeout = f64::from(self.params.get("FOLL_TIMEOUT").unwrap_or(3.0));
+        let blocked = self.blocked_reason(now);
+        let mut links = self.missing_links();
+        if self.vehicle.heartbeat.is_none() && self.ap.stats().connected {
+            links.insert(
+                0,
+                format!("waiting for autopilot heartbeat on {}", self.cfg.autopilot),
+            );
+        }
         let inputs = StatusInputs {
             leader: self.role.leader.map(|l| l.to_string()),
             seen,
             heard: self.leader_heard_s.is_some_and(|t| now - t <= timeout),
-            offset_err_m: self.last_output.map(|o| o.est_offset_error_m),
+            // Only while following on a valid own position and the leader's.
+            offset_err_m: self
+                .last_output
+                .filter(|o| o.state == FollowState::Follow)
+                .map(|o| o.est_offset_error_m),
             setpoint_hz: self.setpoint_times.len() as f64,
             state: self.last_output.map_or("idle", |o| o.state.name()),
-            blocked: self.blocked_reason(),
-            autopilot: if self.vehicle.heartbeat.is_none() {
-                Some(format!(
-                    "waiting for autopilot heartbeat on {}",
-                    self.cfg.autopilot
-                ))
-            } else {
-                None
-            },
+            blocked,
+            autopilot: (!links.is_empty()).then(|| links.join(" | ")),
         };
         info!("{}", status::status_line(&inputs));
     }

@@ -9,7 +9,7 @@ use mavlink::dialects::ardupilotmega::{
     MavMessage, MavSeverity, PARAM_VALUE_DATA, STATUSTEXT_DATA,
 };
 
-use crate::params::Params;
+use crate::params::{ParamError, Params};
 
 /// PARAM_VALUEs sent per poll while a list is going out (polls come every frame or
 /// 10 ms tick, so a list of 16 takes a few frames).
@@ -88,6 +88,16 @@ fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
     })
 }
 
+/// FOLL_SYSID may not name this vehicle's own system id: its companion would take
+/// its own ATCC for the leader's (every ArduCopter SITL defaults to SYSID_THISMAV 1).
+pub fn own_sysid_as_leader(name: &str, value: f32, own_sysid: u8) -> Option<ParamError> {
+    (name == "FOLL_SYSID" && value == f32::from(own_sysid)).then(|| ParamError::Invalid {
+        name: "FOLL_SYSID",
+        value,
+        reason: "that is this vehicle's own system id; give the leader's vehicle its own SYSID_THISMAV (ArduCopter SITL defaults to 1 on every instance)".into(),
+    })
+}
+
 impl ParamServer {
     pub fn new(sysid: u8, compid: u8) -> Self {
         Self {
@@ -133,7 +143,11 @@ impl ParamServer {
             }
             MavMessage::PARAM_SET(m) if self.for_me(m.target_system, m.target_component, false) => {
                 let name = m.param_id.to_str().unwrap_or("").to_string();
-                match params.set(&name, m.param_value) {
+                let result = match own_sysid_as_leader(&name, m.param_value, self.sysid) {
+                    Some(e) => Err(e),
+                    None => params.set(&name, m.param_value),
+                };
+                match result {
                     Ok(change) => {
                         if let Some(v) = value_msg(params, change.index) {
                             r.messages.push((Dest::All, MavMessage::PARAM_VALUE(v)));
@@ -260,6 +274,24 @@ mod tests {
             &r.messages[..],
             [(Dest::Back, MavMessage::STATUSTEXT(_))]
         ));
+    }
+
+    #[test]
+    fn the_leader_sysid_cannot_be_our_own() {
+        let mut s = ParamServer::new(2, 191);
+        let mut p = Params::default();
+        let r = s
+            .handle(&set("FOLL_SYSID", 2.0), &mut p, Via::Radio)
+            .unwrap();
+        assert_eq!(p.get("FOLL_SYSID"), Some(0.0));
+        assert!(r.changed.is_none());
+        let why = r.refused.expect("refused");
+        assert!(why.contains("own system id"), "{why}");
+        assert!(matches!(&r.messages[1], (Dest::Back, MavMessage::STATUSTEXT(_))));
+        let r = s
+            .handle(&set("FOLL_SYSID", 1.0), &mut p, Via::Radio)
+            .unwrap();
+        assert_eq!(r.changed, Some(("FOLL_SYSID", 1.0)));
     }
 
     #[test]

@@ -20,6 +20,14 @@ pub struct Drops {
     pub atcc_bad: u64,
     /// Setpoints not sent because a value was not finite.
     pub setpoint_nonfinite: u64,
+    /// Setpoints raised to FOLL_TKOFF_ALT above home.
+    pub setpoint_floored: u64,
+    /// Autopilot reports (POSITION_TARGET_*) whose acceleration was dropped.
+    pub target_accel_dropped: u64,
+    /// … whose position was not the setpoint's.
+    pub target_position_off: u64,
+    /// Radio ATCCs of another vehicle under this vehicle's system id.
+    pub sysid_clash: u64,
     /// Lockstep frames processed after the 1 s wait for link counts.
     pub sync_timeouts: u64,
 }
@@ -39,6 +47,10 @@ impl Drops {
             ("radio refused (signing)", self.radio_refused),
             ("bad ATCC", self.atcc_bad),
             ("non-finite setpoints", self.setpoint_nonfinite),
+            ("setpoints raised to FOLL_TKOFF_ALT", self.setpoint_floored),
+            ("setpoint acceleration dropped by the autopilot", self.target_accel_dropped),
+            ("setpoint position not taken by the autopilot", self.target_position_off),
+            ("ATCCs under our system id", self.sysid_clash),
             ("lockstep sync timeouts", self.sync_timeouts),
         ];
         let mut s = String::from("drops:");
@@ -68,10 +80,11 @@ pub struct StatusInputs {
     pub setpoint_hz: f64,
     /// Follow state name.
     pub state: &'static str,
-    /// What keeps setpoints from going out, if anything ("not armed", …).
-    pub blocked: Option<&'static str>,
-    /// The autopilot link's state word ("waiting for autopilot heartbeat", …) if not
-    /// healthy.
+    /// What keeps setpoints from going out, if anything ("not armed", "waiting for
+    /// the EKF origin (GPS_GLOBAL_ORIGIN …)", "taking off to 10.0 m, at 3.2 m", …).
+    pub blocked: Option<String>,
+    /// The links that are not up, with their addresses, and "waiting for autopilot
+    /// heartbeat on …" — if any.
     pub autopilot: Option<String>,
 }
 
@@ -100,7 +113,7 @@ pub fn status_line(s: &StatusInputs) -> String {
         _ => out.push_str(" | offset err -"),
     }
     let _ = write!(out, " | setpoints {:.1} Hz | {}", s.setpoint_hz, s.state);
-    if let Some(b) = s.blocked {
+    if let Some(b) = &s.blocked {
         let _ = write!(out, " ({b})");
     }
     if let Some(a) = &s.autopilot {
@@ -135,8 +148,8 @@ mod tests {
             offset_err_m: None,
             setpoint_hz: 0.0,
             state: "hold",
-            blocked: Some("not in GUIDED"),
-            ..s
+            blocked: Some("not in GUIDED".into()),
+            ..s.clone()
         };
         assert_eq!(
             status_line(&lost),

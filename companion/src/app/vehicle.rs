@@ -312,6 +312,17 @@ pub fn set_message_interval(
     )
 }
 
+/// MAV_CMD_REQUEST_MESSAGE for message `id` (sent once; ArduPilot answers only when
+/// it has the message, e.g. GPS_GLOBAL_ORIGIN once its EKF has an origin).
+pub fn request_message(target_system: u8, target_component: u8, id: u32) -> COMMAND_LONG_DATA {
+    command_long(
+        target_system,
+        target_component,
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [id as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    )
+}
+
 /// MAV_CMD_DO_SET_MODE to an ArduCopter mode number (SET_MODE's ACK cannot be
 /// decoded by the mavlink crate, so the command form is used).
 pub fn set_mode(target_system: u8, target_component: u8, custom_mode: u32) -> COMMAND_LONG_DATA {

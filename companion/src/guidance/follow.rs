@@ -39,6 +39,10 @@ pub struct GuidanceCounters {
     pub doa_refused: u64,
     /// Extrapolations cut to `max_extrapolation_s` (a stale message or a wrong clock).
     pub extrapolation_clamped: u64,
+    /// Leader extrapolations whose sender time disagreed with the receive time by
+    /// more than the bound (a wrong or unknown sender clock): aged from the receive
+    /// time instead.
+    pub leader_clock_refused: u64,
     /// Setpoints moved out to the minimum separation.
     pub separation_pushes: u64,
     /// Setpoints for which no point outside every neighbour's minimum separation was
@@ -220,6 +224,25 @@ impl Guidance {
     /// (the GPS bias difference as the array sees it), NED m; zero when there is none.
     pub fn doa_correction_ned_m(&self, now_s: f64) -> Vector3<f64> {
         self.correction_at(now_s)
+    }
+
+    /// Anchor the local frame at `origin` (the autopilot's EKF origin). Without a
+    /// call the frame is anchored at the first own state. A new origin drops what
+    /// was held in the old frame (own history, array filters, hold point).
+    pub fn set_origin(&mut self, origin: GeoPoint) {
+        if self.frame.is_some_and(|f| *f.origin() == origin) {
+            return;
+        }
+        self.frame = Some(LocalFrame::new(origin));
+        self.history.clear();
+        self.rel = None;
+        self.doa_leader = None;
+        self.hold = None;
+    }
+
+    /// The local frame's origin, once anchored.
+    pub fn origin(&self) -> Option<GeoPoint> {
+        self.frame.map(|f| *f.origin())
     }
 
     /// The leader's ATCC arrived (received at `now_s`).
@@ -744,12 +767,21 @@ impl Guidance {
     /// the timestamps do not show, with its acceleration and turn rate (from the
     /// last two ATCCs) as well as its velocity.
     fn leader_at(&mut self, frame: &LocalFrame, leader: &LeaderTrack, t: f64) -> LeaderNow {
-        let stamp = if self.cfg.sender_clock_shared {
-            leader.sender_time_s
+        let by_receive = t - leader.receive_time_s + self.cfg.link_latency_s;
+        let mut age = if self.cfg.sender_clock_shared {
+            t - leader.sender_time_s + self.cfg.link_latency_s
         } else {
-            leader.receive_time_s
+            by_receive
         };
-        let age = t - stamp + self.cfg.link_latency_s;
+        // A stamp that makes the ATCC older than it is by the receive time plus the
+        // extrapolation bound, or from the future, is a wrong clock (a sender whose
+        // offset is not known yet): its age is taken from the receive time.
+        if self.cfg.sender_clock_shared
+            && !(by_receive - 0.1..=by_receive + self.cfg.max_extrapolation_s).contains(&age)
+        {
+            self.counters.leader_clock_refused += 1;
+            age = by_receive;
+        }
         let dt = self.clamp_extrapolation(age);
         if dt != age {
             self.counters.extrapolation_clamped += 1;

@@ -20,7 +20,9 @@ mod offset;
 pub use accel::AccelEstimator;
 pub use follow::{Guidance, GuidanceCounters};
 
-pub use message::{SETPOINT_TYPE_MASK, setpoint_message};
+pub use message::{
+    SETPOINT_TYPE_MASK, SetpointFrame, setpoint_message, setpoint_message_local_ned,
+};
 pub use offset::{Offset, Preset};
 
 use nalgebra::Vector3;
