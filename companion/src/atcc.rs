@@ -124,9 +124,7 @@ pub enum AtccError {
     NoPosition { sysid: u8, caps: u8 },
     /// Latitude and longitude both 0: an autopilot without a position yet (ArduPilot
     /// streams zeros until its EKF has an origin). No sender may broadcast it.
-    #[error(
-        "FOLLOW_TARGET from system {sysid} is at 0°, 0° (a vehicle without a position yet)"
-    )]
+    #[error("FOLLOW_TARGET from system {sysid} is at 0°, 0° (a vehicle without a position yet)")]
     NoFix { sysid: u8 },
     /// Latitude/longitude outside ±90°/±180°.
     #[error("FOLLOW_TARGET from system {sysid}: lat {lat} / lon {lon} degE7 is off the globe")]

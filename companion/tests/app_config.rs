@@ -277,7 +277,9 @@ fn the_leader_sysid_is_refused_when_it_is_our_own() {
     let e = resolve("", &["--sysid", "1", "--leader-sysid", "1"]).unwrap_err();
     let msg = e.to_string();
     assert!(
-        msg.starts_with("--leader-sysid 1: expected the leader's system id, not this vehicle's own (1)"),
+        msg.starts_with(
+            "--leader-sysid 1: expected the leader's system id, not this vehicle's own (1)"
+        ),
         "{msg}"
     );
     let e = resolve("[follow]\nleader_sysid = 3\n", &["--sysid", "3"]).unwrap_err();
@@ -293,7 +295,11 @@ fn the_leader_sysid_is_refused_when_it_is_our_own() {
 #[test]
 fn setpoint_frame_takeoff_keys_and_given_endpoints() {
     let c = resolve("", &[]).unwrap();
-    assert_eq!(c.params.get("FOLL_SP_FRAME"), None, "the parameter's default");
+    assert_eq!(
+        c.params.get("FOLL_SP_FRAME"),
+        None,
+        "the parameter's default"
+    );
     assert!(!c.autopilot_given && !c.radio_given && !c.rf_given);
     let c = resolve(
         "[follow]\nsetpoint_frame = \"global-int\"\ntakeoff_alt_m = 4\nauto_takeoff = true\n[radio]\naddress = \"none\"\n",

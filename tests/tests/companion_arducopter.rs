@@ -14,18 +14,18 @@ use std::time::{Duration, Instant};
 
 use companion::atcc::{Atcc, AtccFlags};
 use companion::guidance::frames::quaternion_of_euler;
-use companion::link::{Parser, encode_v2};
+use companion::link::{encode_v2, Parser};
 use companion_common::dir;
-use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{
-    ATTITUDE_DATA, COMMAND_ACK_DATA, EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA,
-    GPS_GLOBAL_ORIGIN_DATA, GPS_RAW_INT_DATA, GpsFixType, HEARTBEAT_DATA, MavAutopilot,
-    MavFrame, MavLandedState, MavMessage, MavModeFlag, MavResult, MavState, MavType,
-    MavVtolState, POSITION_TARGET_LOCAL_NED_DATA, PositionTargetTypemask, SYSTEM_TIME_DATA,
+    GpsFixType, MavAutopilot, MavFrame, MavLandedState, MavMessage, MavModeFlag, MavResult,
+    MavState, MavType, MavVtolState, PositionTargetTypemask, ATTITUDE_DATA, COMMAND_ACK_DATA,
+    EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA, GPS_GLOBAL_ORIGIN_DATA, GPS_RAW_INT_DATA,
+    HEARTBEAT_DATA, POSITION_TARGET_LOCAL_NED_DATA, SYSTEM_TIME_DATA,
 };
+use mavlink::MavHeader;
 use nalgebra::Vector3;
-use rf_model::IfcId;
 use rf_model::geo::{GeoPoint, LocalFrame};
+use rf_model::IfcId;
 use swarm_e2e::workspace_bin;
 
 const ORIGIN: GeoPoint = GeoPoint {
@@ -67,9 +67,7 @@ fn reader(mut s: TcpStream, t0: Instant, log: Log) {
             }
             parser.push(&buf[..n]);
             while let Some(r) = parser.next_frame() {
-                if let Ok(f) = r
-                    && let Ok(m) = f.decode()
-                {
+                if let Ok(m) = r.and_then(|f| f.decode()) {
                     let t = t0.elapsed().as_secs_f64();
                     log.lock().unwrap_or_else(|p| p.into_inner()).push((t, m));
                 }
@@ -199,7 +197,8 @@ fn on_an_arducopter_like_autopilot_the_companion_waits_for_the_origin_and_flies_
         }));
         // Acknowledge the companion's commands; report targets with the
         // acceleration dropped (what ArduCopter does with GLOBAL_INT setpoints).
-        let received: Vec<(f64, MavMessage)> = to_ap.lock().unwrap_or_else(|p| p.into_inner()).clone();
+        let received: Vec<(f64, MavMessage)> =
+            to_ap.lock().unwrap_or_else(|p| p.into_inner()).clone();
         if let Some((_, MavMessage::COMMAND_LONG(c))) = received
             .iter()
             .rev()
@@ -211,25 +210,26 @@ fn on_an_arducopter_like_autopilot_the_companion_waits_for_the_origin_and_flies_
             }));
             acked.store(true, Ordering::Relaxed);
         }
-        if k % 4 == 0
-            && let Some((_, MavMessage::SET_POSITION_TARGET_LOCAL_NED(s))) = received
-                .iter()
-                .rev()
-                .find(|(_, m)| matches!(m, MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)))
-        {
-            out.push(MavMessage::POSITION_TARGET_LOCAL_NED(POSITION_TARGET_LOCAL_NED_DATA {
-                time_boot_ms: boot_ms,
-                x: s.x,
-                y: s.y,
-                z: s.z,
-                vx: s.vx,
-                vy: s.vy,
-                vz: s.vz,
-                type_mask: PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE
-                    | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
-                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-                ..Default::default()
-            }));
+        let last_sp = received
+            .iter()
+            .rev()
+            .find(|(_, m)| matches!(m, MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)));
+        if let (0, Some((_, MavMessage::SET_POSITION_TARGET_LOCAL_NED(s)))) = (k % 4, last_sp) {
+            out.push(MavMessage::POSITION_TARGET_LOCAL_NED(
+                POSITION_TARGET_LOCAL_NED_DATA {
+                    time_boot_ms: boot_ms,
+                    x: s.x,
+                    y: s.y,
+                    z: s.z,
+                    vx: s.vx,
+                    vy: s.vy,
+                    vz: s.vz,
+                    type_mask: PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+                    coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+                    ..Default::default()
+                },
+            ));
         }
         for m in &out {
             if ap.write_all(&frame(m, 1, 1, &mut seq)).is_err() {
@@ -273,7 +273,10 @@ fn on_an_arducopter_like_autopilot_the_companion_waits_for_the_origin_and_flies_
     let ap_log = to_ap.lock().unwrap_or_else(|p| p.into_inner()).clone();
     let radio_log = on_radio.lock().unwrap_or_else(|p| p.into_inner()).clone();
     let text = std::fs::read_to_string(&log_path).unwrap_or_default();
-    assert!(acked.load(Ordering::Relaxed), "no command from the companion:\n{text}");
+    assert!(
+        acked.load(Ordering::Relaxed),
+        "no command from the companion:\n{text}"
+    );
 
     // 1. No ATCC at 0°, 0°, and none before the position is valid.
     let atccs: Vec<(f64, Atcc)> = radio_log
@@ -296,9 +299,16 @@ fn on_an_arducopter_like_autopilot_the_companion_waits_for_the_origin_and_flies_
     );
     // Its own ATCCs in UNIX time at the position's instant.
     let (t_last, last) = atccs.last().expect("ATCCs");
-    assert!(last.flags.unix_time && last.flags.airborne, "{:?}", last.flags);
+    assert!(
+        last.flags.unix_time && last.flags.airborne,
+        "{:?}",
+        last.flags
+    );
     let stamp_s = last.time_ms as f64 * 1e-3 - UNIX0_S;
-    assert!((t_last - stamp_s) > -0.05 && (t_last - stamp_s) < 0.3, "{t_last} vs {stamp_s}");
+    assert!(
+        (t_last - stamp_s) > -0.05 && (t_last - stamp_s) < 0.3,
+        "{t_last} vs {stamp_s}"
+    );
 
     // 2. Setpoints: SET_POSITION_TARGET_LOCAL_NED from the EKF origin, none before
     // the origin, none GLOBAL_INT; at the leader's slot on the leader's clock.
@@ -308,16 +318,21 @@ fn on_an_arducopter_like_autopilot_the_companion_waits_for_the_origin_and_flies_
             .any(|(_, m)| matches!(m, MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_))),
         "GLOBAL_INT setpoints sent"
     );
-    let sps: Vec<(f64, mavlink::dialects::ardupilotmega::SET_POSITION_TARGET_LOCAL_NED_DATA)> =
-        ap_log
-            .iter()
-            .filter_map(|(t, m)| match m {
-                MavMessage::SET_POSITION_TARGET_LOCAL_NED(s) => Some((*t, s.clone())),
-                _ => None,
-            })
-            .collect();
+    let sps: Vec<(
+        f64,
+        mavlink::dialects::ardupilotmega::SET_POSITION_TARGET_LOCAL_NED_DATA,
+    )> = ap_log
+        .iter()
+        .filter_map(|(t, m)| match m {
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(s) => Some((*t, s.clone())),
+            _ => None,
+        })
+        .collect();
     assert!(sps.len() > 40, "{} setpoints:\n{text}", sps.len());
-    assert!(sps.iter().all(|(t, _)| *t >= ZEROS_S - 0.05), "a setpoint before the origin");
+    assert!(
+        sps.iter().all(|(t, _)| *t >= ZEROS_S - 0.05),
+        "a setpoint before the origin"
+    );
     let mut worst: f64 = 0.0;
     for (t, s) in sps.iter().filter(|(t, _)| *t > ZEROS_S + 1.0) {
         assert_eq!(s.coordinate_frame, MavFrame::MAV_FRAME_LOCAL_NED);
@@ -329,7 +344,10 @@ fn on_an_arducopter_like_autopilot_the_companion_waits_for_the_origin_and_flies_
         assert!((f64::from(s.afx) - 1.0).abs() < 0.3, "afx {}", s.afx);
     }
     // A clock read wrong by seconds puts it ≥ 5 m off (1 s of extrapolation).
-    assert!(worst < 0.6, "setpoints up to {worst:.2} m off the slot:\n{text}");
+    assert!(
+        worst < 0.6,
+        "setpoints up to {worst:.2} m off the slot:\n{text}"
+    );
 
     // The status line said what it waited for; the dropped acceleration was told.
     assert!(
@@ -337,9 +355,14 @@ fn on_an_arducopter_like_autopilot_the_companion_waits_for_the_origin_and_flies_
         "{text}"
     );
     assert!(text.contains("local frame anchored at"), "{text}");
-    assert!(text.contains("autopilot dropped the setpoint's acceleration"), "{text}");
     assert!(
-        ap_log.iter().any(|(_, m)| matches!(m, MavMessage::STATUSTEXT(st)
+        text.contains("autopilot dropped the setpoint's acceleration"),
+        "{text}"
+    );
+    assert!(
+        ap_log
+            .iter()
+            .any(|(_, m)| matches!(m, MavMessage::STATUSTEXT(st)
             if st.text.to_str().is_ok_and(|s| s.contains("setpoint accel dropped")))),
         "no STATUSTEXT about the dropped acceleration"
     );

@@ -54,12 +54,12 @@ use crate::roles::{BeaconMode, beacon_wanted, leader_of};
 use clock::{Every, FIRST_FRAME_GRACE, MissionClock};
 use navstate::NavState;
 use params_proto::{ParamServer, Via};
-use takeoff::{Flight, Takeoff};
-use target_check::TargetCheck;
-use timebase::TimeBase;
 use radio::{RefusalLog, SigningPolicy};
 use status::{Drops, StatusInputs};
+use takeoff::{Flight, Takeoff};
+use target_check::TargetCheck;
 use telemetry::{FrameRecord, LeaderRecord, SourceRecord, Telemetry};
+use timebase::TimeBase;
 use vehicle::{COPTER_LAND, COPTER_RTL, CommandOutcome, Commands, VehicleState};
 
 /// Rate of the autopilot streams the companion asks for, Hz (the SITL frame rate).
@@ -1129,7 +1129,10 @@ impl App {
             self.anchor(o);
         }
         self.auto_takeoff(now);
-        if now >= LINK_GRACE_S && self.links_warned_s.is_none_or(|t| now - t >= 3.0 * WARN_REPEAT_S)
+        if now >= LINK_GRACE_S
+            && self
+                .links_warned_s
+                .is_none_or(|t| now - t >= 3.0 * WARN_REPEAT_S)
         {
             let missing = self.missing_links();
             if !missing.is_empty() {
@@ -1258,7 +1261,10 @@ impl App {
         let Some(m) = m else { return };
         self.drops.target_accel_dropped = self.target_check.accel_dropped;
         self.drops.target_position_off = self.target_check.position_off;
-        if self.target_warned_s.is_some_and(|t| now - t < WARN_REPEAT_S) {
+        if self
+            .target_warned_s
+            .is_some_and(|t| now - t < WARN_REPEAT_S)
+        {
             return;
         }
         self.target_warned_s = Some(now);
@@ -1289,7 +1295,9 @@ impl App {
         if self.blocked_reason(now).is_some() {
             return false;
         }
-        let Some(mut sp) = out.setpoint else { return false };
+        let Some(mut sp) = out.setpoint else {
+            return false;
+        };
         let Some(origin) = self.guidance.origin() else {
             return false;
         };
@@ -1341,8 +1349,8 @@ impl App {
             return;
         }
         let timeout = f64::from(self.params.get("FOLL_TIMEOUT").unwrap_or(3.0));
-        let leader_up = self.leader_airborne
-            && self.leader_heard_s.is_some_and(|t| now - t <= timeout);
+        let leader_up =
+            self.leader_airborne && self.leader_heard_s.is_some_and(|t| now - t <= timeout);
         let offset_down = f64::from(self.params.get("FOLL_OFS_Z").unwrap_or(0.0));
         let wanted = match (self.guidance.leader(), self.home_amsl_m()) {
             (Some(l), Some(home)) => Some(l.pos.alt_m - offset_down - home),
@@ -1464,11 +1472,12 @@ impl App {
             );
         }
         // And at once, where the autopilot has them.
-        for (what, id) in [("GPS_GLOBAL_ORIGIN request", 49u32), ("HOME_POSITION request", 242)] {
-            self.commands.submit(
-                what,
-                vehicle::request_message(self.sysid, target, id),
-            );
+        for (what, id) in [
+            ("GPS_GLOBAL_ORIGIN request", 49u32),
+            ("HOME_POSITION request", 242),
+        ] {
+            self.commands
+                .submit(what, vehicle::request_message(self.sysid, target, id));
         }
     }
 

@@ -197,7 +197,11 @@ impl NavState {
 
     /// What the companion still waits for before it flies (None: nothing), given
     /// the last GLOBAL_POSITION_INT.
-    pub fn waiting_for(&self, last: Option<&GLOBAL_POSITION_INT_DATA>, now_s: f64) -> Option<String> {
+    pub fn waiting_for(
+        &self,
+        last: Option<&GLOBAL_POSITION_INT_DATA>,
+        now_s: f64,
+    ) -> Option<String> {
         let Some(p) = last else {
             return Some("GLOBAL_POSITION_INT from the autopilot".into());
         };

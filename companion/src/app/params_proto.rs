@@ -287,7 +287,10 @@ mod tests {
         assert!(r.changed.is_none());
         let why = r.refused.expect("refused");
         assert!(why.contains("own system id"), "{why}");
-        assert!(matches!(&r.messages[1], (Dest::Back, MavMessage::STATUSTEXT(_))));
+        assert!(matches!(
+            &r.messages[1],
+            (Dest::Back, MavMessage::STATUSTEXT(_))
+        ));
         let r = s
             .handle(&set("FOLL_SYSID", 1.0), &mut p, Via::Radio)
             .unwrap();

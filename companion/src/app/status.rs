@@ -48,8 +48,14 @@ impl Drops {
             ("bad ATCC", self.atcc_bad),
             ("non-finite setpoints", self.setpoint_nonfinite),
             ("setpoints raised to FOLL_TKOFF_ALT", self.setpoint_floored),
-            ("setpoint acceleration dropped by the autopilot", self.target_accel_dropped),
-            ("setpoint position not taken by the autopilot", self.target_position_off),
+            (
+                "setpoint acceleration dropped by the autopilot",
+                self.target_accel_dropped,
+            ),
+            (
+                "setpoint position not taken by the autopilot",
+                self.target_position_off,
+            ),
             ("ATCCs under our system id", self.sysid_clash),
             ("lockstep sync timeouts", self.sync_timeouts),
         ];

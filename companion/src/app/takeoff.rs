@@ -41,9 +41,15 @@ pub enum Hold {
     NotArmed,
     OnGround,
     /// Landed state TAKEOFF, or a takeoff seen on the link and not yet done.
-    TakingOff { target_m: Option<f64>, height_m: Option<f64> },
+    TakingOff {
+        target_m: Option<f64>,
+        height_m: Option<f64>,
+    },
     /// Airborne but below FOLL_TKOFF_ALT.
-    BelowSafeHeight { height_m: Option<f64>, safe_m: f64 },
+    BelowSafeHeight {
+        height_m: Option<f64>,
+        safe_m: f64,
+    },
 }
 
 impl Hold {
@@ -89,8 +95,7 @@ impl Takeoff {
 
     /// A COMMAND_ACK from the autopilot.
     pub fn on_ack(&mut self, a: &COMMAND_ACK_DATA, now_s: f64) {
-        if a.command == MavCmd::MAV_CMD_NAV_TAKEOFF && a.result == MavResult::MAV_RESULT_ACCEPTED
-        {
+        if a.command == MavCmd::MAV_CMD_NAV_TAKEOFF && a.result == MavResult::MAV_RESULT_ACCEPTED {
             let target = self.seen.and_then(|(_, t)| t);
             if self.seen.is_none() {
                 self.seen_count += 1;
@@ -176,7 +181,10 @@ impl Takeoff {
         {
             return None;
         }
-        let alt = wanted_m.filter(|w| w.is_finite()).unwrap_or(safe_m).max(safe_m);
+        let alt = wanted_m
+            .filter(|w| w.is_finite())
+            .unwrap_or(safe_m)
+            .max(safe_m);
         self.auto_sent = true;
         self.seen = Some((now_s, Some(alt)));
         self.seen_count += 1;
@@ -227,7 +235,16 @@ mod tests {
         );
         // 50 ms later: still on the ground by EXTENDED_SYS_STATE (5 Hz).
         let h = t.gate(&flight(MAV_LANDED_STATE_ON_GROUND, 0.0), safe, 2.07);
-        assert!(matches!(h, Err(Hold::TakingOff { target_m: Some(10.0), .. })), "{h:?}");
+        assert!(
+            matches!(
+                h,
+                Err(Hold::TakingOff {
+                    target_m: Some(10.0),
+                    ..
+                })
+            ),
+            "{h:?}"
+        );
         // Climbing: TAKEOFF; an IN_AIR at 3 m (another vehicle's autopilot may end
         // its takeoff state early) still holds until 90 % of the asked 10 m.
         for (time, state, height) in [
@@ -238,9 +255,16 @@ mod tests {
         ] {
             let g = t.gate(&flight(state, height), safe, time);
             assert!(matches!(g, Err(Hold::TakingOff { .. })), "{time}: {g:?}");
-            assert!(g.unwrap_err().describe().starts_with("taking off to 10.0 m"));
+            assert!(
+                g.unwrap_err()
+                    .describe()
+                    .starts_with("taking off to 10.0 m")
+            );
         }
-        assert_eq!(t.gate(&flight(MAV_LANDED_STATE_IN_AIR, 9.2), safe, 5.5), Ok(()));
+        assert_eq!(
+            t.gate(&flight(MAV_LANDED_STATE_IN_AIR, 9.2), safe, 5.5),
+            Ok(())
+        );
         // Only the ACK seen (the height unknown): TAKEOFF, then IN_AIR ends it.
         let mut t = Takeoff::default();
         t.on_ack(
@@ -251,14 +275,26 @@ mod tests {
             0.0,
         );
         let g = t.gate(&flight(MAV_LANDED_STATE_ON_GROUND, 0.0), safe, 0.1);
-        assert!(matches!(g, Err(Hold::TakingOff { target_m: None, .. })), "{g:?}");
+        assert!(
+            matches!(g, Err(Hold::TakingOff { target_m: None, .. })),
+            "{g:?}"
+        );
         let g = t.gate(&flight(MAV_LANDED_STATE_TAKEOFF, 4.0), safe, 2.0);
-        assert!(matches!(g, Err(Hold::TakingOff { target_m: None, .. })), "{g:?}");
-        assert_eq!(t.gate(&flight(MAV_LANDED_STATE_IN_AIR, 6.0), safe, 3.0), Ok(()));
+        assert!(
+            matches!(g, Err(Hold::TakingOff { target_m: None, .. })),
+            "{g:?}"
+        );
+        assert_eq!(
+            t.gate(&flight(MAV_LANDED_STATE_IN_AIR, 6.0), safe, 3.0),
+            Ok(())
+        );
         // A takeoff nobody saw (ack on another link): TAKEOFF alone holds.
         let mut t = Takeoff::default();
         let g = t.gate(&flight(MAV_LANDED_STATE_TAKEOFF, 4.0), safe, 0.0);
-        assert!(matches!(g, Err(Hold::TakingOff { target_m: None, .. })), "{g:?}");
+        assert!(
+            matches!(g, Err(Hold::TakingOff { target_m: None, .. })),
+            "{g:?}"
+        );
         // Airborne, low: below the safe height.
         let g = t.gate(&flight(MAV_LANDED_STATE_IN_AIR, 1.0), safe, 1.0);
         assert!(matches!(g, Err(Hold::BelowSafeHeight { .. })), "{g:?}");
@@ -290,18 +326,31 @@ mod tests {
             ..ground
         };
         assert_eq!(t.auto(true, &loiter, true, Some(10.0), 2.5, 0.0), None);
-        assert_eq!(t.auto(true, &ground, true, Some(10.0), 2.5, 1.0), Some(10.0));
+        assert_eq!(
+            t.auto(true, &ground, true, Some(10.0), 2.5, 1.0),
+            Some(10.0)
+        );
         // Once per arming, and the climb it starts holds setpoints back.
         assert_eq!(t.auto(true, &ground, true, Some(10.0), 2.5, 1.1), None);
         assert!(matches!(
             t.gate(&flight(MAV_LANDED_STATE_TAKEOFF, 4.0), 2.5, 3.0),
-            Err(Hold::TakingOff { target_m: Some(10.0), .. })
+            Err(Hold::TakingOff {
+                target_m: Some(10.0),
+                ..
+            })
         ));
         // A leader lower than the safe height: the safe height.
         let mut t = Takeoff::default();
         assert_eq!(t.auto(true, &ground, true, Some(1.0), 2.5, 0.0), Some(2.5));
         // Disarming re-arms it.
-        let _ = t.gate(&Flight { armed: false, ..ground }, 2.5, 5.0);
+        let _ = t.gate(
+            &Flight {
+                armed: false,
+                ..ground
+            },
+            2.5,
+            5.0,
+        );
         assert_eq!(t.auto(true, &ground, true, None, 2.5, 6.0), Some(2.5));
     }
 }

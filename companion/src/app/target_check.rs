@@ -74,7 +74,11 @@ impl TargetCheck {
     /// A setpoint went out.
     pub fn on_sent(&mut self, s: Sent) {
         self.sent.push_back(s);
-        while self.sent.front().is_some_and(|f| s.at_s - f.at_s > WINDOW_S) {
+        while self
+            .sent
+            .front()
+            .is_some_and(|f| s.at_s - f.at_s > WINDOW_S)
+        {
             self.sent.pop_front();
         }
     }
@@ -115,7 +119,11 @@ impl TargetCheck {
             | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT => f64::from(r.alt) + home_amsl_m?,
             _ => return None,
         };
-        let p = GeoPoint::new(f64::from(r.lat_int) * 1e-7, f64::from(r.lon_int) * 1e-7, alt);
+        let p = GeoPoint::new(
+            f64::from(r.lat_int) * 1e-7,
+            f64::from(r.lon_int) * 1e-7,
+            alt,
+        );
         self.compare(Some(origin.ned_of(&p)), None, now_s)
     }
 
@@ -126,7 +134,12 @@ impl TargetCheck {
         now_s: f64,
     ) -> Option<Mismatch> {
         let recent: Vec<Sent> = self.recent(now_s).copied().collect();
-        if recent.is_empty() || !pos.iter().chain(acc.iter()).all(|v| v.iter().all(|x| x.is_finite())) {
+        if recent.is_empty()
+            || !pos
+                .iter()
+                .chain(acc.iter())
+                .all(|v| v.iter().all(|x| x.is_finite()))
+        {
             return None;
         }
         self.reports += 1;
@@ -205,16 +218,24 @@ mod tests {
                 reported_mss: 0.0
             }
         );
-        assert!(m.describe("POSITION_TARGET_LOCAL_NED").contains("sent 2.50 m/s²"));
+        assert!(
+            m.describe("POSITION_TARGET_LOCAL_NED")
+                .contains("sent 2.50 m/s²")
+        );
         // A report that ignores the acceleration counts as dropped too.
         let mut r = report(12.0, -2.5);
         r.type_mask |= Tm::POSITION_TARGET_TYPEMASK_AX_IGNORE
             | Tm::POSITION_TARGET_TYPEMASK_AY_IGNORE
             | Tm::POSITION_TARGET_TYPEMASK_AZ_IGNORE;
-        assert!(matches!(c.on_local(&r, 0.47), Some(Mismatch::AccelDropped { .. })));
+        assert!(matches!(
+            c.on_local(&r, 0.47),
+            Some(Mismatch::AccelDropped { .. })
+        ));
         // Another target (a GCS goto, an origin mismatch) 5 m away.
         let m = c.on_local(&report(17.0, -2.5), 0.47).expect("off");
-        assert!(matches!(m, Mismatch::PositionOff { distance_m } if (distance_m - 4.75).abs() < 1e-6));
+        assert!(
+            matches!(m, Mismatch::PositionOff { distance_m } if (distance_m - 4.75).abs() < 1e-6)
+        );
         assert_eq!((c.reports, c.accel_dropped, c.position_off), (4, 2, 1));
         // A cruising setpoint without acceleration: a zero report is right.
         let mut c = TargetCheck::default();

@@ -233,17 +233,26 @@ mod tests {
         let m = setpoint_message_local_ned(&s, &origin, 2, 1, 99).expect("valid");
         assert_eq!(m.coordinate_frame, MavFrame::MAV_FRAME_LOCAL_NED);
         assert_eq!(m.type_mask, SETPOINT_TYPE_MASK);
-        assert!((m.x - 12.5).abs() < 1e-3 && (m.y + 3.25).abs() < 1e-3, "{m:?}");
+        assert!(
+            (m.x - 12.5).abs() < 1e-3 && (m.y + 3.25).abs() < 1e-3,
+            "{m:?}"
+        );
         // Down: 20.25 m above the origin.
         assert!((m.z + 20.25).abs() < 1e-3, "{}", m.z);
         assert_eq!((m.vx, m.vy, m.vz), (5.0, -0.5, 0.25));
         assert_eq!((m.afx, m.afy, m.afz), (-2.5, 0.75, -0.125));
         assert!((f64::from(m.yaw) + std::f64::consts::FRAC_PI_2).abs() < 1e-6);
-        assert_eq!((m.target_system, m.target_component, m.time_boot_ms), (2, 1, 99));
+        assert_eq!(
+            (m.target_system, m.target_component, m.time_boot_ms),
+            (2, 1, 99)
+        );
         let mut bad = s;
         bad.accel_ned_mss.y = f64::NAN;
         assert!(setpoint_message_local_ned(&bad, &origin, 2, 1, 0).is_none());
-        assert_eq!(SetpointFrame::from_param(1.0), Some(SetpointFrame::GlobalInt));
+        assert_eq!(
+            SetpointFrame::from_param(1.0),
+            Some(SetpointFrame::GlobalInt)
+        );
         assert_eq!(SetpointFrame::from_param(0.5), None);
         assert_eq!(SetpointFrame::default().param(), 0.0);
     }
