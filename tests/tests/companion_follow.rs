@@ -90,14 +90,22 @@ fn the_follower_streams_setpoints_holds_the_offset_then_holds_and_rtls_on_leader
     }
     let t_end = Instant::now();
 
-    // Setpoints from the follower's companion to its autopilot over the last 10 s.
+    // Setpoints from the follower's companion to its autopilot over the last 10 s:
+    // SET_POSITION_TARGET_LOCAL_NED by default (ArduCopter flies its acceleration),
+    // never GLOBAL_INT.
     let tlog = read_tlog(&d.join("vehicle2.tlog"));
+    assert!(
+        !tlog.iter().any(|(_, h, m)| h.component_id == 191
+            && matches!(m, MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_))),
+        "GLOBAL_INT setpoints without FOLL_SP_FRAME 1"
+    );
     let sp_times: Vec<u64> = tlog
         .iter()
         .filter(|(_, h, m)| {
             h.system_id == 2
                 && h.component_id == 191
-                && matches!(m, MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_))
+                && matches!(m, MavMessage::SET_POSITION_TARGET_LOCAL_NED(s)
+                    if s.coordinate_frame == MavFrame::MAV_FRAME_LOCAL_NED)
         })
         .map(|(t, _, _)| *t)
         .collect();
