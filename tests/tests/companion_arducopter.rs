@@ -166,7 +166,6 @@ fn on_an_arducopter_like_autopilot_the_companion_waits_for_the_origin_and_flies_
                     latitude: (ORIGIN.lat_deg * 1e7).round() as i32,
                     longitude: (ORIGIN.lon_deg * 1e7).round() as i32,
                     altitude: (ORIGIN.alt_m * 1e3).round() as i32,
-                    ..Default::default()
                 }));
                 out.push(MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
                     time_unix_usec: ((UNIX0_S + t) * 1e6) as u64,

@@ -4,7 +4,7 @@
 
 mod scenario_common;
 
-use scenario_common::{num, run_ok, scenario, temp_dir};
+use scenario_common::{num, run_ok, scenario, setpoint_rate_from_tlog, temp_dir};
 
 #[test]
 fn arrow_followers_hold_their_offsets_under_a_metre_on_default_gps() {
@@ -22,7 +22,7 @@ fn arrow_followers_hold_their_offsets_under_a_metre_on_default_gps() {
             100.0 * id
         );
         // Setpoints at 10 Hz or more reach the autopilot (counted in its .tlog).
-        let sp = num(&s, &[], v, "setpoint_rate_hz");
+        let sp = setpoint_rate_from_tlog(&out, v, 20.0);
         assert!(sp >= 10.0, "vehicle {v}: {sp:.1} setpoints/s");
         // Never closer to anyone than the airframe's rotor span (0.70 m).
         let sep = num(&s, &[], v, "min_separation_m");

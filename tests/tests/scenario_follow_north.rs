@@ -5,7 +5,7 @@
 
 mod scenario_common;
 
-use scenario_common::{num, run_ok, scenario, temp_dir};
+use scenario_common::{num, run_ok, scenario, setpoint_rate_from_tlog, temp_dir};
 
 #[test]
 fn follower_holds_its_offset_and_doa_beats_gps_only() {
@@ -26,7 +26,7 @@ fn follower_holds_its_offset_and_doa_beats_gps_only() {
         rms < 0.5 * base,
         "DoA-aided {rms:.3} m against gps-only {base:.3} m"
     );
-    let sp = num(&s, &[], 1, "setpoint_rate_hz");
+    let sp = setpoint_rate_from_tlog(&out, 1, 20.0);
     assert!(sp >= 10.0, "{sp:.1} setpoints/s");
     let id = num(&s, &[], 1, "leader_id_rate");
     assert!(

@@ -3,7 +3,7 @@
 
 mod scenario_common;
 
-use scenario_common::{num, run_ok, scenario, temp_dir};
+use scenario_common::{num, run_ok, scenario, setpoint_rate_from_tlog, temp_dir};
 
 /// Issue 5: with RTK GPS the 0.5 m chain holds under 0.15 m RMS, both tiers
 /// (measured 0.089 m and 0.120 m). From F2 its leader F1 and the swarm leader lie
@@ -26,7 +26,7 @@ fn straight_follow_chain_holds_under_0_15_m_with_f2_following_f1() {
             sep > 0.7,
             "vehicle {v}: came within {sep:.2} m (rotor span 0.70 m)"
         );
-        let sp = num(&s, &[], v, "setpoint_rate_hz");
+        let sp = setpoint_rate_from_tlog(&out, v, 20.0);
         assert!(sp >= 10.0, "vehicle {v}: {sp:.1} setpoints/s");
     }
     let _ = std::fs::remove_dir_all(&out);

@@ -309,7 +309,6 @@ mod tests {
                     latitude: LAT + 90,
                     longitude: LON - 50,
                     altitude: 583_500,
-                    ..Default::default()
                 }),
                 7.8,
             )
@@ -325,7 +324,6 @@ mod tests {
                     latitude: LAT + 90,
                     longitude: LON - 50,
                     altitude: 583_500,
-                    ..Default::default()
                 }),
                 8.0,
             )
@@ -366,7 +364,6 @@ mod tests {
                     latitude: LAT,
                     longitude: LON,
                     altitude: 584_000,
-                    ..Default::default()
                 }),
                 10.0,
             )

@@ -94,9 +94,12 @@ impl TargetCheck {
         }
         let pos = (!r.type_mask.contains(Tm::POSITION_TARGET_TYPEMASK_X_IGNORE))
             .then(|| Vector3::new(f64::from(r.x), f64::from(r.y), f64::from(r.z)));
-        let acc = (!r.type_mask.contains(Tm::POSITION_TARGET_TYPEMASK_AX_IGNORE))
-            .then(|| Vector3::new(f64::from(r.afx), f64::from(r.afy), f64::from(r.afz)))
-            .unwrap_or_else(Vector3::zeros);
+        // An ignored acceleration is none flown.
+        let acc = if r.type_mask.contains(Tm::POSITION_TARGET_TYPEMASK_AX_IGNORE) {
+            Vector3::zeros()
+        } else {
+            Vector3::new(f64::from(r.afx), f64::from(r.afy), f64::from(r.afz))
+        };
         self.compare(pos, Some(acc), now_s)
     }
 
@@ -269,7 +272,10 @@ mod tests {
         };
         assert_eq!(c.on_global(&r, &origin, None, 0.1), None);
         // Relative altitude: home 4 m below the origin, so 14 m above home.
-        r.coordinate_frame = MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT;
+        // As the bridge sends it (the dialect marks the _INT name superseded).
+        #[allow(deprecated)]
+        let rel = MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT;
+        r.coordinate_frame = rel;
         r.alt = 14.0;
         assert_eq!(c.on_global(&r, &origin, Some(580.0), 0.1), None);
         r.alt = 20.0;

@@ -74,3 +74,49 @@ pub fn num(summary: &Value, section: &[&str], i: usize, key: &str) -> f64 {
         .as_f64()
         .unwrap_or_else(|| panic!("{section:?}.vehicles[{i}].{key} missing in {summary:#}"))
 }
+
+/// Setpoints per second from vehicle `i`'s companion (component 191) to its
+/// autopilot, SET_POSITION_TARGET_LOCAL_NED or _GLOBAL_INT, counted in the run's
+/// `tlogs/vehicle{i+1}.tlog` over the last `window_s` of them (the report's
+/// `setpoint_rate_hz` counts GLOBAL_INT only).
+pub fn setpoint_rate_from_tlog(out: &Path, i: usize, window_s: f64) -> f64 {
+    use companion::link::Parser;
+    use mavlink::dialects::ardupilotmega::MavMessage;
+    let sysid = (i + 1) as u8;
+    let path = out.join(format!("tlogs/vehicle{}.tlog", i + 1));
+    let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut times = Vec::new();
+    let mut pos = 0;
+    // Records: an 8-byte big-endian timestamp (µs), then one MAVLink frame.
+    while pos + 10 < bytes.len() {
+        let t_us = u64::from_be_bytes(bytes[pos..pos + 8].try_into().unwrap_or([0; 8]));
+        let start = pos + 8;
+        let len = match bytes[start] {
+            0xFD => 12 + bytes[start + 1] as usize + if bytes[start + 2] & 1 == 1 { 13 } else { 0 },
+            0xFE => 8 + bytes[start + 1] as usize,
+            _ => break,
+        };
+        if start + len > bytes.len() {
+            break;
+        }
+        let mut p = Parser::new();
+        p.push(&bytes[start..start + len]);
+        if let Some(Ok(f)) = p.next_frame() {
+            if f.header.component_id == 191 {
+                let target = match f.decode() {
+                    Ok(MavMessage::SET_POSITION_TARGET_LOCAL_NED(s)) => Some(s.target_system),
+                    Ok(MavMessage::SET_POSITION_TARGET_GLOBAL_INT(s)) => Some(s.target_system),
+                    _ => None,
+                };
+                if target == Some(sysid) {
+                    times.push(t_us as f64 * 1e-6);
+                }
+            }
+        }
+        pos = start + len;
+    }
+    let Some(&last) = times.last() else {
+        return 0.0;
+    };
+    times.iter().filter(|&&t| t > last - window_s).count() as f64 / window_s
+}
