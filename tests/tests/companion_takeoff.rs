@@ -1,8 +1,10 @@
 //! A ground station's takeoff is not undone by the companion: with `sitl-bridge
 //! serve --vehicles 2 --speedup 2`, both vehicles armed in GUIDED and given
-//! MAV_CMD_NAV_TAKEOFF 10 m two seconds later, the follower climbs (before the
-//! takeoff rule its companion sent a setpoint at the leader's ground height 50 ms
-//! after the takeoff was accepted, and it never left the ground).
+//! MAV_CMD_NAV_TAKEOFF 10 m two seconds later, the follower climbs and is then
+//! flown by its companion. (A user saw the companion send a setpoint at the
+//! leader's ground height 50 ms after the takeoff was accepted, and the follower
+//! never left the ground. That race depends on timing: on the previous build this
+//! test's follower climbed, so the rule itself is tested in `app::takeoff`.)
 
 mod companion_common;
 
