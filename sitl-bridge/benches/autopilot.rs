@@ -88,6 +88,8 @@ fn bench_autopilot(c: &mut Criterion) {
     let mut aps: Vec<Autopilot> = (0..N)
         .map(|i| {
             let mut ap = Autopilot::new(i as u8 + 1, HOME, 2, ParamTable::autopilot_only());
+            // The EKF origin at the first fix: this bench times flight, not boot.
+            ap.set_ekf_origin_delay(0.0);
             ap.update(&input(0.0, &ground, &truth, true), &mut out);
             // DO_SET_MODE: base mode CUSTOM_MODE_ENABLED (1), custom mode GUIDED (4).
             let guided = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {

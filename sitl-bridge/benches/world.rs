@@ -54,8 +54,12 @@ fn hovering_world(divisor: u32) -> (World, Vec<Outbox>) {
     cfg.autopilot_divisor = divisor;
     let mut world = World::new(&cfg).expect("world");
     let mut outs = vec![Outbox::new(); VEHICLES];
-    // GPS fixes first, as arming checks want them.
-    run(&mut world, &mut outs, 400);
+    // GPS fixes and the EKF origin first, as arming checks want them.
+    run(
+        &mut world,
+        &mut outs,
+        ((sitl_bridge::autopilot::EKF_ORIGIN_DELAY_S + 1.0) * 400.0) as usize,
+    );
     let gcs = MavHeader {
         system_id: 255,
         component_id: 190,

@@ -79,6 +79,12 @@ struct ServeArgs {
     /// Stop after this much simulated time, seconds.
     #[arg(long, value_name = "SECONDS", value_parser = parse_duration)]
     duration: Option<f64>,
+    /// Seconds after boot at which every vehicle's EKF sets its origin and home
+    /// from GPS, in [0, 600]; until then GLOBAL_POSITION_INT carries zeros and
+    /// arming in GUIDED/LOITER is refused ("PreArm: Need Position Estimate"), as
+    /// ArduCopter 4.7 SITL does for about 7.5 s. 0: at the first 3-D fix.
+    #[arg(long, value_name = "SECONDS", default_value_t = sitl_bridge::autopilot::EKF_ORIGIN_DELAY_S, value_parser = parse_origin_delay)]
+    ekf_origin_delay: f64,
     #[command(flatten)]
     radio: RadioArgs, // radio:
     #[command(flatten)]
@@ -137,6 +143,15 @@ fn parse_duration(s: &str) -> Result<f64, String> {
     }
 }
 
+fn parse_origin_delay(s: &str) -> Result<f64, String> {
+    let d: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if d.is_finite() && (0.0..=600.0).contains(&d) {
+        Ok(d)
+    } else {
+        Err(format!("{d} is out of range; expected 0 ..= 600 seconds"))
+    }
+}
+
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
@@ -184,8 +199,9 @@ fn serve(args: ServeArgs) -> Result<(), String> {
     } else {
         ClockMode::real_time(args.speedup).map_err(|e| format!("--speedup: {e}"))?
     };
-    let world = World::new(&WorldConfig::new(args.vehicles, args.home, airframe))
-        .map_err(|e| e.to_string())?;
+    let mut wc = WorldConfig::new(args.vehicles, args.home, airframe);
+    wc.ekf_origin_delay_s = vec![args.ekf_origin_delay; args.vehicles];
+    let world = World::new(&wc).map_err(|e| e.to_string())?;
     let cfg = BridgeConfig {
         logs_dir: Some(args.logs.clone()),
         duration_s: args.duration,

@@ -28,8 +28,8 @@ use rf_model::frontend::BeaconSettings;
 use rf_model::geo::{self, LocalFrame};
 
 use crate::autopilot::{
-    Autopilot, BatteryReading, Chan, GeoPoint, GpsFixKind, GpsReport, Outbox, ParamDef, ParamKind,
-    ParamTable, SensorInput, TruthState,
+    Autopilot, BatteryReading, Chan, EKF_ORIGIN_DELAY_S, GeoPoint, GpsFixKind, GpsReport, Outbox,
+    ParamDef, ParamKind, ParamTable, SensorInput, TruthState,
 };
 use crate::control::{ControlParams, ControlTarget, FlightController};
 use crate::net::endpoint::NUM_CHANS;
@@ -177,6 +177,11 @@ pub struct WorldConfig {
     /// the list. A name the controller does not have, or a value out of its range,
     /// is refused by [`World::new`].
     pub vehicle_params: Vec<BTreeMap<String, f32>>,
+    /// Seconds after boot at which vehicle i's EKF sets its origin (and home)
+    /// from its GPS, as ArduCopter's does; index i, vehicles beyond the list
+    /// take [`EKF_ORIGIN_DELAY_S`] (ArduCopter 4.7 SITL's, 7.5 s). Until then
+    /// GLOBAL_POSITION_INT reports zeros and arming needs a position refused.
+    pub ekf_origin_delay_s: Vec<f64>,
 }
 
 /// Vehicles a world can hold: system ids 1 ..= 254 (255 is the usual GCS id).
@@ -205,6 +210,7 @@ impl WorldConfig {
                 .map_or(0.0, |d| d.as_secs_f64()),
             interferers: Vec::new(),
             spawn_ned_m: None,
+            ekf_origin_delay_s: Vec::new(),
             vehicle_params: Vec::new(),
         }
     }
@@ -467,7 +473,18 @@ impl World {
                         tracing::warn!("{name} not set from the world's settings: {e}");
                     }
                 }
-                let autopilot = Autopilot::new((i + 1) as u8, ap_home, NUM_CHANS, params);
+                let mut autopilot = Autopilot::new((i + 1) as u8, ap_home, NUM_CHANS, params);
+                let delay_s = cfg
+                    .ekf_origin_delay_s
+                    .get(i)
+                    .copied()
+                    .unwrap_or(EKF_ORIGIN_DELAY_S);
+                if !(delay_s.is_finite() && (0.0..=600.0).contains(&delay_s)) {
+                    return Err(WorldError::Params(format!(
+                        "vehicle {i}: EKF origin delay {delay_s} s is out of range; expected 0 ..= 600 s"
+                    )));
+                }
+                autopilot.set_ekf_origin_delay(delay_s);
                 Ok(Vehicle {
                     sim,
                     controller: FlightController::new(af, cp_i),
@@ -733,7 +750,8 @@ mod tests {
     /// Every vehicle in GUIDED, armed and taking off to 5 m.
     fn take_off(world: &mut World) {
         let mut outs = vec![Outbox::new(); world.num_vehicles()];
-        for _ in 0..400 {
+        // GPS fixes and the EKF origin (ArduCopter's 7.5 s) before arming.
+        for _ in 0..((EKF_ORIGIN_DELAY_S + 1.0) * PHYSICS_HZ) as usize {
             world.step(&mut outs);
         }
         for i in 0..world.num_vehicles() {

@@ -182,10 +182,7 @@ impl Autopilot {
                 };
             }
             MavCmd::MAV_CMD_REQUEST_MESSAGE => {
-                return match self.build_requested(c.p[0] as u32) {
-                    Some(m) => (MAV_RESULT_ACCEPTED, Some(m)),
-                    None => (MAV_RESULT_FAILED, None),
-                };
+                return self.request_message(c.p[0] as u32);
             }
             MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
                 if c.p[0] as i32 == 1 {
@@ -258,7 +255,7 @@ impl Autopilot {
     }
 
     /// ArduCopter's pre-arm and arm checks, in its words; Err is the STATUSTEXT.
-    fn arming_check(&self, forced: bool) -> Result<(), String> {
+    pub(crate) fn arming_check(&self, forced: bool) -> Result<(), String> {
         if forced {
             return Ok(());
         }
@@ -267,7 +264,7 @@ impl Autopilot {
             if !self.gps_3d_ok() {
                 return Err("PreArm: Need 3D Fix".into());
             }
-            if !self.sensed.nav_ok {
+            if !self.position_ok() {
                 return Err("PreArm: Need Position Estimate".into());
             }
         }
@@ -279,6 +276,7 @@ impl Autopilot {
 
     fn arm(&mut self, out: &mut Outbox) {
         self.armed = true;
+        self.auto_yaw.reset();
         self.modes.landed_idle_since_s = None;
         if self.modes.mode == FlightMode::Guided {
             self.guided_enter();
@@ -310,6 +308,10 @@ impl Autopilot {
     }
 
     fn cmd_set_home(&mut self, c: &Cmd, out: &mut Outbox) -> MavResult {
+        // Copter::set_home: refused until the EKF has an origin.
+        if self.ekf.origin.is_none() {
+            return MavResult::MAV_RESULT_FAILED;
+        }
         let new_home = if c.p[0] == 1.0 {
             geo_from_ned(&self.origin, &self.sensed.nav.pos_ned_m)
         } else {
@@ -325,6 +327,7 @@ impl Autopilot {
             p
         };
         self.home = new_home;
+        self.ekf.home_set = true;
         self.refresh_config();
         statustext(out, MavSeverity::MAV_SEVERITY_INFO, "Home set");
         out.push(Dest::AllChans, self.home_position_msg());
@@ -344,6 +347,10 @@ impl Autopilot {
         let valid = c.x.abs() <= 90.0 && c.y.abs() <= 180.0 && c.z.is_finite();
         if !valid || (c.x == 0.0 && c.y == 0.0) {
             return MavResult::MAV_RESULT_DENIED;
+        }
+        if self.ekf.origin.is_none() {
+            // `ModeGuided::set_destination` cannot place it without an origin.
+            return MavResult::MAV_RESULT_FAILED;
         }
         if self.modes.mode != FlightMode::Guided {
             let change_mode = (c.p[1] as u32) & 1 != 0;

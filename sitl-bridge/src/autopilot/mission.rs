@@ -564,6 +564,16 @@ impl Autopilot {
         }
     }
 
+    /// AUTO's waypoint destination (ArduCopter's `ModeAuto::get_wp`: waypoint
+    /// legs and a mission RTL).
+    pub(crate) fn auto_wp_destination(&self) -> Option<Vector3<f64>> {
+        match &self.mission.step {
+            AutoStep::Waypoint { track, .. } => Some(track.dest()),
+            AutoStep::Rtl(r) => r.wp_destination(),
+            _ => None,
+        }
+    }
+
     pub(crate) fn auto_is_taking_off(&self) -> bool {
         matches!(self.mission.step, AutoStep::Takeoff(_))
     }
@@ -727,7 +737,13 @@ impl Autopilot {
                     ref mut arrived_s,
                 } => {
                     track.step(ctx.dt, &ctx.lim, &ctx.pos_ned_m);
-                    let target = track.target(yaw);
+                    // WP_YAW_BEHAVIOR: ArduCopter's default faces the next waypoint.
+                    let target = self.auto_yaw.apply(
+                        track.target(yaw),
+                        ctx.auto_yaw_mode(false),
+                        ctx.lim.speed_xy_mps,
+                        &ctx.vel_ned_mps,
+                    );
                     let dest = track.dest();
                     if arrived_s.is_none()
                         && track.target_at_end()
@@ -765,7 +781,12 @@ impl Autopilot {
                     return l.step(ctx.dt, &ctx.land, &ctx.pos_ned_m, yaw);
                 }
                 AutoStep::Rtl(ref mut r) => {
-                    let target = r.step(ctx);
+                    let target = self.auto_yaw.apply(
+                        r.step(ctx),
+                        ctx.auto_yaw_mode(true),
+                        ctx.lim.speed_xy_mps,
+                        &ctx.vel_ned_mps,
+                    );
                     if r.is_landing() && ctx.landed {
                         self.landing_item_done(seq, out);
                         return ControlTarget::Idle { armed: true };

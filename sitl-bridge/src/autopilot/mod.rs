@@ -12,7 +12,9 @@
 //! (COMMAND_LONG / COMMAND_INT), `guided` (SET_POSITION_TARGET_*), `mission`
 //! (mission protocol and AUTO), `params` (parameter table and protocol),
 //! `streams` (per-channel telemetry scheduling), `wpnav` (straight-line
-//! waypoint tracks).
+//! waypoint tracks), `ekf` (the EKF origin and home, set from GPS some seconds
+//! after boot, and the pre-arm report), `yaw` (ArduCopter's auto-yaw,
+//! WP_YAW_BEHAVIOR).
 
 // ArduCopter still speaks the superseded messages, commands and frames
 // (SET_MODE, MISSION_ITEM, REQUEST_DATA_STREAM, BODY_NED, *_INT frames), and
@@ -20,6 +22,7 @@
 #![allow(deprecated)]
 
 mod commands;
+mod ekf;
 pub mod geo;
 mod guided;
 mod heartbeat;
@@ -28,6 +31,7 @@ mod modes;
 pub mod params;
 mod streams;
 mod wpnav;
+mod yaw;
 
 #[cfg(test)]
 mod tests;
@@ -40,6 +44,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::control::{ControlTarget, NavState};
 
+pub use ekf::EKF_ORIGIN_DELAY_S;
 pub use geo::GeoPoint;
 pub use mission::{MissionItem, MissionState};
 pub use modes::FlightMode;
@@ -286,9 +291,15 @@ impl Sensed {
 #[derive(Debug)]
 pub struct Autopilot {
     sysid: u8,
-    /// Origin of the local NED frame (the initial home, like the EKF origin).
+    /// Anchor of the autopilot's internal NED frame: the spawn point, where the
+    /// navigation estimate (`NavState::pos_ned_m`) is measured from. MAVLink's
+    /// local frame is the EKF origin's, `ekf.offset_ned_m` away (see `ekf`).
     origin: GeoPoint,
+    /// Home; until the EKF origin is set (and home with it) the spawn point,
+    /// which nothing reports (`ekf.home_set`).
     home: GeoPoint,
+    ekf: ekf::EkfState,
+    auto_yaw: yaw::AutoYaw,
     num_chans: usize,
     /// Latest time seen (updates and messages), s since boot.
     now_s: f64,
@@ -323,6 +334,8 @@ impl Autopilot {
             sysid,
             origin: home,
             home,
+            ekf: ekf::EkfState::new(EKF_ORIGIN_DELAY_S),
+            auto_yaw: yaw::AutoYaw::default(),
             num_chans,
             now_s: 0.0,
             last_update_s: None,
@@ -444,6 +457,8 @@ impl Autopilot {
         self.last_update_s = Some(input.time_s);
         self.now_s = self.now_s.max(input.time_s);
         self.absorb(input);
+        self.update_ekf_origin(out);
+        self.update_prearm_report(out);
         self.update_mission_protocol(out);
         let target = self.run_mode(dt, out);
         self.last_target = target;
@@ -474,9 +489,9 @@ impl Autopilot {
     }
 
     /// The navigation solution is usable for position control (ArduCopter's
-    /// `position_ok()`).
+    /// `position_ok()`): the EKF has an origin and a GPS-aided solution.
     fn position_ok(&self) -> bool {
-        self.sensed.nav_ok && self.gps_3d_ok()
+        self.ekf.origin.is_some() && self.sensed.nav_ok && self.gps_3d_ok()
     }
 
     /// Time since boot, milliseconds, as MAVLink's `time_boot_ms`.

@@ -7,6 +7,7 @@ use mavlink::dialects::ardupilotmega::{
 use nalgebra::Vector3;
 
 use super::wpnav::{LandSpeeds, Lander, Limits, Track};
+use super::yaw::{AutoYawMode, WpYawBehavior};
 use super::{Autopilot, Chan, Dest, Outbox, statustext};
 use crate::control::{ControlTarget, YawTarget};
 
@@ -92,9 +93,15 @@ pub(crate) struct NavCtx {
     pub land: LandSpeeds,
     /// Home in the local frame (RTL's destination), metres NED.
     pub home_ned_m: Vector3<f64>,
+    pub wp_yaw: WpYawBehavior,
 }
 
 impl NavCtx {
+    /// The auto-yaw mode for a leg without a yaw demand (`rtl`: in a return).
+    pub(crate) fn auto_yaw_mode(&self, rtl: bool) -> AutoYawMode {
+        AutoYawMode::default_for(self.wp_yaw, rtl)
+    }
+
     /// Where the vehicle would stop if it braked now at the track acceleration
     /// (horizontally; vertically it holds the current altitude).
     pub(crate) fn stopping_point(&self) -> Vector3<f64> {
@@ -139,6 +146,7 @@ pub(crate) struct Config {
     pub disarm_delay_s: f64,
     pub arming_check: bool,
     pub home_ned_m: Vector3<f64>,
+    pub wp_yaw: WpYawBehavior,
 }
 
 /// Phases of a return to launch.
@@ -174,6 +182,16 @@ impl Rtl {
 
     pub(crate) fn is_landing(&self) -> bool {
         matches!(self.phase, RtlPhase::Land(_))
+    }
+
+    /// Where the return is flying to (ArduCopter's `ModeRTL::get_wp`; none
+    /// while landing).
+    pub(crate) fn wp_destination(&self) -> Option<Vector3<f64>> {
+        match &self.phase {
+            RtlPhase::Climb(t) | RtlPhase::Return(t) => Some(t.dest()),
+            RtlPhase::Loiter { pos_ned_m, .. } => Some(*pos_ned_m),
+            RtlPhase::Land(_) => None,
+        }
     }
 
     pub(crate) fn step(&mut self, ctx: &NavCtx) -> ControlTarget {
@@ -299,6 +317,7 @@ impl Autopilot {
             disarm_delay_s: self.param("DISARM_DELAY"),
             arming_check: self.param("ARMING_CHECK") != 0.0,
             home_ned_m: super::geo::ned_from_geo(&self.origin, &self.home),
+            wp_yaw: WpYawBehavior::from_param(self.param("WP_YAW_BEHAVIOR")),
         };
     }
 
@@ -331,6 +350,7 @@ impl Autopilot {
                 alt_low_m: c.land_alt_low_m,
             },
             home_ned_m: c.home_ned_m,
+            wp_yaw: c.wp_yaw,
         }
     }
 
@@ -358,6 +378,7 @@ impl Autopilot {
         m.speed_xy_override_mps = None;
         m.speed_up_override_mps = None;
         m.speed_dn_override_mps = None;
+        self.auto_yaw.reset();
         match mode {
             FlightMode::Guided => self.guided_enter(),
             FlightMode::Auto => self.auto_enter(),
@@ -424,6 +445,20 @@ impl Autopilot {
             }
             Some(mode) if self.set_mode(mode, out) => MavResult::MAV_RESULT_ACCEPTED,
             Some(_) => MavResult::MAV_RESULT_FAILED,
+        }
+    }
+
+    /// The current mode's waypoint destination, internal frame
+    /// (POSITION_TARGET_GLOBAL_INT; ArduCopter's `Mode::get_wp`).
+    pub(crate) fn wp_destination(&self) -> Option<Vector3<f64>> {
+        if !self.armed {
+            return None;
+        }
+        match self.modes.mode {
+            FlightMode::Guided => self.guided_wp_destination(),
+            FlightMode::Auto => self.auto_wp_destination(),
+            FlightMode::Rtl => self.modes.rtl.and_then(|r| r.wp_destination()),
+            _ => None,
         }
     }
 
@@ -504,7 +539,13 @@ impl Autopilot {
                     return ControlTarget::Idle { armed: true };
                 }
                 let rtl = self.modes.rtl.get_or_insert_with(|| Rtl::start(&ctx));
-                rtl.step(&ctx)
+                let target = rtl.step(&ctx);
+                self.auto_yaw.apply(
+                    target,
+                    ctx.auto_yaw_mode(true),
+                    ctx.lim.speed_xy_mps,
+                    &ctx.vel_ned_mps,
+                )
             }
             FlightMode::Land => {
                 if ctx.landed {

@@ -209,6 +209,15 @@ pub const AUTOPILOT_PARAMS: &[ParamDef] = &[
         200.0,
         "Waypoint acceptance radius",
     ),
+    int(
+        Int8,
+        "WP_YAW_BEHAVIOR",
+        "",
+        0.0,
+        3.0,
+        2.0,
+        "Yaw without a yaw demand (AUTO legs, GUIDED targets): 0 hold, 1 face next waypoint, 2 face next waypoint except RTL, 3 face along the ground track",
+    ),
     real(
         "DISARM_DELAY",
         "s",

@@ -9,19 +9,18 @@ use std::collections::HashMap;
 
 use mavlink::MessageData;
 use mavlink::dialects::ardupilotmega::{
-    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, BATTERY_STATUS_DATA, EXTENDED_SYS_STATE_DATA,
-    GLOBAL_POSITION_INT_DATA, GPS_RAW_INT_DATA, GpsFixType, HEARTBEAT_DATA, HOME_POSITION_DATA,
-    LOCAL_POSITION_NED_DATA, MESSAGE_INTERVAL_DATA, MISSION_CURRENT_DATA, MavBatteryFunction,
-    MavBatteryType, MavDataStream, MavFrame, MavLandedState, MavMessage, MavResult,
-    MavSysStatusSensor as Sensor, MavVtolState, POSITION_TARGET_GLOBAL_INT_DATA,
-    POSITION_TARGET_LOCAL_NED_DATA, PositionTargetTypemask as Tm, REQUEST_DATA_STREAM_DATA,
-    SIMSTATE_DATA, SYS_STATUS_DATA, SYSTEM_TIME_DATA, VFR_HUD_DATA,
+    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, BATTERY_STATUS_DATA, EKF_STATUS_REPORT_DATA,
+    EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA, GPS_GLOBAL_ORIGIN_DATA, GPS_RAW_INT_DATA,
+    GpsFixType, HEARTBEAT_DATA, HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, MESSAGE_INTERVAL_DATA,
+    MISSION_CURRENT_DATA, MavBatteryFunction, MavBatteryType, MavDataStream, MavFrame,
+    MavLandedState, MavMessage, MavResult, MavSysStatusSensor as Sensor, MavVtolState,
+    POSITION_TARGET_GLOBAL_INT_DATA, POSITION_TARGET_LOCAL_NED_DATA, PositionTargetTypemask as Tm,
+    REQUEST_DATA_STREAM_DATA, SIMSTATE_DATA, SYS_STATUS_DATA, SYSTEM_TIME_DATA, VFR_HUD_DATA,
 };
 use nalgebra::Vector3;
 
 use super::geo::{deg_e7, geo_from_ned, ned_from_geo};
 use super::{Autopilot, Chan, Dest, GpsFixKind, Outbox};
-use crate::control::{ControlTarget, YawTarget};
 
 /// ArduCopter's stream groups, in REQUEST_DATA_STREAM numbering order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -60,9 +59,11 @@ impl Group {
         self as usize
     }
 
-    /// The messages of the group that this autopilot emits (ArduCopter's
-    /// `STREAM_*_msgs` tables, restricted to what exists here; HOME_POSITION
-    /// in EXTRA3 is an addition so a fresh GCS learns home without asking).
+    /// The messages of the group that this autopilot emits (ArduPilot's
+    /// `STREAM_*_msgs` tables in GCS_Common, restricted to what exists here;
+    /// HOME_POSITION in EXTRA3 is an addition so a fresh GCS learns home without
+    /// asking). POSITION_TARGET_LOCAL_NED is in no group, as in ArduPilot: it
+    /// comes by SET_MESSAGE_INTERVAL or REQUEST_MESSAGE.
     fn messages(self) -> &'static [u32] {
         match self {
             Group::RawSensors => &[],
@@ -79,6 +80,7 @@ impl Group {
             Group::Extra3 => &[
                 SYSTEM_TIME_DATA::ID,
                 BATTERY_STATUS_DATA::ID,
+                EKF_STATUS_REPORT_DATA::ID,
                 HOME_POSITION_DATA::ID,
             ],
         }
@@ -114,6 +116,7 @@ const STREAMABLE: &[u32] = &[
     VFR_HUD_DATA::ID,
     SYSTEM_TIME_DATA::ID,
     BATTERY_STATUS_DATA::ID,
+    EKF_STATUS_REPORT_DATA::ID,
     HOME_POSITION_DATA::ID,
 ];
 
@@ -286,13 +289,19 @@ impl Autopilot {
         }))
     }
 
-    /// The message MAV_CMD_REQUEST_MESSAGE asks for, if this autopilot has it.
-    pub(crate) fn build_requested(&self, id: u32) -> Option<MavMessage> {
-        match id {
+    /// MAV_CMD_REQUEST_MESSAGE: the result and the message. As ArduPilot, a
+    /// message it knows but cannot send yet (HOME_POSITION before home,
+    /// GPS_GLOBAL_ORIGIN before the origin, LOCAL_POSITION_NED, a target when
+    /// there is none) is ACCEPTED and nothing follows; an unknown one FAILED.
+    pub(crate) fn request_message(&self, id: u32) -> (MavResult, Option<MavMessage>) {
+        let msg = match id {
             HEARTBEAT_DATA::ID => Some(self.heartbeat_msg()),
             AUTOPILOT_VERSION_DATA::ID => Some(self.autopilot_version_msg()),
-            _ => self.build(id),
-        }
+            GPS_GLOBAL_ORIGIN_DATA::ID => self.gps_global_origin_msg(),
+            _ if STREAMABLE.contains(&id) => self.build(id),
+            _ => return (MavResult::MAV_RESULT_FAILED, None),
+        };
+        (MavResult::MAV_RESULT_ACCEPTED, msg)
     }
 
     pub(super) fn update_streams(&mut self, out: &mut Outbox) {
@@ -372,7 +381,22 @@ impl Autopilot {
             }
             MISSION_CURRENT_DATA::ID => self.mission_current_msg(),
             GPS_RAW_INT_DATA::ID => {
-                let g = s.gps?;
+                let Some(g) = s.gps else {
+                    // AP_GPS::send_mavlink_gps_raw before the receiver reports:
+                    // fix type NO_GPS, everything else zero or unknown.
+                    return Some(MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
+                        time_usec: 0,
+                        lat: 0,
+                        lon: 0,
+                        alt: 0,
+                        eph: U16_UNKNOWN,
+                        epv: U16_UNKNOWN,
+                        vel: 0,
+                        cog: 0,
+                        fix_type: GpsFixType::GPS_FIX_TYPE_NO_GPS,
+                        satellites_visible: 0,
+                    }));
+                };
                 let vel = g.vel_ned_mps.xy();
                 MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
                     time_usec: (s.gps_time_s.max(0.0) * 1e6) as u64,
@@ -393,13 +417,26 @@ impl Autopilot {
                 })
             }
             GLOBAL_POSITION_INT_DATA::ID => {
-                let p = geo_from_ned(&self.origin, &nav.pos_ned_m);
+                // Before the EKF origin ArduCopter sends its zero-initialised
+                // location (lat = lon = alt = 0) and the barometric height for
+                // relative_alt (see `ekf`).
+                let (lat, lon, alt_mm, rel_mm) = if self.ekf.origin.is_some() {
+                    let p = geo_from_ned(&self.origin, &nav.pos_ned_m);
+                    (
+                        deg_e7(p.lat_deg),
+                        deg_e7(p.lon_deg),
+                        (p.alt_m * 1000.0).round() as i32,
+                        ((p.alt_m - self.home.alt_m) * 1000.0).round() as i32,
+                    )
+                } else {
+                    (0, 0, 0, (-nav.pos_ned_m.z * 1000.0).round() as i32)
+                };
                 MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
                     time_boot_ms: t_ms,
-                    lat: deg_e7(p.lat_deg),
-                    lon: deg_e7(p.lon_deg),
-                    alt: (p.alt_m * 1000.0).round() as i32,
-                    relative_alt: ((p.alt_m - self.home.alt_m) * 1000.0).round() as i32,
+                    lat,
+                    lon,
+                    alt: alt_mm,
+                    relative_alt: rel_mm,
                     vx: clamp_i16(nav.vel_ned_mps.x * 100.0),
                     vy: clamp_i16(nav.vel_ned_mps.y * 100.0),
                     vz: clamp_i16(nav.vel_ned_mps.z * 100.0),
@@ -407,11 +444,15 @@ impl Autopilot {
                 })
             }
             LOCAL_POSITION_NED_DATA::ID => {
+                // NED from the EKF origin; not sent without one
+                // (`GCS_MAVLINK::send_local_position`).
+                self.ekf.origin?;
+                let p = self.to_local(&nav.pos_ned_m);
                 MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
                     time_boot_ms: t_ms,
-                    x: nav.pos_ned_m.x as f32,
-                    y: nav.pos_ned_m.y as f32,
-                    z: nav.pos_ned_m.z as f32,
+                    x: p.x as f32,
+                    y: p.y as f32,
+                    z: p.z as f32,
                     vx: nav.vel_ned_mps.x as f32,
                     vy: nav.vel_ned_mps.y as f32,
                     vz: nav.vel_ned_mps.z as f32,
@@ -453,7 +494,12 @@ impl Autopilot {
                     // No airspeed sensor or wind estimate: airspeed = groundspeed.
                     airspeed: gs,
                     groundspeed: gs,
-                    alt: (self.origin.alt_m - nav.pos_ned_m.z) as f32,
+                    // ArduCopter: the AHRS location's altitude (0 before the origin).
+                    alt: if self.ekf.origin.is_some() {
+                        (self.origin.alt_m - nav.pos_ned_m.z) as f32
+                    } else {
+                        0.0
+                    },
                     climb: -nav.vel_ned_mps.z as f32,
                     heading: (s.yaw_rad().to_degrees().rem_euclid(360.0).round() as i16) % 360,
                     throttle: (s.throttle.clamp(0.0, 1.0) * 100.0).round() as u16,
@@ -486,7 +532,9 @@ impl Autopilot {
                     battery_remaining: s.battery.remaining_pct.round().clamp(0.0, 100.0) as i8,
                 })
             }
-            HOME_POSITION_DATA::ID => self.home_position_msg(),
+            HOME_POSITION_DATA::ID if self.ekf.home_set => self.home_position_msg(),
+            HOME_POSITION_DATA::ID => return None,
+            EKF_STATUS_REPORT_DATA::ID => self.ekf_status_msg(),
             EXTENDED_SYS_STATE_DATA::ID => {
                 let landed_state = if !self.armed || s.landed && !self.is_taking_off() {
                     MavLandedState::MAV_LANDED_STATE_ON_GROUND
@@ -502,56 +550,16 @@ impl Autopilot {
                     landed_state,
                 })
             }
-            POSITION_TARGET_LOCAL_NED_DATA::ID => {
-                let pt = self.target_report()?;
-                MavMessage::POSITION_TARGET_LOCAL_NED(POSITION_TARGET_LOCAL_NED_DATA {
-                    time_boot_ms: t_ms,
-                    x: pt.pos.x as f32,
-                    y: pt.pos.y as f32,
-                    z: pt.pos.z as f32,
-                    vx: pt.vel.x as f32,
-                    vy: pt.vel.y as f32,
-                    vz: pt.vel.z as f32,
-                    afx: pt.acc.x as f32,
-                    afy: pt.acc.y as f32,
-                    afz: pt.acc.z as f32,
-                    yaw: pt.yaw as f32,
-                    yaw_rate: pt.yaw_rate as f32,
-                    type_mask: pt.mask,
-                    coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-                })
-            }
-            POSITION_TARGET_GLOBAL_INT_DATA::ID => {
-                let pt = self.target_report()?;
-                let g = geo_from_ned(&self.origin, &pt.pos);
-                let used_pos = !pt.mask.contains(Tm::POSITION_TARGET_TYPEMASK_X_IGNORE);
-                MavMessage::POSITION_TARGET_GLOBAL_INT(POSITION_TARGET_GLOBAL_INT_DATA {
-                    time_boot_ms: t_ms,
-                    lat_int: if used_pos { deg_e7(g.lat_deg) } else { 0 },
-                    lon_int: if used_pos { deg_e7(g.lon_deg) } else { 0 },
-                    alt: if used_pos {
-                        (g.alt_m - self.home.alt_m) as f32
-                    } else {
-                        0.0
-                    },
-                    vx: pt.vel.x as f32,
-                    vy: pt.vel.y as f32,
-                    vz: pt.vel.z as f32,
-                    afx: pt.acc.x as f32,
-                    afy: pt.acc.y as f32,
-                    afz: pt.acc.z as f32,
-                    yaw: pt.yaw as f32,
-                    yaw_rate: pt.yaw_rate as f32,
-                    type_mask: pt.mask,
-                    coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                })
-            }
+            POSITION_TARGET_LOCAL_NED_DATA::ID => self.position_target_local_msg(t_ms)?,
+            POSITION_TARGET_GLOBAL_INT_DATA::ID => self.position_target_global_msg(t_ms)?,
             _ => return None,
         })
     }
 
+    /// HOME_POSITION: home, and its place in MAVLink's local frame (NED from
+    /// the EKF origin). Only once home is set.
     pub(crate) fn home_position_msg(&self) -> MavMessage {
-        let h = ned_from_geo(&self.origin, &self.home);
+        let h = self.to_local(&ned_from_geo(&self.origin, &self.home));
         MavMessage::HOME_POSITION(HOME_POSITION_DATA {
             latitude: deg_e7(self.home.lat_deg),
             longitude: deg_e7(self.home.lon_deg),
@@ -566,77 +574,99 @@ impl Autopilot {
         })
     }
 
-    /// The active target as POSITION_TARGET_* report it; None when idle.
-    fn target_report(&self) -> Option<TargetReport> {
+    /// POSITION_TARGET_LOCAL_NED as ArduCopter's `send_position_target_local_ned`:
+    /// GUIDED only, the target GUIDED holds — position only for a position
+    /// target; position, velocity and acceleration for a pos+vel(+accel) one
+    /// (the acceleration it actually took: zero from a GLOBAL_INT pos+vel
+    /// setpoint); velocity and acceleration; acceleration — with the unused
+    /// groups' ignore bits set, yaw and yaw rate always ignored (sent as 0),
+    /// MAV_FRAME_LOCAL_NED from the EKF origin.
+    fn position_target_local_msg(&self, t_ms: u32) -> Option<MavMessage> {
+        let r = self.guided_report()?;
+        self.ekf.origin?;
         let z = Vector3::zeros();
-        let ign_pos = Tm::POSITION_TARGET_TYPEMASK_X_IGNORE
-            | Tm::POSITION_TARGET_TYPEMASK_Y_IGNORE
-            | Tm::POSITION_TARGET_TYPEMASK_Z_IGNORE;
-        let ign_vel = Tm::POSITION_TARGET_TYPEMASK_VX_IGNORE
-            | Tm::POSITION_TARGET_TYPEMASK_VY_IGNORE
-            | Tm::POSITION_TARGET_TYPEMASK_VZ_IGNORE;
-        let ign_acc = Tm::POSITION_TARGET_TYPEMASK_AX_IGNORE
-            | Tm::POSITION_TARGET_TYPEMASK_AY_IGNORE
-            | Tm::POSITION_TARGET_TYPEMASK_AZ_IGNORE;
-        let (pos, vel, acc, mut mask, yaw) = match self.last_target {
-            ControlTarget::Position {
-                pos_ned_m,
-                vel_ff_ned_mps,
-                accel_ff_ned_mss,
-                yaw,
-            } => (
-                pos_ned_m,
-                vel_ff_ned_mps,
-                accel_ff_ned_mss,
-                Tm::empty(),
-                yaw,
-            ),
-            ControlTarget::Velocity {
-                vel_ned_mps,
-                accel_ff_ned_mss,
-                yaw,
-            } => (z, vel_ned_mps, accel_ff_ned_mss, ign_pos, yaw),
-            ControlTarget::Accel { accel_ned_mss, yaw } => {
-                (z, z, accel_ned_mss, ign_pos | ign_vel, yaw)
-            }
-            ControlTarget::Level { .. } | ControlTarget::Idle { .. } => return None,
-        };
-        if acc == z && !mask.contains(ign_vel) {
-            mask |= ign_acc;
+        let mut mask =
+            Tm::POSITION_TARGET_TYPEMASK_YAW_IGNORE | Tm::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+        if r.pos_ned_m.is_none() {
+            mask |= IGN_POS;
         }
-        let (yaw, yaw_rate) = match yaw {
-            YawTarget::Angle { yaw_rad } => {
-                mask |= Tm::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
-                (yaw_rad, 0.0)
-            }
-            YawTarget::Rate { yaw_rate_radps } => {
-                mask |= Tm::POSITION_TARGET_TYPEMASK_YAW_IGNORE;
-                (0.0, yaw_rate_radps)
-            }
-            YawTarget::Hold => {
-                mask |= Tm::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
-                (self.sensed.yaw_rad(), 0.0)
-            }
-        };
-        Some(TargetReport {
-            pos,
-            vel,
-            acc,
-            yaw,
-            yaw_rate,
-            mask,
-        })
+        if r.vel_ned_mps.is_none() {
+            mask |= IGN_VEL;
+        }
+        if r.accel_ned_mss.is_none() {
+            mask |= IGN_ACC;
+        }
+        let p = r.pos_ned_m.map_or(z, |p| self.to_local(&p));
+        let v = r.vel_ned_mps.unwrap_or(z);
+        let a = r.accel_ned_mss.unwrap_or(z);
+        Some(MavMessage::POSITION_TARGET_LOCAL_NED(
+            POSITION_TARGET_LOCAL_NED_DATA {
+                time_boot_ms: t_ms,
+                x: p.x as f32,
+                y: p.y as f32,
+                z: p.z as f32,
+                vx: v.x as f32,
+                vy: v.y as f32,
+                vz: v.z as f32,
+                afx: a.x as f32,
+                afy: a.y as f32,
+                afz: a.z as f32,
+                yaw: 0.0,
+                yaw_rate: 0.0,
+                type_mask: mask,
+                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            },
+        ))
+    }
+
+    /// POSITION_TARGET_GLOBAL_INT as ArduCopter's `send_position_target_global_int`:
+    /// the mode's waypoint destination (`Mode::get_wp`: GUIDED position targets,
+    /// AUTO waypoint legs, RTL), altitude above mean sea level in MAV_FRAME_GLOBAL,
+    /// everything but the position ignored (type_mask 0xFDF8: the velocity,
+    /// acceleration, yaw and yaw-rate bits and the top four); nothing for GUIDED
+    /// velocity or pos+vel targets (read those from POSITION_TARGET_LOCAL_NED).
+    fn position_target_global_msg(&self, t_ms: u32) -> Option<MavMessage> {
+        let dest = self.wp_destination()?;
+        self.ekf.origin?;
+        let g = geo_from_ned(&self.origin, &dest);
+        let mask = Tm::from_bits_retain(
+            (IGN_VEL
+                | IGN_ACC
+                | Tm::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                | Tm::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+                .bits()
+                | 0xF000,
+        );
+        Some(MavMessage::POSITION_TARGET_GLOBAL_INT(
+            POSITION_TARGET_GLOBAL_INT_DATA {
+                time_boot_ms: t_ms,
+                lat_int: deg_e7(g.lat_deg),
+                lon_int: deg_e7(g.lon_deg),
+                alt: g.alt_m as f32,
+                vx: 0.0,
+                vy: 0.0,
+                vz: 0.0,
+                afx: 0.0,
+                afy: 0.0,
+                afz: 0.0,
+                yaw: 0.0,
+                yaw_rate: 0.0,
+                type_mask: mask,
+                coordinate_frame: MavFrame::MAV_FRAME_GLOBAL,
+            },
+        ))
     }
 }
 
-struct TargetReport {
-    pos: Vector3<f64>,
-    vel: Vector3<f64>,
-    acc: Vector3<f64>,
-    yaw: f64,
-    yaw_rate: f64,
-    mask: Tm,
-}
+const IGN_POS: Tm = Tm::POSITION_TARGET_TYPEMASK_X_IGNORE
+    .union(Tm::POSITION_TARGET_TYPEMASK_Y_IGNORE)
+    .union(Tm::POSITION_TARGET_TYPEMASK_Z_IGNORE);
+const IGN_VEL: Tm = Tm::POSITION_TARGET_TYPEMASK_VX_IGNORE
+    .union(Tm::POSITION_TARGET_TYPEMASK_VY_IGNORE)
+    .union(Tm::POSITION_TARGET_TYPEMASK_VZ_IGNORE);
+const IGN_ACC: Tm = Tm::POSITION_TARGET_TYPEMASK_AX_IGNORE
+    .union(Tm::POSITION_TARGET_TYPEMASK_AY_IGNORE)
+    .union(Tm::POSITION_TARGET_TYPEMASK_AZ_IGNORE);
 
 /// The next due time after sending at `now` a message due at `due`: keeps the
 /// phase, but never bunches up sends after a stall.

@@ -8,7 +8,7 @@ use mavlink::dialects::ardupilotmega::*;
 use nalgebra::{UnitQuaternion, Vector3};
 
 use super::*;
-use crate::control::{ControlTarget, NavState};
+use crate::control::{ControlTarget, NavState, YawTarget};
 
 const DT: f64 = 0.02;
 const HOME: GeoPoint = GeoPoint {
@@ -38,9 +38,17 @@ fn gcs() -> MavHeader {
 }
 
 impl Sim {
+    /// An autopilot whose EKF origin is set at the first 3-D fix (most tests
+    /// are about what comes after; `with_origin_delay` for the wait itself).
     fn new() -> Self {
+        Self::with_origin_delay(0.0)
+    }
+
+    fn with_origin_delay(delay_s: f64) -> Self {
+        let mut ap = Autopilot::new(1, HOME, 2, ParamTable::autopilot_only());
+        ap.set_ekf_origin_delay(delay_s);
         Self {
-            ap: Autopilot::new(1, HOME, 2, ParamTable::autopilot_only()),
+            ap,
             t: 0.0,
             pos: Vector3::zeros(),
             vel: Vector3::zeros(),
@@ -1301,4 +1309,479 @@ fn set_mode_message_is_acknowledged_as_command_11_on_the_wire() {
         .map(|(_, _, id)| id)
         .collect();
     assert!(ids.iter().all(Option::is_none), "{ids:?}");
+}
+
+fn global_positions(s: &Sim) -> Vec<(f64, GLOBAL_POSITION_INT_DATA)> {
+    s.log
+        .iter()
+        .filter_map(|(t, _, m)| match m {
+            MavMessage::GLOBAL_POSITION_INT(g) => Some((*t, g.clone())),
+            _ => None,
+        })
+        .collect()
+}
+
+fn request(s: &mut Sim, id: u32) -> (Option<MavResult>, Vec<MavMessage>) {
+    let r = s.command(
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [id as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    let rest = r
+        .iter()
+        .filter(|(_, m)| !matches!(m, MavMessage::COMMAND_ACK(_)))
+        .map(|(_, m)| m.clone())
+        .collect();
+    (ack_result(&r), rest)
+}
+
+/// ArduCopter's boot: GLOBAL_POSITION_INT all zeros, no LOCAL_POSITION_NED nor
+/// home, arming in GUIDED refused with "PreArm: Need Position Estimate", until
+/// the EKF sets its origin (7.5 s); then the origin and home are announced and
+/// the position is valid.
+#[test]
+fn global_position_is_zero_until_the_ekf_origin_then_valid() {
+    use mavlink::MessageData;
+    let mut s = Sim::with_origin_delay(EKF_ORIGIN_DELAY_S);
+    s.set_mode(4);
+    s.run(5.0);
+    // The periodic pre-arm report (4 s after boot) names the missing estimate.
+    assert!(
+        s.texts_since(0.0)
+            .contains(&"PreArm: Need Position Estimate".to_string()),
+        "{:?}",
+        s.texts_since(0.0)
+    );
+    let r = s.arm();
+    assert_eq!(ack_result(&r), Some(MavResult::MAV_RESULT_FAILED));
+    assert_eq!(
+        texts(&r),
+        vec!["PreArm: Need Position Estimate".to_string()]
+    );
+    assert_eq!(
+        request(&mut s, HOME_POSITION_DATA::ID),
+        (Some(MavResult::MAV_RESULT_ACCEPTED), vec![])
+    );
+    assert_eq!(
+        request(&mut s, GPS_GLOBAL_ORIGIN_DATA::ID),
+        (Some(MavResult::MAV_RESULT_ACCEPTED), vec![])
+    );
+    let r = s.command(
+        MavCmd::MAV_CMD_DO_SET_HOME,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(ack_result(&r), Some(MavResult::MAV_RESULT_FAILED));
+    let ekf_flags = |s: &Sim| {
+        s.log.iter().rev().find_map(|(_, _, m)| match m {
+            MavMessage::EKF_STATUS_REPORT(e) => Some(e.flags.bits()),
+            _ => None,
+        })
+    };
+    assert_eq!(
+        ekf_flags(&s),
+        Some(1 | 4 | 32 | 128),
+        "constant-position mode"
+    );
+    s.run(5.0);
+
+    let gpi = global_positions(&s);
+    let before: Vec<_> = gpi
+        .iter()
+        .filter(|(t, _)| *t < EKF_ORIGIN_DELAY_S)
+        .collect();
+    let after: Vec<_> = gpi
+        .iter()
+        .filter(|(t, _)| *t >= EKF_ORIGIN_DELAY_S)
+        .collect();
+    assert!(
+        before.len() >= 50 && after.len() >= 10,
+        "{} / {}",
+        before.len(),
+        after.len()
+    );
+    for (t, g) in &before {
+        assert_eq!(
+            (g.lat, g.lon, g.alt, g.relative_alt),
+            (0, 0, 0, 0),
+            "at {t} s"
+        );
+    }
+    for (t, g) in &after {
+        let lat = f64::from(g.lat) * 1e-7;
+        let lon = f64::from(g.lon) * 1e-7;
+        assert!(
+            (lat - HOME.lat_deg).abs() < 1e-6 && (lon - HOME.lon_deg).abs() < 1e-6,
+            "at {t} s: {lat}, {lon}"
+        );
+        assert_eq!(g.alt, 584_000, "at {t} s");
+    }
+    // LOCAL_POSITION_NED only from the origin on.
+    let first_local = s
+        .log
+        .iter()
+        .find(|(_, _, m)| matches!(m, MavMessage::LOCAL_POSITION_NED(_)))
+        .map(|(t, _, _)| *t);
+    assert!(
+        first_local.is_some_and(|t| t >= EKF_ORIGIN_DELAY_S),
+        "{first_local:?}"
+    );
+    // The origin is announced once, with GPS_GLOBAL_ORIGIN and HOME_POSITION.
+    let origin_texts: Vec<f64> = s
+        .log
+        .iter()
+        .filter(|(_, _, m)| {
+            matches!(m, MavMessage::STATUSTEXT(t) if t.text.to_str().unwrap_or("") == "EKF3 IMU0 origin set")
+        })
+        .map(|(t, _, _)| *t)
+        .collect();
+    assert_eq!(origin_texts.len(), 1);
+    assert!((origin_texts[0] - EKF_ORIGIN_DELAY_S).abs() <= DT + 1e-9);
+    assert!(s.log.iter().any(|(t, d, m)| *t >= EKF_ORIGIN_DELAY_S
+        && *d == Dest::AllChans
+        && matches!(m, MavMessage::GPS_GLOBAL_ORIGIN(o) if o.altitude == 584_000)));
+    assert!(s.log.iter().any(|(t, _, m)| *t >= EKF_ORIGIN_DELAY_S
+        && matches!(m, MavMessage::HOME_POSITION(h) if h.altitude == 584_000)));
+    assert_eq!(ekf_flags(&s), Some(831));
+    let (r, m) = request(&mut s, GPS_GLOBAL_ORIGIN_DATA::ID);
+    assert_eq!(r, Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert!(
+        matches!(m.as_slice(), [MavMessage::GPS_GLOBAL_ORIGIN(_)]),
+        "{m:?}"
+    );
+    assert_eq!(ack_result(&s.arm()), Some(MavResult::MAV_RESULT_ACCEPTED));
+}
+
+/// The local frame is the EKF origin's: a vehicle that moved before its origin
+/// was set reports LOCAL_POSITION_NED ≈ 0 there and flies LOCAL_NED targets
+/// from it.
+#[test]
+fn local_frame_is_relative_to_the_ekf_origin() {
+    let mut s = Sim::with_origin_delay(2.0);
+    // Pushed 3 m east on the ground before the origin (as a vehicle carried out).
+    s.pos = Vector3::new(0.0, 3.0, 0.0);
+    s.run(3.0);
+    let last_local = |s: &Sim| {
+        s.log.iter().rev().find_map(|(_, _, m)| match m {
+            MavMessage::LOCAL_POSITION_NED(l) => Some(l.clone()),
+            _ => None,
+        })
+    };
+    let l = last_local(&s).expect("LOCAL_POSITION_NED after the origin");
+    assert!(l.x.abs() < 1e-3 && l.y.abs() < 1e-3, "{l:?}");
+    s.set_mode(4);
+    assert_eq!(ack_result(&s.arm()), Some(MavResult::MAV_RESULT_ACCEPTED));
+    s.command(
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0],
+    );
+    s.run(10.0);
+    s.setpoint_local(LOCAL, POS_ONLY, [10.0, 0.0, -10.0], [0.0; 3], 0.0);
+    s.run(15.0);
+    assert!(
+        (s.pos - Vector3::new(10.0, 3.0, -10.0)).norm() < 0.2,
+        "{:?}",
+        s.pos
+    );
+    let l = last_local(&s).unwrap();
+    assert!((l.x - 10.0).abs() < 0.2 && l.y.abs() < 0.2, "{l:?}");
+}
+
+fn global_target(mask: u16, pos_ned: Vector3<f64>, v: [f32; 3], a: [f32; 3]) -> MavMessage {
+    let g = geo::geo_from_ned(&HOME, &pos_ned);
+    MavMessage::SET_POSITION_TARGET_GLOBAL_INT(SET_POSITION_TARGET_GLOBAL_INT_DATA {
+        time_boot_ms: 0,
+        lat_int: geo::deg_e7(g.lat_deg),
+        lon_int: geo::deg_e7(g.lon_deg),
+        alt: (-pos_ned.z) as f32,
+        vx: v[0],
+        vy: v[1],
+        vz: v[2],
+        afx: a[0],
+        afy: a[1],
+        afz: a[2],
+        yaw: 0.0,
+        yaw_rate: 0.0,
+        type_mask: PositionTargetTypemask::from_bits_retain(mask),
+        target_system: 1,
+        target_component: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    })
+}
+
+fn local_target(mask: u16, p: [f32; 3], v: [f32; 3], a: [f32; 3]) -> MavMessage {
+    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms: 0,
+        x: p[0],
+        y: p[1],
+        z: p[2],
+        vx: v[0],
+        vy: v[1],
+        vz: v[2],
+        afx: a[0],
+        afy: a[1],
+        afz: a[2],
+        yaw: 0.0,
+        yaw_rate: 0.0,
+        type_mask: PositionTargetTypemask::from_bits_retain(mask),
+        target_system: 1,
+        target_component: 1,
+        coordinate_frame: LOCAL,
+    })
+}
+
+fn local_report(s: &mut Sim) -> POSITION_TARGET_LOCAL_NED_DATA {
+    use mavlink::MessageData;
+    match request(s, POSITION_TARGET_LOCAL_NED_DATA::ID) {
+        (Some(MavResult::MAV_RESULT_ACCEPTED), m) => match m.as_slice() {
+            [MavMessage::POSITION_TARGET_LOCAL_NED(p)] => p.clone(),
+            other => panic!("{other:?}"),
+        },
+        other => panic!("{other:?}"),
+    }
+}
+
+/// Position + velocity + acceleration, yaw used, yaw rate ignored: what the
+/// companion sends.
+const POS_VEL_ACC: u16 = 0b0000_1000_0000_0000;
+
+/// SET_POSITION_TARGET_GLOBAL_INT: ArduCopter's `set_destination_posvel` takes
+/// no acceleration, whatever the mask; SET_POSITION_TARGET_LOCAL_NED's
+/// `set_destination_posvelaccel` does. Shown by POSITION_TARGET_LOCAL_NED and by
+/// the flown response (the target's velocity grows only with the LOCAL_NED one).
+#[test]
+fn acceleration_ignored_in_global_int_and_taken_in_local_ned() {
+    use mavlink::MessageData;
+    let mut s = Sim::airborne(10.0);
+    let here = s.pos;
+    s.send(
+        0,
+        global_target(POS_VEL_ACC, here, [2.0, 0.0, 0.0], [1.0, 0.0, 0.0]),
+    );
+    s.run(1.0);
+    let r = local_report(&mut s);
+    assert_eq!((r.afx, r.afy, r.afz), (0.0, 0.0, 0.0), "{r:?}");
+    assert!((r.vx - 2.0).abs() < 1e-6, "{r:?}");
+    assert!(
+        !r.type_mask
+            .intersects(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AX_IGNORE),
+        "pos+vel+accel sub-mode: acceleration reported (as zero)"
+    );
+    let ControlTarget::Position { vel_ff_ned_mps, .. } = s.target else {
+        panic!("{:?}", s.target);
+    };
+    assert!((vel_ff_ned_mps.x - 2.0).abs() < 1e-9, "{vel_ff_ned_mps:?}");
+    // No waypoint in a pos+vel sub-mode: POSITION_TARGET_GLOBAL_INT stays silent.
+    assert_eq!(
+        request(&mut s, POSITION_TARGET_GLOBAL_INT_DATA::ID),
+        (Some(MavResult::MAV_RESULT_ACCEPTED), vec![])
+    );
+
+    // The same target as LOCAL_NED: the acceleration is taken.
+    let l = s.pos;
+    s.send(
+        0,
+        local_target(
+            POS_VEL_ACC,
+            [l.x as f32, l.y as f32, l.z as f32],
+            [2.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+        ),
+    );
+    let r = local_report(&mut s);
+    assert_eq!((r.afx, r.afy, r.afz), (1.0, 0.0, 0.0), "{r:?}");
+    s.run(1.0);
+    let ControlTarget::Position {
+        vel_ff_ned_mps,
+        accel_ff_ned_mss,
+        ..
+    } = s.target
+    else {
+        panic!("{:?}", s.target);
+    };
+    assert!((accel_ff_ned_mss.x - 1.0).abs() < 1e-9);
+    assert!((vel_ff_ned_mps.x - 3.0).abs() < 0.05, "{vel_ff_ned_mps:?}");
+    assert!((s.vel.x - 3.0).abs() < 0.2, "flown: {:?}", s.vel);
+
+    // A velocity + acceleration GLOBAL_INT target takes the acceleration.
+    s.send(
+        0,
+        global_target(
+            0b0000_1000_0000_0111,
+            here,
+            [1.0, 0.0, 0.0],
+            [0.5, 0.0, 0.0],
+        ),
+    );
+    let r = local_report(&mut s);
+    assert_eq!(r.afx, 0.5, "{r:?}");
+}
+
+/// ArduCopter reads a group as ignored when any of its bits is set, and stops
+/// on FORCE_SET with acceleration.
+#[test]
+fn partly_ignored_group_is_ignored_and_force_set_stops() {
+    let mut s = Sim::airborne(10.0);
+    // Only X_IGNORE of the position group: position ignored, velocity flown.
+    s.send(
+        0,
+        local_target(
+            0b0000_1001_1100_0001,
+            [50.0, 0.0, -10.0],
+            [2.0, 0.0, 0.0],
+            [0.0; 3],
+        ),
+    );
+    s.run(1.0);
+    assert!((s.vel.x - 2.0).abs() < 1e-6, "{:?}", s.vel);
+    assert_eq!(s.ap.guided_rejected(), 0);
+    // FORCE_SET with the acceleration used: stop.
+    s.send(
+        0,
+        local_target(0b0000_1010_0000_0000, [0.0; 3], [0.0; 3], [1.0, 0.0, 0.0]),
+    );
+    assert_eq!(s.ap.guided_rejected(), 1);
+    s.run(5.0);
+    assert!(s.vel.norm() < 0.05, "{:?}", s.vel);
+}
+
+fn target_yaw(s: &Sim) -> YawTarget {
+    match s.target {
+        ControlTarget::Position { yaw, .. } | ControlTarget::Velocity { yaw, .. } => yaw,
+        other => panic!("{other:?}"),
+    }
+}
+
+/// Out 30 m north and back in AUTO: with ArduCopter's default WP_YAW_BEHAVIOR
+/// (2) the target heading faces each leg (0°, then 180°); with 0 it holds.
+#[test]
+fn auto_yaws_to_the_next_waypoint_and_turns_at_the_end_of_a_leg() {
+    use mavlink::MessageData;
+    let rel = MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT;
+    let mission = vec![
+        item(
+            0,
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            MavFrame::MAV_FRAME_GLOBAL_INT,
+            [0.0; 4],
+            (0, 0),
+            0.0,
+        ),
+        item(1, MavCmd::MAV_CMD_NAV_TAKEOFF, rel, [0.0; 4], (0, 0), 10.0),
+        item(
+            2,
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            rel,
+            [0.0; 4],
+            ll(Vector3::new(30.0, 0.0, 0.0)),
+            10.0,
+        ),
+        item(
+            3,
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            rel,
+            [0.0; 4],
+            ll(Vector3::zeros()),
+            10.0,
+        ),
+    ];
+    for behavior in [2.0, 0.0] {
+        let mut s = Sim::new();
+        s.send(
+            0,
+            MavMessage::PARAM_SET(PARAM_SET_DATA {
+                param_value: behavior as f32,
+                target_system: 1,
+                target_component: 1,
+                param_id: "WP_YAW_BEHAVIOR".into(),
+                param_type: MavParamType::MAV_PARAM_TYPE_INT8,
+            }),
+        );
+        s.run(1.0);
+        upload(&mut s, &mission);
+        s.set_mode(4);
+        s.arm();
+        s.set_mode(3);
+        let (mut out_leg, mut back_leg) = (Vec::new(), Vec::new());
+        let mut pos_target = None;
+        for _ in 0..(45.0 / DT) as usize {
+            s.step();
+            let leg = s.ap.mission().current();
+            if s.pos.z < -9.0 {
+                match leg {
+                    2 if s.pos.x > 5.0 && s.pos.x < 25.0 => out_leg.push(target_yaw(&s)),
+                    3 if s.pos.x > 5.0 && s.pos.x < 25.0 => back_leg.push(target_yaw(&s)),
+                    _ => {}
+                }
+            }
+            if leg == 2 && pos_target.is_none() {
+                pos_target = request(&mut s, POSITION_TARGET_GLOBAL_INT_DATA::ID)
+                    .1
+                    .into_iter()
+                    .next();
+            }
+        }
+        assert!(
+            out_leg.len() > 50 && back_leg.len() > 50,
+            "{} {}",
+            out_leg.len(),
+            back_leg.len()
+        );
+        if behavior == 2.0 {
+            for y in &out_leg {
+                assert!(
+                    matches!(y, YawTarget::Angle { yaw_rad } if yaw_rad.abs() < 1e-6),
+                    "{y:?}"
+                );
+            }
+            for y in &back_leg {
+                assert!(
+                    matches!(y, YawTarget::Angle { yaw_rad } if (yaw_rad.abs() - std::f64::consts::PI).abs() < 1e-6),
+                    "{y:?}"
+                );
+            }
+        } else {
+            assert!(
+                out_leg
+                    .iter()
+                    .chain(&back_leg)
+                    .all(|y| *y == YawTarget::Hold)
+            );
+        }
+        // The waypoint leg's destination, as ArduCopter reports it.
+        let Some(MavMessage::POSITION_TARGET_GLOBAL_INT(p)) = pos_target else {
+            panic!("{pos_target:?}");
+        };
+        assert_eq!((p.lat_int, p.lon_int), ll(Vector3::new(30.0, 0.0, 0.0)));
+        assert!((p.alt - 594.0).abs() < 0.01, "AMSL {}", p.alt);
+        assert_eq!(p.coordinate_frame, MavFrame::MAV_FRAME_GLOBAL);
+        assert_eq!(p.type_mask.bits(), 0xFDF8);
+    }
+}
+
+/// A GUIDED position target without yaw turns the vehicle to face where it is
+/// going (ArduCopter's auto-yaw default); one with yaw holds that yaw.
+#[test]
+fn guided_target_without_yaw_faces_its_direction_of_travel() {
+    let mut s = Sim::airborne(10.0);
+    // East, yaw ignored.
+    s.setpoint_local(
+        LOCAL,
+        0b0000_1101_1111_1000,
+        [0.0, 20.0, -10.0],
+        [0.0; 3],
+        0.0,
+    );
+    s.run(3.0);
+    assert!(
+        matches!(target_yaw(&s), YawTarget::Angle { yaw_rad } if (yaw_rad - std::f64::consts::FRAC_PI_2).abs() < 1e-6),
+        "{:?}",
+        target_yaw(&s)
+    );
+    // North with yaw 0.3 rad: the given yaw.
+    s.setpoint_local(LOCAL, POS_ONLY, [20.0, 20.0, -10.0], [0.0; 3], 0.3);
+    s.run(3.0);
+    assert!(
+        matches!(target_yaw(&s), YawTarget::Angle { yaw_rad } if (yaw_rad - 0.3).abs() < 1e-6),
+        "{:?}",
+        target_yaw(&s)
+    );
 }

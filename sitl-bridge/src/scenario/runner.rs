@@ -303,11 +303,25 @@ impl Drop for Companions {
     }
 }
 
-/// Holds the world at its first step until released (lockstep start).
+/// A companion the scenario starts late (`[[vehicle]] companion_start_s`).
+struct LateStart {
+    vehicle: usize,
+    at_s: f64,
+    /// Set by the world thread when simulated time reaches `at_s`.
+    due: AtomicBool,
+    /// Set by the runner once the companion is connected (or on any exit path).
+    released: AtomicBool,
+}
+
+/// Holds the world at its first step until released (lockstep start), and, in
+/// lockstep, at the step where a late companion is due until it has connected,
+/// so it joins at the same simulated time in every run.
 struct StartHold {
     released: Arc<AtomicBool>,
+    late: Arc<Vec<LateStart>>,
     inner: Script,
     first: bool,
+    lockstep: bool,
 }
 
 impl WorldHook for StartHold {
@@ -317,6 +331,24 @@ impl WorldHook for StartHold {
             // Connections are accepted by the ports' own threads meanwhile.
             while !self.released.load(Ordering::Acquire) {
                 std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+        let t = world.time_s();
+        for l in self.late.iter() {
+            if t < l.at_s || l.due.swap(true, Ordering::AcqRel) {
+                continue;
+            }
+            self.inner.note(
+                t,
+                format!(
+                    "starting vehicle {}'s companion (companion_start_s = {} s)",
+                    l.vehicle, l.at_s
+                ),
+            );
+            if self.lockstep {
+                while !l.released.load(Ordering::Acquire) {
+                    std::thread::sleep(Duration::from_millis(5));
+                }
             }
         }
         self.inner.after_step(world, io);
@@ -466,6 +498,7 @@ pub fn fly(
     wc.interferers = initial_interferers(sc);
     // Fixed, not now: GPS time reaches the companions, and the run must repeat.
     wc.start_unix_s = sc.start_unix_s;
+    wc.ekf_origin_delay_s = sc.vehicles.iter().map(|v| v.ekf_origin_s).collect();
     let start_unix_s = wc.start_unix_s;
     let world = World::new(&wc).map_err(|e| RunError::World(e.to_string()))?;
 
@@ -500,10 +533,25 @@ pub fn fly(
     };
     let log = Arc::new(Mutex::new(ScriptLog::default()));
     let released = Arc::new(AtomicBool::new(!lockstep));
+    let late: Arc<Vec<LateStart>> = Arc::new(
+        sc.vehicles
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| v.companion_start_s > 0.0 && !opts.external)
+            .map(|(i, v)| LateStart {
+                vehicle: i,
+                at_s: v.companion_start_s,
+                due: AtomicBool::new(false),
+                released: AtomicBool::new(false),
+            })
+            .collect(),
+    );
     let hook = StartHold {
         released: Arc::clone(&released),
+        late: Arc::clone(&late),
         inner: Script::new(sc, Arc::clone(&log)),
         first: lockstep,
+        lockstep,
     };
     let cfg = BridgeConfig {
         logs_dir: Some(tlog_dir.clone()),
@@ -522,8 +570,13 @@ pub fn fly(
     };
     let bridge = Bridge::start(world, cfg).map_err(|e| RunError::Bridge(e.to_string()))?;
     // From here the world thread must be released and stopped on every path.
-    let result = drive(sc, opts, dir, guidance, interrupt, &bridge, &released);
+    let result = drive(
+        sc, opts, dir, guidance, interrupt, &bridge, &released, &late,
+    );
     released.store(true, Ordering::Release);
+    for l in late.iter() {
+        l.released.store(true, Ordering::Release);
+    }
     if result.is_err() {
         bridge.stop();
     }
@@ -601,6 +654,7 @@ fn lower_priority(cmd: &mut Command, nice: i32) {
 
 /// Starts (or waits for) the companions, releases the world, follows it to
 /// the end. Returns the running companions and the wall time of the flight.
+#[allow(clippy::too_many_arguments)]
 fn drive(
     sc: &Scenario,
     opts: &RunOptions,
@@ -609,78 +663,46 @@ fn drive(
     interrupt: &Arc<AtomicBool>,
     bridge: &Bridge,
     released: &AtomicBool,
+    late: &[LateStart],
 ) -> Result<(Companions, f64), RunError> {
     let n = sc.vehicles.len();
+    let lockstep = matches!(opts.clock, ClockMode::Lockstep);
     let mut companions = Companions {
         children: Vec::new(),
     };
-    if opts.external {
+    let is_late = |i: usize| late.iter().any(|l| l.vehicle == i);
+    let bin = if opts.external {
         println!("start one companion per vehicle, e.g. in {n} terminals:");
-        for i in 0..n {
+        for (i, v) in sc.vehicles.iter().enumerate() {
+            let when = if v.companion_start_s > 0.0 {
+                format!(
+                    "   (the scenario starts it at t = {} s; time it yourself)",
+                    v.companion_start_s
+                )
+            } else {
+                String::new()
+            };
             println!(
-                "  companion {}",
+                "  companion {}{when}",
                 companion_args(sc, i, bridge, dir, guidance).join(" ")
             );
         }
+        None
     } else {
         let bin = find_companion(opts.companion.as_deref())?;
-        for i in 0..n {
-            let logp = dir
-                .join("companions")
-                .join(i.to_string())
-                .join("companion.log");
-            let out = std::fs::File::create(&logp).map_err(|source| RunError::Dir {
-                path: logp.clone(),
-                source,
-            })?;
-            let err = out.try_clone().map_err(|source| RunError::Dir {
-                path: logp.clone(),
-                source,
-            })?;
-            let mut cmd = Command::new(&bin);
-            cmd.args(companion_args(sc, i, bridge, dir, guidance))
-                .stdin(Stdio::null())
-                .stdout(out)
-                .stderr(err);
-            if matches!(opts.clock, ClockMode::RealTime { .. }) {
-                lower_priority(&mut cmd, REALTIME_COMPANION_NICE);
-            }
-            let child = cmd.spawn().map_err(|source| RunError::Spawn {
-                binary: bin.clone(),
-                vehicle: i,
-                source,
-            })?;
-            companions.children.push((i, child, logp));
+        for i in (0..n).filter(|&i| !is_late(i)) {
+            spawn_companion(&bin, sc, opts, i, bridge, dir, guidance, &mut companions)?;
         }
-    }
-    if matches!(opts.clock, ClockMode::Lockstep) {
-        let t0 = Instant::now();
+        Some(bin)
+    };
+    let started: Vec<usize> = (0..n).filter(|&i| !is_late(i)).collect();
+    if lockstep {
         let timeout = if opts.external {
             Duration::from_secs(3600)
         } else {
             CONNECT_TIMEOUT
         };
-        loop {
-            if interrupt.load(Ordering::Relaxed) {
-                return Err(RunError::Interrupted);
-            }
-            if let Some(e) = companions.exited() {
-                return Err(e);
-            }
-            let missing = unconnected(bridge);
-            if missing.is_empty() {
-                break;
-            }
-            if t0.elapsed() > timeout {
-                return Err(RunError::NotConnected {
-                    missing,
-                    secs: timeout.as_secs(),
-                });
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        // The ports' threads hand the new connections to the world thread.
-        std::thread::sleep(Duration::from_millis(300));
+        wait_connected(bridge, &started, timeout, interrupt, &mut companions)?;
     }
     released.store(true, Ordering::Release);
     let t0 = Instant::now();
@@ -698,10 +720,43 @@ fn drive(
     } else {
         ProgressBar::hidden()
     };
+    let mut started = started;
     while !bridge.is_finished() {
         if interrupt.load(Ordering::Relaxed) {
             bar.abandon();
             return Err(RunError::Interrupted);
+        }
+        if let Some(bin) = &bin {
+            for l in late {
+                if !l.due.load(Ordering::Acquire) || started.contains(&l.vehicle) {
+                    continue;
+                }
+                spawn_companion(
+                    bin,
+                    sc,
+                    opts,
+                    l.vehicle,
+                    bridge,
+                    dir,
+                    guidance,
+                    &mut companions,
+                )?;
+                started.push(l.vehicle);
+                if lockstep {
+                    let r = wait_connected(
+                        bridge,
+                        &started,
+                        CONNECT_TIMEOUT,
+                        interrupt,
+                        &mut companions,
+                    );
+                    if r.is_err() {
+                        bar.abandon();
+                    }
+                    r?;
+                }
+                l.released.store(true, Ordering::Release);
+            }
         }
         if let Some(e) = companions.exited() {
             bar.abandon();
@@ -719,6 +774,84 @@ fn drive(
     }
     bar.finish_and_clear();
     Ok((companions, t0.elapsed().as_secs_f64()))
+}
+
+/// Starts vehicle `i`'s companion, its output into `companions/i/companion.log`.
+#[allow(clippy::too_many_arguments)]
+fn spawn_companion(
+    bin: &Path,
+    sc: &Scenario,
+    opts: &RunOptions,
+    i: usize,
+    bridge: &Bridge,
+    dir: &Path,
+    guidance: Guidance,
+    companions: &mut Companions,
+) -> Result<(), RunError> {
+    let logp = dir
+        .join("companions")
+        .join(i.to_string())
+        .join("companion.log");
+    let out = std::fs::File::create(&logp).map_err(|source| RunError::Dir {
+        path: logp.clone(),
+        source,
+    })?;
+    let err = out.try_clone().map_err(|source| RunError::Dir {
+        path: logp.clone(),
+        source,
+    })?;
+    let mut cmd = Command::new(bin);
+    cmd.args(companion_args(sc, i, bridge, dir, guidance))
+        .stdin(Stdio::null())
+        .stdout(out)
+        .stderr(err);
+    if matches!(opts.clock, ClockMode::RealTime { .. }) {
+        lower_priority(&mut cmd, REALTIME_COMPANION_NICE);
+    }
+    let child = cmd.spawn().map_err(|source| RunError::Spawn {
+        binary: bin.to_path_buf(),
+        vehicle: i,
+        source,
+    })?;
+    tracing::info!("companion of vehicle {i} started");
+    companions.children.push((i, child, logp));
+    Ok(())
+}
+
+/// Waits until the companions of `vehicles` have all their ports connected.
+fn wait_connected(
+    bridge: &Bridge,
+    vehicles: &[usize],
+    timeout: Duration,
+    interrupt: &AtomicBool,
+    companions: &mut Companions,
+) -> Result<(), RunError> {
+    let t0 = Instant::now();
+    loop {
+        if interrupt.load(Ordering::Relaxed) {
+            return Err(RunError::Interrupted);
+        }
+        if let Some(e) = companions.exited() {
+            return Err(e);
+        }
+        let missing: Vec<usize> = unconnected(bridge)
+            .into_iter()
+            .filter(|i| vehicles.contains(i))
+            .collect();
+        if missing.is_empty() {
+            break;
+        }
+        if t0.elapsed() > timeout {
+            return Err(RunError::NotConnected {
+                missing,
+                secs: timeout.as_secs(),
+            });
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // The ports' threads hand the new connections to the world thread.
+    std::thread::sleep(Duration::from_millis(300));
+    Ok(())
 }
 
 fn draw_plots(sc: &Scenario, dir: &Path, trace: &metrics::Trace) -> Vec<String> {

@@ -183,7 +183,7 @@ impl Script {
             .collect()
     }
 
-    fn note(&self, t: f64, what: String) {
+    pub(crate) fn note(&self, t: f64, what: String) {
         tracing::debug!("t = {t:.2} s: {what}");
         if let Ok(mut log) = self.log.lock() {
             log.actions.push(format!("{t:.3} {what}"));

@@ -157,6 +157,10 @@ struct RawVehicle {
     #[serde(default)]
     preset: Option<Spanned<RawPreset>>,
     spawn_ned_m: Spanned<[f64; 3]>,
+    #[serde(default)]
+    companion_start_s: Option<Spanned<f64>>,
+    #[serde(default)]
+    ekf_origin_s: Option<Spanned<f64>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -337,6 +341,12 @@ pub struct VehicleSpec {
     pub spawn_ned_m: Vector3<f64>,
     /// The vehicle it follows (index), resolved from the codes.
     pub leader: Option<usize>,
+    /// When the runner starts its companion, simulated s (`companion_start_s`,
+    /// default 0: at once).
+    pub companion_start_s: f64,
+    /// When its autopilot's EKF sets the origin and home from GPS, s after boot
+    /// (`ekf_origin_s`, default ArduCopter's 7.5 s).
+    pub ekf_origin_s: f64,
 }
 
 /// What an interferer transmits.
@@ -978,6 +988,20 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
             }
             _ => {}
         }
+        let companion_start_s = match &v.companion_start_s {
+            Some(t) => cx.range(
+                &key("companion_start_s"),
+                t,
+                0.0,
+                duration_s,
+                "s (within the scenario's duration_s)",
+            )?,
+            None => 0.0,
+        };
+        let ekf_origin_s = match &v.ekf_origin_s {
+            Some(t) => cx.range(&key("ekf_origin_s"), t, 0.0, 600.0, "s after boot")?,
+            None => crate::autopilot::EKF_ORIGIN_DELAY_S,
+        };
         vehicles.push(VehicleSpec {
             ifc,
             follow_override,
@@ -985,6 +1009,8 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
             preset_given: v.preset.is_some(),
             spawn_ned_m,
             leader: None,
+            companion_start_s,
+            ekf_origin_s,
         });
     }
     // Leaders from codes: the vehicle transmitting the code it follows.

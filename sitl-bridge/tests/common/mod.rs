@@ -303,13 +303,23 @@ impl Client {
         assert!(seen.is_some(), "heartbeat never showed mode {custom_mode}");
     }
 
+    /// Arms, retrying while the autopilot refuses: as ArduCopter, it has no
+    /// position to arm on until its EKF origin is set (7.5 s of simulated time
+    /// after boot by default).
     pub fn arm(&mut self, sysid: u8) {
-        let r = self.command(
-            sysid,
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        );
-        assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED, "arming");
+        let deadline = Instant::now() + Duration::from_secs(20);
+        loop {
+            let r = self.command(
+                sysid,
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            );
+            if r == MavResult::MAV_RESULT_ACCEPTED {
+                return;
+            }
+            assert!(Instant::now() < deadline, "arming refused: {r:?}");
+            std::thread::sleep(Duration::from_millis(100));
+        }
     }
 
     /// Waits until LOCAL_POSITION_NED reports a height within `tol_m` of
