@@ -18,7 +18,7 @@ duration_s = 6.0
 seed = 1
 settle_s = 1.0
 takeoff_alt_m = 10.0
-airframe = "default"
+airframe = "AIRFRAME"
 gps = "default"
 min_separation_m = 1.0
 [home]
@@ -64,7 +64,11 @@ fn late_companion_starts_at_its_companion_start_s() {
     let _ = std::fs::remove_dir_all(&root);
     std::fs::create_dir_all(&root).unwrap();
     let scenario_path = root.join("late-start.toml");
-    std::fs::write(&scenario_path, SCENARIO).unwrap();
+    let airframe = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/airframes/default.toml"
+    );
+    std::fs::write(&scenario_path, SCENARIO.replace("AIRFRAME", airframe)).unwrap();
     let companion = root.join("fake-companion.sh");
     std::fs::write(&companion, FAKE_COMPANION).unwrap();
     #[cfg(unix)]

@@ -189,7 +189,33 @@ fn mission_round_trip_then_auto_flies_it() {
         reached.contains(&2),
         "waypoint 2 reached before 3: {reached:?}"
     );
-    // It holds at the last waypoint: 15 m N, 15 m E, 12 m up (1 m: the test's
-    // flat-earth offsets and the waypoint radius).
-    gcs.wait_position(1, [15.0, 15.0, -12.0], 1.0, 1.0, Duration::from_secs(30));
+    // It holds at the last waypoint: 15 m N, 15 m E of CMAC, 12 m up (1 m: the
+    // test's flat-earth offsets and the waypoint radius). LOCAL_POSITION_NED is
+    // NED from the EKF origin, which the autopilot set from its (erring) GPS as
+    // ArduCopter does, so the waypoint's place in it comes from GPS_GLOBAL_ORIGIN.
+    let r = gcs.command(
+        1,
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [49.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let origin = gcs
+        .wait_msg(1, TIMEOUT, |m| match m {
+            MavMessage::GPS_GLOBAL_ORIGIN(o) => Some(o.clone()),
+            _ => None,
+        })
+        .expect("GPS_GLOBAL_ORIGIN");
+    let wp = offset(15.0, 15.0, 12.0);
+    let lat_m = 111_132.0;
+    let lon_m = lat_m * CMAC_HOME.lat_deg.to_radians().cos();
+    let north = (wp.lat_deg - f64::from(origin.latitude) * 1e-7) * lat_m;
+    let east = (wp.lon_deg - f64::from(origin.longitude) * 1e-7) * lon_m;
+    assert!(north.abs() < 20.0 && east.abs() < 20.0, "{origin:?}");
+    gcs.wait_position(
+        1,
+        [north as f32, east as f32, -12.0],
+        1.0,
+        1.0,
+        Duration::from_secs(30),
+    );
 }

@@ -86,12 +86,12 @@ impl Autopilot {
     }
 
     /// Internal NED (from the spawn point) → MAVLink local NED (from the origin).
-    pub(crate) fn to_local(&self, p: &Vector3<f64>) -> Vector3<f64> {
+    pub(crate) fn local_of_internal(&self, p: &Vector3<f64>) -> Vector3<f64> {
         p - self.ekf.offset_ned_m
     }
 
     /// MAVLink local NED → internal NED; None without an origin.
-    pub(crate) fn from_local(&self, p: &Vector3<f64>) -> Option<Vector3<f64>> {
+    pub(crate) fn internal_of_local(&self, p: &Vector3<f64>) -> Option<Vector3<f64>> {
         self.ekf.origin.map(|_| p + self.ekf.offset_ned_m)
     }
 

@@ -338,7 +338,7 @@ impl Autopilot {
             Some(if offset {
                 p + self.sensed.nav.pos_ned_m
             } else {
-                self.from_local(&p).ok_or(Invalid::NoOrigin)?
+                self.internal_of_local(&p).ok_or(Invalid::NoOrigin)?
             })
         } else {
             None

@@ -447,7 +447,7 @@ impl Autopilot {
                 // NED from the EKF origin; not sent without one
                 // (`GCS_MAVLINK::send_local_position`).
                 self.ekf.origin?;
-                let p = self.to_local(&nav.pos_ned_m);
+                let p = self.local_of_internal(&nav.pos_ned_m);
                 MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
                     time_boot_ms: t_ms,
                     x: p.x as f32,
@@ -559,7 +559,7 @@ impl Autopilot {
     /// HOME_POSITION: home, and its place in MAVLink's local frame (NED from
     /// the EKF origin). Only once home is set.
     pub(crate) fn home_position_msg(&self) -> MavMessage {
-        let h = self.to_local(&ned_from_geo(&self.origin, &self.home));
+        let h = self.local_of_internal(&ned_from_geo(&self.origin, &self.home));
         MavMessage::HOME_POSITION(HOME_POSITION_DATA {
             latitude: deg_e7(self.home.lat_deg),
             longitude: deg_e7(self.home.lon_deg),
@@ -596,7 +596,7 @@ impl Autopilot {
         if r.accel_ned_mss.is_none() {
             mask |= IGN_ACC;
         }
-        let p = r.pos_ned_m.map_or(z, |p| self.to_local(&p));
+        let p = r.pos_ned_m.map_or(z, |p| self.local_of_internal(&p));
         let v = r.vel_ned_mps.unwrap_or(z);
         let a = r.accel_ned_mss.unwrap_or(z);
         Some(MavMessage::POSITION_TARGET_LOCAL_NED(
