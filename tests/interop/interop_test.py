@@ -100,6 +100,18 @@ def flight(port):
     check("heartbeat shows GUIDED", hb is not None and master.flightmode == "GUIDED",
           master.flightmode)
 
+    # As on ArduCopter, no position (and no arming in GUIDED) until the EKF has
+    # set its origin from GPS, 7.5 s after boot: ask for GPS_GLOBAL_ORIGIN until
+    # it comes.
+    origin = None
+    deadline = time.time() + 30
+    while origin is None and time.time() < deadline:
+        master.mav.command_long_send(master.target_system, master.target_component,
+                                     mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                     49, 0, 0, 0, 0, 0, 0)
+        origin = wait_for(master, lambda m: True, "GPS_GLOBAL_ORIGIN", 1)
+    check("GPS_GLOBAL_ORIGIN once the EKF has its origin", origin is not None)
+
     master.arducopter_arm()
     check("arducopter_arm() acknowledged",
           ack_of(master, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
