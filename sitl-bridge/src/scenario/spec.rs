@@ -1501,6 +1501,42 @@ mod tests {
     }
 
     #[test]
+    fn companion_start_and_ekf_origin_are_read_and_checked() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../config/scenarios/ardu-follow.toml"
+        );
+        let text = std::fs::read_to_string(path).unwrap();
+        let sc = Scenario::from_toml_str(&text, path).unwrap();
+        assert_eq!(sc.vehicles[0].companion_start_s, 0.0);
+        assert_eq!(sc.vehicles[1].companion_start_s, 3.0);
+        assert_eq!(sc.vehicles[0].ekf_origin_s, 7.5);
+        assert_eq!(sc.vehicles[1].ekf_origin_s, 9.5);
+        // After the end of the run: refused with the key, the line and the range.
+        let late = text.replace("companion_start_s = 3.0", "companion_start_s = 90.0");
+        let e = Scenario::from_toml_str(&late, path)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("companion_start_s") && e.contains("expected 0 ..= 60"),
+            "{e}"
+        );
+        let bad = text.replace("ekf_origin_s = 9.5", "ekf_origin_s = -1.0");
+        let e = Scenario::from_toml_str(&bad, path).unwrap_err().to_string();
+        assert!(e.contains("ekf_origin_s") && e.contains("0 ..= 600"), "{e}");
+        // Without the keys: at once, and ArduCopter's 7.5 s.
+        let plain = text
+            .replace("companion_start_s = 3.0\n", "")
+            .replace("ekf_origin_s = 9.5\n", "");
+        let sc = Scenario::from_toml_str(&plain, path).unwrap();
+        assert_eq!(sc.vehicles[1].companion_start_s, 0.0);
+        assert_eq!(
+            sc.vehicles[1].ekf_origin_s,
+            crate::autopilot::EKF_ORIGIN_DELAY_S
+        );
+    }
+
+    #[test]
     fn the_tier_rule_names_each_leader() {
         let id = |t, g| IfcId { tier: t, group: g };
         assert_eq!(leader_code(id(1, 0)), None);
