@@ -175,6 +175,7 @@ fn fly_path(
             power_dbm,
             sinr_db: 20.0,
             time_s: t,
+            sigma_deg: None,
         };
         g.on_doa(Some(fix), &own, t);
         if k % SP_EVERY == 0 {
@@ -225,6 +226,11 @@ fn config(mode: GuidanceMode, range_weight: f64) -> GuidanceConfig {
         mode,
         range_weight,
         link_latency_s: PIPELINE_LAG_S,
+        // This harness's receivers carry independent biases of about 2 m (above).
+        gps_rel_sigma_m: 1.5,
+        gps_rel_sigma_v_m: 1.5,
+        // The law's own figures: the keep-out's widening has its own tests.
+        separation_sigmas: 0.0,
         ..GuidanceConfig::default()
     }
 }
@@ -527,6 +533,7 @@ fn fix_towards(r_ned: Vector3<f64>, t: f64) -> DoaFix {
         power_dbm: free_space_rx_dbm(0.0, r_ned.norm(), 0.0, 2.4e9),
         sinr_db: 15.0,
         time_s: t,
+        sigma_deg: None,
     }
 }
 
@@ -603,7 +610,11 @@ fn bad_fixes_are_counted_not_flown() {
     g.on_doa(Some(nan), &own, 1.04);
     assert_eq!(g.counters().doa_refused, 1);
     let out = g.update(&own, 1.05);
-    assert_eq!(out.rel_source, RelSource::Gps, "no fix was used");
+    assert_eq!(
+        out.rel_source,
+        RelSource::GpsFallback,
+        "no fix was used, and the output says the array's were refused"
+    );
     assert!((ned(&out.setpoint.expect("following")) - Vector3::new(0.0, 0.0, -10.0)).norm() < 0.3);
     // Bad ATCC values are refused too.
     let mut bad = track(2.0, 3.0);
@@ -624,6 +635,9 @@ fn setpoints_never_land_inside_the_minimum_separation() {
         offset: Offset::new(-3.0, 0.0, 0.0),
         mode: GuidanceMode::GpsOnly,
         min_separation_m: 1.0,
+        // The geometry of the push alone (the widening by the GPS σ is tested in
+        // the_keep_out_widens_with_the_gps_sigma).
+        separation_sigmas: 0.0,
         ..GuidanceConfig::default()
     };
     let mut g = Guidance::new(cfg);
@@ -689,6 +703,9 @@ fn config_changes_act_at_once_and_reset_forgets_the_leader() {
     let cfg = GuidanceConfig {
         offset: Offset::new(-3.0, 0.0, 0.0),
         mode: GuidanceMode::GpsOnly,
+        // The follower sits 10 m behind the leader and is sent past it below: the
+        // separation guard (tested on its own) is not what this is about.
+        min_separation_m: 0.0,
         ..GuidanceConfig::default()
     };
     let mut g = Guidance::new(cfg);
@@ -743,6 +760,7 @@ fn a_bearing_is_rotated_with_the_attitude_of_its_frame_time() {
         power_dbm: free_space_rx_dbm(0.0, 3.0, 0.0, 2.4e9),
         sinr_db: 20.0,
         time_s: 1.0,
+        sigma_deg: None,
     };
     g.on_doa(Some(fix), &east, 1.1);
     let out = g.update(&east, 1.1);
@@ -772,6 +790,10 @@ fn a_bearing_jump_is_refused_until_it_persists() {
         range_weight: 1.0,
         doa_gate_deg: 15.0,
         doa_gate_frames: 25,
+        // A GPS loose enough for the other source to pass the chi-square gate: the
+        // bearing gate is what refuses it here.
+        gps_rel_sigma_m: 2.0,
+        gps_rel_sigma_v_m: 2.0,
         ..GuidanceConfig::default()
     };
     let mut g = Guidance::new(cfg);

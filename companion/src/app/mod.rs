@@ -489,6 +489,9 @@ impl App {
                     report_command(&outcome);
                 }
             }
+            MavMessage::GPS_RAW_INT(g) if from_own_system => {
+                self.guidance.on_gps_fix(g.fix_type as u8);
+            }
             _ => {}
         }
         // Parameter protocol for component 191 (GCS via the autopilot's routing).
@@ -906,6 +909,7 @@ impl App {
             expected_ifc: self.role.leader.map(|l| l.to_string()),
             state: self.last_output.map_or("idle", |o| o.state.name()),
             guidance: mode_name(self.guidance_mode()),
+            fusion: self.last_output.map(|o| o.rel_source.name()),
             setpoint,
             ifc: self.role.own.to_string(),
         };

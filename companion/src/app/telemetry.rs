@@ -49,6 +49,10 @@ pub struct FrameRecord {
     pub expected_ifc: Option<String>,
     pub state: &'static str,
     pub guidance: &'static str,
+    /// Where the last setpoint's relative vector came from: "doa" (array fused with
+    /// GPS), "gps", "gps-fallback" (the array's fixes refused as inconsistent);
+    /// none before the first.
+    pub fusion: Option<&'static str>,
     pub setpoint: bool,
     pub ifc: String,
 }

@@ -3,7 +3,7 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use rf_model::geo::{GeoPoint, LocalFrame};
 
 use super::frames::{free_space_range_m, heading_to_ned};
@@ -30,17 +30,23 @@ pub struct GuidanceCounters {
     pub doa_accepted: u64,
     /// DoA fixes under the SINR gate.
     pub doa_low_sinr: u64,
-    /// DoA fixes farther than the gate from the GPS relative vector, or off the
-    /// filtered bearing by more than `doa_gate_deg`.
+    /// DoA fixes beyond the chi-square gate against the GPS relative vector, or off
+    /// the filtered bearing by more than `doa_gate_deg`.
     pub doa_outliers: u64,
+    /// DoA fixes set aside because the running innovation mean says the array
+    /// disagrees with the GPS (the law flew GPS only meanwhile).
+    pub doa_inconsistent: u64,
     /// Filters restarted after `doa_gate_frames` fixes in a row off the bearing.
     pub doa_restarts: u64,
     /// DoA fixes with a non-finite value, or older than the last one used.
     pub doa_refused: u64,
     /// Extrapolations cut to `max_extrapolation_s` (a stale message or a wrong clock).
     pub extrapolation_clamped: u64,
-    /// Setpoints moved out to the minimum separation.
+    /// Setpoints moved out to the keep-out (minimum separation plus uncertainty).
     pub separation_pushes: u64,
+    /// Setpoints moved aside because the straight path to them would have passed
+    /// inside a keep-out.
+    pub separation_path_pushes: u64,
     /// Setpoints for which no point outside every neighbour's minimum separation was
     /// found (the least bad one was sent).
     pub separation_unresolved: u64,
@@ -54,11 +60,22 @@ struct OwnSample {
     att: UnitQuaternion<f64>,
 }
 
+/// One fix fused with the GPS relative vector.
+#[derive(Debug, Clone, Copy)]
+struct Fused {
+    r_ned_m: Vector3<f64>,
+    cov_ned_m2: Matrix3<f64>,
+    /// Mahalanobis distance² of the fix from the GPS relative vector.
+    nis: f64,
+}
+
 /// The low-passed relative vector leader − follower from the array (NED, m), at the
 /// time of the last fix folded in.
 #[derive(Debug, Clone, Copy)]
 struct RelFilter {
     r_ned_m: Vector3<f64>,
+    /// Covariance of the last fused fix, NED m².
+    cov_ned_m2: Matrix3<f64>,
     fix_time_s: f64,
     /// Our clock when it was folded in.
     at_s: f64,
@@ -110,6 +127,31 @@ struct HoldPoint {
     yaw_deg: f64,
 }
 
+/// The running mean of the fixes' innovation (NIS) against the GPS.
+#[derive(Debug, Clone, Copy)]
+struct Consistency {
+    nis_mean: f64,
+    fix_time_s: f64,
+    /// The array currently agrees with the GPS.
+    consistent: bool,
+}
+
+/// The slot's heading (unwrapped, deg) as carried round at the bounded rate.
+#[derive(Debug, Clone, Copy)]
+struct Slot {
+    yaw_deg: f64,
+    t_s: f64,
+}
+
+/// Another vehicle the setpoint and its path must keep clear of.
+#[derive(Debug, Clone, Copy)]
+struct Obstacle {
+    ned_m: Vector3<f64>,
+    vel_ned_mps: Vector3<f64>,
+    /// Covariance of its position relative to ours, NED m².
+    cov_ned_m2: Matrix3<f64>,
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Neighbour {
     pos: GeoPoint,
@@ -134,6 +176,14 @@ pub struct Guidance {
     doa_leader: Option<DoaLeader>,
     /// The range taken for the fix of the last `on_doa` call, if it was used.
     fix_range_m: Option<f64>,
+    consistency: Option<Consistency>,
+    /// Our clock at the last fix refused by the gates (for `GpsFallback`).
+    rejected_s: Option<f64>,
+    /// The leader's heading unwrapped over its ATCCs: (last raw, unwrapped), deg.
+    yaw_unwrapped: Option<(f64, f64)>,
+    slot: Option<Slot>,
+    /// The own receiver reports RTK fixed.
+    rtk: bool,
     hold: Option<HoldPoint>,
     state: FollowState,
     fs_sent: bool,
@@ -158,6 +208,11 @@ impl Guidance {
             gate_misses: 0,
             doa_leader: None,
             fix_range_m: None,
+            consistency: None,
+            rejected_s: None,
+            yaw_unwrapped: None,
+            slot: None,
+            rtk: false,
             hold: None,
             state: FollowState::Idle,
             fs_sent: false,
@@ -181,6 +236,8 @@ impl Guidance {
             self.last_fix_s = None;
             self.doa_leader = None;
             self.doa_seen_s = None;
+            self.consistency = None;
+            self.rejected_s = None;
         }
         self.cfg = cfg;
     }
@@ -196,6 +253,10 @@ impl Guidance {
         self.last_fix_s = None;
         self.gate_misses = 0;
         self.doa_leader = None;
+        self.consistency = None;
+        self.rejected_s = None;
+        self.yaw_unwrapped = None;
+        self.slot = None;
         self.hold = None;
         self.state = FollowState::Idle;
         self.fs_sent = false;
@@ -286,6 +347,15 @@ impl Guidance {
                 yaw_rate_dps: 0.0,
             },
         };
+        self.yaw_unwrapped = Some(match self.yaw_unwrapped {
+            // The way the leader's heading went between two ATCCs (at 10 Hz
+            // unambiguous below 1800 deg/s) is the way the slot turns.
+            Some((raw, unwrapped)) => (
+                track.yaw_deg,
+                unwrapped + rf_model::geometry::wrap_deg_180(track.yaw_deg - raw),
+            ),
+            None => (track.yaw_deg, track.yaw_deg),
+        });
         self.leader = Some(*track);
         self.atcc_heard_s = Some(now_s);
     }
@@ -295,6 +365,12 @@ impl Guidance {
     /// `None` when that fix was not used.
     pub fn fix_range_m(&self) -> Option<f64> {
         self.fix_range_m
+    }
+
+    /// The own receiver's fix type (GPS_RAW_INT `fix_type`): RTK fixed (6) makes
+    /// the GPS relative σ `rtk_rel_sigma_m`, anything else `gps_rel_sigma_m`.
+    pub fn on_gps_fix(&mut self, fix_type: u8) {
+        self.rtk = fix_type == 6;
     }
 
     /// Another vehicle's position (from its ATCC) for the separation guard.
@@ -369,21 +445,26 @@ impl Guidance {
         let fix_range;
         if atcc_fresh {
             let then = self.leader_at(&frame, &leader, fix.time_s);
-            let leader_ned = then.ned_m;
-            let r_gps = leader_ned - at.ned_m;
-            let rho_gps = u.dot(&r_gps);
-            let w = self.cfg.range_weight.clamp(0.0, 1.0);
-            let rho = if rho_rssi.is_finite() && rho_rssi > 0.0 {
-                w * rho_rssi + (1.0 - w) * rho_gps
-            } else {
-                rho_gps
-            };
-            let r_doa = rho * u;
-            let gate = self.cfg.outlier_sigma * self.cfg.gps_rel_sigma_m;
-            if rho <= 0.0 || (r_doa - r_gps).norm() > gate {
+            let r_gps = then.ned_m - at.ned_m;
+            let Some(fused) = self.fuse(&fix, &at.att, rho_rssi, &r_gps) else {
                 self.counters.doa_outliers += 1;
+                self.rejected_s = Some(now_s);
+                return;
+            };
+            // Every fix counts towards the consistency, the refused ones too.
+            let consistent = self.consistent_after(fused.nis, fix.time_s);
+            if fused.nis > self.cfg.fusion_gate_chi2 {
+                self.counters.doa_outliers += 1;
+                self.rejected_s = Some(now_s);
                 return;
             }
+            if !consistent {
+                self.counters.doa_inconsistent += 1;
+                self.rejected_s = Some(now_s);
+                return;
+            }
+            let r_doa = fused.r_ned_m;
+            let rho = u.dot(&r_doa);
             fix_range = rho;
             // The relative vector, predicted over the frame gap by the relative
             // velocity (small in formation) and low-passed.
@@ -406,6 +487,7 @@ impl Guidance {
             };
             self.rel = Some(RelFilter {
                 r_ned_m: r,
+                cov_ned_m2: fused.cov_ned_m2,
                 fix_time_s: fix.time_s,
                 at_s: now_s,
             });
@@ -493,6 +575,129 @@ impl Guidance {
         true
     }
 
+    /// Covariance of the GPS relative vector (both receivers' private errors), NED m².
+    fn gps_rel_cov(&self) -> Matrix3<f64> {
+        let (h, v) = if self.rtk {
+            (self.cfg.rtk_rel_sigma_m, 2.0 * self.cfg.rtk_rel_sigma_m)
+        } else {
+            (self.cfg.gps_rel_sigma_m, self.cfg.gps_rel_sigma_v_m)
+        };
+        let (h, v) = (h.max(1e-3).powi(2), v.max(1e-3).powi(2));
+        Matrix3::from_diagonal(&Vector3::new(h, h, v))
+    }
+
+    /// The bearing's 1-σ in azimuth and elevation, rad: the fix's own when the
+    /// direction finder gives them, else `σ0/√SINR`; never below the floor.
+    fn bearing_sigma_rad(&self, fix: &DoaFix) -> (f64, f64) {
+        let floor = self.cfg.doa_sigma_floor_deg.max(0.0);
+        let (az, el) = match fix.sigma_deg {
+            Some(s) if s.az_deg.is_finite() && s.el_deg.is_finite() => (s.az_deg, s.el_deg),
+            _ => {
+                let snr = 10f64.powf(fix.sinr_db / 10.0).max(1e-3);
+                let s = self.cfg.doa_sigma_0db_deg.max(0.0) / snr.sqrt();
+                (s, s)
+            }
+        };
+        let bound = |s: f64| s.abs().hypot(floor).max(1e-4).to_radians();
+        (bound(az), bound(el))
+    }
+
+    /// One fix fused with the GPS relative vector `r_gps` by their covariances: the
+    /// bearing constrains the two directions across the line of sight (σ = ρ·σ_θ),
+    /// the beacon's range the third (σ from FOLL_RANGE_W: w = σ_gps² / (σ_gps² +
+    /// σ_ρ²) along the line of sight, so w keeps its meaning), the GPS all three.
+    /// `None` for a non-positive range.
+    fn fuse(
+        &self,
+        fix: &DoaFix,
+        att: &UnitQuaternion<f64>,
+        rho_rssi: f64,
+        r_gps: &Vector3<f64>,
+    ) -> Option<Fused> {
+        let (az, el) = (fix.dir.az_deg.to_radians(), fix.dir.el_deg.to_radians());
+        let u = att * fix.dir.unit_vector();
+        let e_az = att * Vector3::new(-az.sin(), az.cos(), 0.0);
+        let e_el = att * Vector3::new(-el.sin() * az.cos(), -el.sin() * az.sin(), -el.cos());
+        let p = self.gps_rel_cov();
+        let p_inv = p.try_inverse()?;
+        let along_info = u.dot(&(p_inv * u));
+        let w = self.cfg.range_weight.clamp(0.0, 1.0 - 1e-9);
+        let rssi = rho_rssi.is_finite() && rho_rssi > 0.0 && w > 0.0;
+        // The range measured along u: the beacon's, else the GPS's own along u.
+        let (rho, range_info) = if rssi {
+            (rho_rssi, along_info * w / (1.0 - w))
+        } else {
+            (u.dot(&(p_inv * r_gps)) / along_info, 0.0)
+        };
+        if !(rho.is_finite() && rho > 0.0) {
+            return None;
+        }
+        let (s_az, s_el) = self.bearing_sigma_rad(fix);
+        let var_az = (rho * el.cos().abs().max(0.05) * s_az).powi(2);
+        let var_el = (rho * s_el).powi(2);
+        let (uu, aa, ee) = (
+            u * u.transpose(),
+            e_az * e_az.transpose(),
+            e_el * e_el.transpose(),
+        );
+        let r_inv = range_info * uu + aa / var_az + ee / var_el;
+        let z = rho * u;
+        let cov = (p_inv + r_inv).try_inverse()?;
+        let r_ned_m = cov * (p_inv * r_gps + r_inv * z);
+        // The innovation against the GPS, with a range that says nothing counted
+        // as a very loose one.
+        let var_range = if range_info > 0.0 {
+            1.0 / range_info
+        } else {
+            1e6
+        };
+        let s_cov = p + var_range * uu + var_az * aa + var_el * ee;
+        let y = z - r_gps;
+        let nis = y.dot(&(s_cov.try_inverse()? * y));
+        nis.is_finite().then_some(Fused {
+            r_ned_m,
+            cov_ned_m2: cov,
+            nis,
+        })
+    }
+
+    /// Folds a fix's innovation into the running consistency (capped, so one wild
+    /// fix counts as at most four gates) and says whether the array agrees with the
+    /// GPS after it. Losing agreement drops the array's filter and correction.
+    fn consistent_after(&mut self, nis: f64, fix_time_s: f64) -> bool {
+        let gate = self.cfg.fusion_gate_chi2.max(0.0);
+        let x = nis.min(4.0 * gate);
+        let c = match self.consistency {
+            Some(c) if fix_time_s > c.fix_time_s => {
+                let a = low_pass_gain(fix_time_s - c.fix_time_s, self.cfg.fusion_nis_tau_s);
+                let nis_mean = c.nis_mean + a * (x - c.nis_mean);
+                // Hysteresis: back in once the mean is well inside the gate.
+                let consistent = if c.consistent {
+                    nis_mean <= gate
+                } else {
+                    nis_mean <= 0.5 * gate
+                };
+                Consistency {
+                    nis_mean,
+                    fix_time_s,
+                    consistent,
+                }
+            }
+            Some(c) => c,
+            None => Consistency {
+                nis_mean: x,
+                fix_time_s,
+                consistent: x <= gate,
+            },
+        };
+        if !c.consistent {
+            self.rel = None;
+            self.corr = None;
+        }
+        self.consistency = Some(c);
+        c.consistent
+    }
+
     /// The setpoint and state at `now_s`.
     pub fn update(&mut self, own: &OwnState, now_s: f64) -> GuidanceOutput {
         self.push_own(own);
@@ -523,76 +728,101 @@ impl Guidance {
             .fold(f64::NEG_INFINITY, f64::max);
         let age = now_s - last_seen;
         let mut obstacles = self.neighbour_obstacles(&frame, now_s);
+        let gps_cov = self.gps_rel_cov();
+        let consistent = self.consistency.is_none_or(|c| c.consistent);
+        let fallback = if doa_used
+            && (!consistent
+                || self
+                    .rejected_s
+                    .is_some_and(|t| now_s - t <= self.cfg.doa_max_age_s))
+        {
+            RelSource::GpsFallback
+        } else {
+            RelSource::Gps
+        };
 
         let (sp_ned, vel, accel, yaw_deg, err, rel, state) = if age <= self.cfg.follow_timeout_s {
             let atcc_fresh = self
                 .atcc_heard_s
                 .is_some_and(|t| now_s - t <= self.cfg.follow_timeout_s);
             let now = self.leader_at(&frame, &leader, now_s);
-            let (leader_ned, leader_vel, leader_accel, yaw_deg, yaw_rate_dps, rel) = if atcc_fresh {
-                match self.rel {
-                    Some(f) if doa_used && now_s - f.at_s <= self.cfg.doa_max_age_s => {
-                        // The array's relative vector, carried to now.
-                        let v_rel = now.vel_ned_mps - own.vel_ned_mps;
-                        let dt = self.clamp_extrapolation(now_s - f.fix_time_s);
-                        let ned = own_ned + f.r_ned_m + v_rel * dt;
-                        (
-                            ned,
-                            now.vel_ned_mps,
-                            now.accel_ff_ned_mss,
-                            now.yaw_deg,
-                            now.yaw_rate_dps,
-                            RelSource::Doa,
-                        )
+            // The leader's heading unwrapped (the way it turned), extrapolated.
+            let unwrapped = self.yaw_unwrapped.map_or(leader.yaw_deg, |(_, u)| u);
+            let (leader_ned, leader_vel, leader_accel, target_yaw, yaw_rate_dps, rel, cov) =
+                if atcc_fresh {
+                    let target = unwrapped + (now.yaw_deg - leader.yaw_deg);
+                    match self.rel {
+                        Some(f)
+                            if doa_used
+                                && consistent
+                                && now_s - f.at_s <= self.cfg.doa_max_age_s =>
+                        {
+                            // The fused relative vector, carried to now.
+                            let v_rel = now.vel_ned_mps - own.vel_ned_mps;
+                            let dt = self.clamp_extrapolation(now_s - f.fix_time_s);
+                            let ned = own_ned + f.r_ned_m + v_rel * dt;
+                            (
+                                ned,
+                                now.vel_ned_mps,
+                                now.accel_ff_ned_mss,
+                                target,
+                                now.yaw_rate_dps,
+                                RelSource::Doa,
+                                f.cov_ned_m2,
+                            )
+                        }
+                        _ => {
+                            let c = if doa_used && consistent {
+                                self.correction_at(now_s)
+                            } else {
+                                Vector3::zeros()
+                            };
+                            (
+                                now.ned_m + c,
+                                now.vel_ned_mps,
+                                now.accel_ff_ned_mss,
+                                target,
+                                now.yaw_rate_dps,
+                                fallback,
+                                gps_cov,
+                            )
+                        }
                     }
-                    _ => {
-                        let c = if doa_used {
-                            self.correction_at(now_s)
-                        } else {
-                            Vector3::zeros()
-                        };
-                        let ned = now.ned_m + c;
-                        (
-                            ned,
-                            now.vel_ned_mps,
-                            now.accel_ff_ned_mss,
-                            now.yaw_deg,
-                            now.yaw_rate_dps,
-                            RelSource::Gps,
-                        )
-                    }
-                }
-            } else if let Some(d) = self.doa_leader {
-                // Radio lost: the heading stays at the last ATCC's (its turn rate is
-                // not carried on for seconds).
-                let dt = self.clamp_extrapolation(now_s - d.fix_time_s);
-                let ned = d.ned_m + d.vel_ned_mps * dt;
-                (
-                    ned,
-                    d.vel_ned_mps,
-                    Vector3::zeros(),
-                    leader.yaw_deg,
-                    0.0,
-                    RelSource::Doa,
-                )
-            } else {
-                // Seen on the array before any usable fix: fly on the last ATCC.
-                (
-                    now.ned_m,
-                    Vector3::zeros(),
-                    Vector3::zeros(),
-                    leader.yaw_deg,
-                    0.0,
-                    RelSource::Gps,
-                )
-            };
+                } else if let Some(d) = self.doa_leader {
+                    // Radio lost: the heading stays at the last ATCC's (its turn rate
+                    // is not carried on for seconds).
+                    let dt = self.clamp_extrapolation(now_s - d.fix_time_s);
+                    (
+                        d.ned_m + d.vel_ned_mps * dt,
+                        d.vel_ned_mps,
+                        Vector3::zeros(),
+                        unwrapped,
+                        0.0,
+                        RelSource::Doa,
+                        gps_cov,
+                    )
+                } else {
+                    // Seen on the array before any usable fix: fly on the last ATCC.
+                    (
+                        now.ned_m,
+                        Vector3::zeros(),
+                        Vector3::zeros(),
+                        unwrapped,
+                        0.0,
+                        RelSource::Gps,
+                        gps_cov,
+                    )
+                };
+            // The slot is carried round the leader at a bounded rate, the way the
+            // leader turned: never across it.
+            let (yaw_deg, w_dps) = self.slot_heading(target_yaw, yaw_rate_dps, now_s);
             let offset_ned = heading_to_ned(&self.cfg.offset.as_vector(), yaw_deg.to_radians());
             let r = leader_ned - own_ned;
             let r_des = -offset_ned;
-            // The offset turns with the leader's heading: its rate of change is fed
-            // forward with the leader's velocity, and (with the leader's measured
-            // acceleration) its centripetal acceleration −ω²·offset.
-            let w = yaw_rate_dps.to_radians();
+            // The offset turns with the slot: its rate of change is fed forward with
+            // the leader's velocity, and (with the leader's measured acceleration)
+            // its centripetal acceleration −ω²·offset.
+            let w = w_dps.to_radians();
             let turn_vel = Vector3::new(-w * offset_ned.y, w * offset_ned.x, 0.0);
             let accel_ff = if self.motion.accel_measured && self.cfg.accel_feed_forward {
                 beyond_deadband(leader_accel, self.cfg.accel_ff_deadband_mss)
@@ -600,7 +830,11 @@ impl Guidance {
             } else {
                 Vector3::zeros()
             };
-            obstacles.push((leader_ned, leader_vel));
+            obstacles.push(Obstacle {
+                ned_m: leader_ned,
+                vel_ned_mps: leader_vel,
+                cov_ned_m2: cov,
+            });
             self.hold = None;
             self.fs_sent = false;
             (
@@ -618,7 +852,11 @@ impl Guidance {
                 yaw_deg: own.yaw_rad.to_degrees(),
             });
             let leader_ned = self.leader_at(&frame, &leader, now_s).ned_m;
-            obstacles.push((leader_ned, Vector3::zeros()));
+            obstacles.push(Obstacle {
+                ned_m: leader_ned,
+                vel_ned_mps: Vector3::zeros(),
+                cov_ned_m2: gps_cov,
+            });
             let state = if age <= self.cfg.follow_timeout_s + self.cfg.fs_timeout_s {
                 FollowState::Hold
             } else {
@@ -663,6 +901,31 @@ impl Guidance {
             est_offset_error_m: err,
             rel_source: rel,
         }
+    }
+
+    /// The slot's heading at `now_s`: towards the leader's (unwrapped) heading
+    /// `target_deg` at no more than `max_slot_rate_dps`; with the rate at which it
+    /// turns, deg/s (the leader's own while it is not limited).
+    fn slot_heading(&mut self, target_deg: f64, leader_rate_dps: f64, now_s: f64) -> (f64, f64) {
+        let max = self.cfg.max_slot_rate_dps;
+        let (yaw, rate) = match self.slot {
+            Some(s) if max > 0.0 && now_s > s.t_s => {
+                let step = max * (now_s - s.t_s);
+                let gap = target_deg - s.yaw_deg;
+                if gap.abs() <= step {
+                    (target_deg, leader_rate_dps.clamp(-max, max))
+                } else {
+                    (s.yaw_deg + step.copysign(gap), max.copysign(gap))
+                }
+            }
+            Some(s) if max > 0.0 => (s.yaw_deg, 0.0),
+            _ => (target_deg, leader_rate_dps),
+        };
+        self.slot = Some(Slot {
+            yaw_deg: yaw,
+            t_s: now_s,
+        });
+        (yaw, rate)
     }
 
     fn push_own(&mut self, own: &OwnState) {
@@ -786,12 +1049,9 @@ impl Guidance {
         }
     }
 
-    fn neighbour_obstacles(
-        &mut self,
-        frame: &LocalFrame,
-        now_s: f64,
-    ) -> Vec<(Vector3<f64>, Vector3<f64>)> {
+    fn neighbour_obstacles(&mut self, frame: &LocalFrame, now_s: f64) -> Vec<Obstacle> {
         let latency = self.cfg.link_latency_s;
+        let cov = self.gps_rel_cov();
         let neighbours: Vec<Neighbour> = self.neighbours.values().copied().collect();
         neighbours
             .iter()
@@ -801,33 +1061,45 @@ impl Guidance {
                 if dt != age {
                     self.counters.extrapolation_clamped += 1;
                 }
-                (frame.ned_of(&n.pos) + n.vel_ned_mps * dt, n.vel_ned_mps)
+                Obstacle {
+                    ned_m: frame.ned_of(&n.pos) + n.vel_ned_mps * dt,
+                    vel_ned_mps: n.vel_ned_mps,
+                    cov_ned_m2: cov,
+                }
             })
             .collect()
     }
 
-    /// Moves `p` radially out of every obstacle's minimum-separation sphere and
-    /// drops the velocity and acceleration components that would close on it again.
+    /// The keep-out radius of `o` seen along the unit vector `n` (from it towards
+    /// us): the minimum separation plus `separation_sigmas` σ of its position
+    /// relative to ours along that line.
+    fn keep_out(cfg: &GuidanceConfig, o: &Obstacle, n: &Vector3<f64>) -> f64 {
+        let var = n.dot(&(o.cov_ned_m2 * n)).max(0.0);
+        cfg.min_separation_m + cfg.separation_sigmas.max(0.0) * var.sqrt()
+    }
+
+    /// Keeps the setpoint `p` and the straight path to it clear of every obstacle's
+    /// keep-out. The path first: own position to `p` (which moves on with `vel`)
+    /// against each obstacle moving with its velocity over `separation_horizon_s`;
+    /// where it would pass inside, the setpoint is moved sideways until the path
+    /// passes at the keep-out (the follower goes round, not across).
+    /// Then the point: moved radially out of every keep-out (up to 8 passes for
+    /// crowds). The velocity and acceleration components closing on a vehicle the
+    /// setpoint was moved for are removed.
     fn separate(
         &mut self,
         p: Vector3<f64>,
         vel: Vector3<f64>,
         accel: Vector3<f64>,
         own_ned: Vector3<f64>,
-        obstacles: &[(Vector3<f64>, Vector3<f64>)],
+        obstacles: &[Obstacle],
     ) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
         let min = self.cfg.min_separation_m;
         if min.is_nan() || min <= 0.0 || obstacles.is_empty() {
             return (p, vel, accel);
         }
         // Slightly beyond, so that rounding in the global conversion stays outside.
-        let target = min * (1.0 + 1e-6) + 1e-6;
-        let clearance = |q: &Vector3<f64>| {
-            obstacles
-                .iter()
-                .map(|(o, _)| (q - o).norm())
-                .fold(f64::INFINITY, f64::min)
-        };
+        let beyond = |r: f64| r * (1.0 + 1e-6) + 1e-6;
         let away = |q: &Vector3<f64>, o: &Vector3<f64>| {
             let d = q - o;
             if d.norm() > 1e-9 {
@@ -838,13 +1110,55 @@ impl Guidance {
                 Vector3::new(0.0, 0.0, -1.0)
             }
         };
+        let cfg = self.cfg;
+        let radius = |q: &Vector3<f64>, o: &Obstacle| Self::keep_out(&cfg, o, &away(q, &o.ned_m));
+        // How far q is outside the nearest keep-out (negative: inside).
+        let margin = |q: &Vector3<f64>| {
+            obstacles
+                .iter()
+                .map(|o| (q - o.ned_m).norm() - radius(q, o))
+                .fold(f64::INFINITY, f64::min)
+        };
         let mut q = p;
         let mut pushed = false;
+        let mut path_pushed = false;
+        let horizon = self.cfg.separation_horizon_s.max(0.0);
+        for o in obstacles {
+            let start = own_ned - o.ned_m;
+            let m = (q - own_ned) + (vel - o.vel_ned_mps) * horizon;
+            if m.norm() < 1e-9 {
+                continue;
+            }
+            let s = (-start.dot(&m) / m.norm_squared()).clamp(0.0, 1.0);
+            let d = start + s * m;
+            let r_keep = radius(&(o.ned_m + d), o);
+            // Closest at the start or the end: the point stage below handles that.
+            if s <= 1e-3 || s >= 1.0 - 1e-3 || d.norm() >= r_keep {
+                continue;
+            }
+            // Round the near side: the closest point's side, else (head-on) the
+            // horizontal perpendicular of the path on our right.
+            let n = if d.norm() > 1e-3 {
+                d.normalize()
+            } else {
+                let side = Vector3::new(-m.y, m.x, 0.0);
+                if side.norm() > 1e-9 {
+                    side.normalize()
+                } else {
+                    Vector3::new(0.0, 0.0, -1.0)
+                }
+            };
+            // Moving the end by δ moves the closest point by s·δ: the path then
+            // passes at the keep-out (an end far past the obstacle moves little).
+            q += n * (beyond(r_keep) - d.norm()) / s.max(0.2);
+            path_pushed = true;
+        }
         for _ in 0..8 {
             let mut moved = false;
-            for (o, _) in obstacles {
-                if (q - o).norm() < min {
-                    q = o + away(&q, o) * target;
+            for o in obstacles {
+                let r_keep = radius(&q, o);
+                if (q - o.ned_m).norm() < r_keep {
+                    q = o.ned_m + away(&q, &o.ned_m) * beyond(r_keep);
                     moved = true;
                     pushed = true;
                 }
@@ -853,33 +1167,38 @@ impl Guidance {
                 break;
             }
         }
-        if clearance(&q) < min {
+        if margin(&q) < 0.0 {
             // Crowded: try staying put, or stepping straight away from each one.
             let mut candidates = vec![own_ned];
             candidates.extend(
                 obstacles
                     .iter()
-                    .map(|(o, _)| o + away(&own_ned, o) * target),
+                    .map(|o| o.ned_m + away(&own_ned, &o.ned_m) * beyond(radius(&own_ned, o))),
             );
             q = candidates
                 .into_iter()
                 .chain(std::iter::once(q))
-                .max_by(|a, b| clearance(a).total_cmp(&clearance(b)))
+                .max_by(|a, b| margin(a).total_cmp(&margin(b)))
                 .unwrap_or(q);
-            if clearance(&q) < min {
+            if margin(&q) < 0.0 {
                 self.counters.separation_unresolved += 1;
             }
         }
-        if !pushed {
+        if !pushed && !path_pushed {
             return (p, vel, accel);
         }
-        self.counters.separation_pushes += 1;
+        if pushed {
+            self.counters.separation_pushes += 1;
+        }
+        if path_pushed {
+            self.counters.separation_path_pushes += 1;
+        }
         let (mut v, mut a) = (vel, accel);
-        for (o, ov) in obstacles {
-            let d = q - o;
-            if d.norm() < min * 1.01 && d.norm() > 1e-9 {
+        for o in obstacles {
+            let d = q - o.ned_m;
+            if d.norm() < radius(&q, o) * 1.01 && d.norm() > 1e-9 {
                 let n = d.normalize();
-                let closing = (v - ov).dot(&n);
+                let closing = (v - o.vel_ned_mps).dot(&n);
                 if closing < 0.0 {
                     v -= closing * n;
                 }

@@ -105,10 +105,25 @@ impl FollowState {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum RelSource {
-    /// Array direction (with range fusion) applied.
+    /// The array's bearing (and the beacon's range) fused with the GPS relative
+    /// vector by their covariances.
     Doa,
     /// GPS positions only (gps-only mode, or no recent DoA fix).
     Gps,
+    /// GPS positions only although the array sees the leader: its fixes failed the
+    /// innovation gate, or their running consistency did (a wrong bearing).
+    GpsFallback,
+}
+
+impl RelSource {
+    /// The telemetry name ("doa", "gps", "gps-fallback").
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Doa => "doa",
+            Self::Gps => "gps",
+            Self::GpsFallback => "gps-fallback",
+        }
+    }
 }
 
 /// The leader as its last ATCC told it.
@@ -158,6 +173,18 @@ pub struct DoaFix {
     pub sinr_db: f64,
     /// The frame's time, mission clock, s.
     pub time_s: f64,
+    /// 1-σ of the azimuth and elevation, deg, when the direction finder gives them;
+    /// `None`: modelled from the SINR ([`GuidanceConfig::doa_sigma_0db_deg`],
+    /// [`GuidanceConfig::doa_sigma_floor_deg`]).
+    pub sigma_deg: Option<AngleSigma>,
+}
+
+/// Per-fix 1-σ of a direction, degrees (azimuth as an angle of azimuth, so the
+/// error across the line of sight is `ρ·cos(el)·σ_az`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AngleSigma {
+    pub az_deg: f64,
+    pub el_deg: f64,
 }
 
 impl DoaFix {
@@ -169,6 +196,7 @@ impl DoaFix {
             power_dbm: 10.0 * leader.code_power.max(1e-30).log10(),
             sinr_db: leader.sinr_db,
             time_s,
+            sigma_deg: None,
         })
     }
 }
@@ -235,10 +263,30 @@ pub struct GuidanceConfig {
     pub doa_decay_tau_s: f64,
     /// Minimum SINR for a DoA fix to be used, dB.
     pub min_doa_sinr_db: f64,
-    /// 1-σ of the GPS relative vector (both receivers), m: outlier gate scale.
+    /// 1-σ per horizontal axis of the GPS relative vector between two nearby
+    /// receivers (their private errors; the part they share cancels), m. It weighs
+    /// the GPS against the array, scales the innovation gate, and widens the
+    /// keep-out around vehicles known by GPS only.
     pub gps_rel_sigma_m: f64,
-    /// DoA fixes farther than this many σ from the GPS relative vector are refused.
-    pub outlier_sigma: f64,
+    /// The same, vertical, m.
+    pub gps_rel_sigma_v_m: f64,
+    /// The horizontal σ instead while the own receiver reports an RTK fixed
+    /// solution (GPS_RAW_INT fix_type 6; the swarm's receivers taken as alike), m;
+    /// twice it vertically.
+    pub rtk_rel_sigma_m: f64,
+    /// Chi-square gate on a fix's innovation against the GPS relative vector
+    /// (Mahalanobis distance², 3 degrees of freedom: 11.34 = 99 %). A fix beyond it
+    /// is refused; the running mean of the (capped) values beyond it marks the array
+    /// inconsistent and the law flies GPS only (`RelSource::GpsFallback`).
+    pub fusion_gate_chi2: f64,
+    /// Time constant of that running mean, s.
+    pub fusion_nis_tau_s: f64,
+    /// Bearing 1-σ at 0 dB SINR, shrinking as 1/√SINR, deg (for fixes without their
+    /// own σ).
+    pub doa_sigma_0db_deg: f64,
+    /// Bearing 1-σ the array is never trusted beyond (calibration, multipath,
+    /// attitude), deg.
+    pub doa_sigma_floor_deg: f64,
     /// A fix further than this from the filtered bearing is refused, deg.
     pub doa_gate_deg: f64,
     /// ... unless this many in a row are: then the filter restarts on them, frames.
@@ -247,9 +295,20 @@ pub struct GuidanceConfig {
     pub carrier_hz: f64,
     /// Sum of transmit and receive antenna gains and losses, dB.
     pub rssi_gain_db: f64,
-    /// Never command a setpoint closer than this to any known vehicle
-    /// (FOLL_MIN_SEP), m.
+    /// Never command a setpoint, or a path to it, closer than this to any known
+    /// vehicle's true position (FOLL_MIN_SEP), m.
     pub min_separation_m: f64,
+    /// The keep-out around a vehicle is `min_separation_m` plus this many σ of its
+    /// position relative to ours along the line between us (GPS σ of both for a
+    /// neighbour, the fused array/GPS σ for the leader).
+    pub separation_sigmas: f64,
+    /// How far ahead the straight path to the setpoint is checked against the other
+    /// vehicles moving with their velocities, s.
+    pub separation_horizon_s: f64,
+    /// Fastest rotation of the slot around the leader when the leader turns, deg/s:
+    /// the slot is carried round on its arc (never cut across) and every follower
+    /// turns the same way at the same rate, so the formation turns rigidly.
+    pub max_slot_rate_dps: f64,
     /// Leader neither heard nor seen for this long → Hold (FOLL_TIMEOUT), s.
     pub follow_timeout_s: f64,
     /// Hold for this long → the failsafe action (FOLL_FS_TIMEOUT), s.
@@ -296,13 +355,21 @@ impl Default for GuidanceConfig {
             doa_max_age_s: 0.5,
             doa_decay_tau_s: 10.0,
             min_doa_sinr_db: 0.0,
-            gps_rel_sigma_m: 2.0,
-            outlier_sigma: 3.0,
+            gps_rel_sigma_m: 0.6,
+            gps_rel_sigma_v_m: 1.0,
+            rtk_rel_sigma_m: 0.03,
+            fusion_gate_chi2: 11.34,
+            fusion_nis_tau_s: 2.0,
+            doa_sigma_0db_deg: 5.0,
+            doa_sigma_floor_deg: 0.5,
             doa_gate_deg: 15.0,
             doa_gate_frames: 25,
             carrier_hz: rf_model::geometry::DEFAULT_CARRIER_HZ,
             rssi_gain_db: 0.0,
             min_separation_m: 1.0,
+            separation_sigmas: 2.0,
+            separation_horizon_s: 1.0,
+            max_slot_rate_dps: 45.0,
             follow_timeout_s: 3.0,
             fs_timeout_s: 10.0,
             fs_action: FsAction::Rtl,
@@ -367,6 +434,7 @@ mod tests {
             power_dbm: -50.0,
             sinr_db: 20.0,
             time_s: 0.0,
+            sigma_deg: None,
         };
         // Leader heading east (90°), follower heading east: the leader at body 135°.
         let e = angle_errors(&fix(135.0, 0.0), &level(90.0), 90.0, &offset);

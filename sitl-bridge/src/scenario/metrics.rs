@@ -389,6 +389,112 @@ pub fn compute(
         .unzip()
 }
 
+/// The closest two vehicles came in truth.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ClosestPass {
+    /// The pair (indices, lower first).
+    pub vehicles: [usize; 2],
+    /// When, s.
+    pub t_s: f64,
+    pub distance_m: f64,
+}
+
+/// One time a pair of vehicles came closer than the minimum separation: from the
+/// first sample below it to the last, and how close.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct NearMiss {
+    pub vehicles: [usize; 2],
+    pub from_s: f64,
+    pub to_s: f64,
+    /// The closest sample of this pass.
+    pub t_s: f64,
+    pub distance_m: f64,
+}
+
+/// Separation in truth over the whole flight (takeoff, role changes, leader
+/// loss, failsafes and landing included: nothing is excluded).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Separation {
+    pub min_separation_m: f64,
+    /// `None` with fewer than two vehicles or no samples.
+    pub closest: Option<ClosestPass>,
+    /// Passes below `min_separation_m` (a pair below it in consecutive samples is
+    /// one pass), in time order.
+    pub near_misses: Vec<NearMiss>,
+    /// Distinct pairs with at least one near miss.
+    pub near_miss_pairs: usize,
+    /// Samples × pairs below `min_separation_m`, and that as time, s.
+    pub samples_below: usize,
+    pub time_below_s: f64,
+}
+
+/// The swarm's true separation: the closest pass and every pass below
+/// `min_separation_m`.
+pub fn separation(trace: &Trace, min_separation_m: f64) -> Separation {
+    let dt = match trace.samples.as_slice() {
+        [a, b, ..] => b.t_s - a.t_s,
+        _ => 0.0,
+    };
+    let mut closest: Option<ClosestPass> = None;
+    let mut open: std::collections::BTreeMap<[usize; 2], NearMiss> = Default::default();
+    let mut done = Vec::new();
+    let mut samples_below = 0usize;
+    for s in &trace.samples {
+        let n = s.pos_ned_m.len();
+        let mut below_now = std::collections::BTreeSet::new();
+        for i in 0..n {
+            for j in i + 1..n {
+                let d = (s.pos_ned_m[i] - s.pos_ned_m[j]).norm();
+                if !d.is_finite() {
+                    continue;
+                }
+                if closest.is_none_or(|c| d < c.distance_m) {
+                    closest = Some(ClosestPass {
+                        vehicles: [i, j],
+                        t_s: s.t_s,
+                        distance_m: d,
+                    });
+                }
+                if d < min_separation_m {
+                    samples_below += 1;
+                    below_now.insert([i, j]);
+                    let m = open.entry([i, j]).or_insert(NearMiss {
+                        vehicles: [i, j],
+                        from_s: s.t_s,
+                        to_s: s.t_s,
+                        t_s: s.t_s,
+                        distance_m: d,
+                    });
+                    m.to_s = s.t_s;
+                    if d < m.distance_m {
+                        m.distance_m = d;
+                        m.t_s = s.t_s;
+                    }
+                }
+            }
+        }
+        let ended: Vec<[usize; 2]> = open
+            .keys()
+            .filter(|k| !below_now.contains(*k))
+            .copied()
+            .collect();
+        for k in ended {
+            done.extend(open.remove(&k));
+        }
+    }
+    done.extend(open.into_values());
+    done.sort_by(|a, b| a.from_s.total_cmp(&b.from_s));
+    let pairs: std::collections::BTreeSet<[usize; 2]> = done.iter().map(|m| m.vehicles).collect();
+    Separation {
+        min_separation_m,
+        closest,
+        near_miss_pairs: pairs.len(),
+        near_misses: done,
+        samples_below,
+        time_below_s: samples_below as f64 * dt,
+    }
+}
+
 /// The sim times of SET_POSITION_TARGET_GLOBAL_INT frames in a `.tlog`
 /// (8-byte big-endian µs Unix time before each frame), relative to
 /// `start_unix_s`, that vehicle `sysid`'s autopilot received (target it,
@@ -569,6 +675,56 @@ mod tests {
         );
         let sep = m[0].min_separation_m.unwrap();
         assert!((sep - (4.0f64 + 1.7 * 1.7).sqrt()).abs() < 1e-9, "{sep}");
+    }
+
+    #[test]
+    fn the_closest_pass_and_each_near_miss_are_found() {
+        // Three vehicles; 1 passes 2 twice below 1.5 m (0.5 m, then 1.2 m), 0
+        // stays clear; min 1.5 m, samples at 0.1 s.
+        let d12 = |k: usize| match k {
+            10..=14 => [3.0, 2.0, 1.0, 0.5, 1.4][k - 10],
+            30..=31 => 1.2,
+            _ => 4.0,
+        };
+        let samples: Vec<TruthSample> = (0..50)
+            .map(|k| {
+                sample(
+                    k as f64 * 0.1,
+                    &[[-10.0, 0.0, -5.0], [0.0, 0.0, -5.0], [0.0, d12(k), -5.0]],
+                    &[0.0, 0.0, 0.0],
+                )
+            })
+            .collect();
+        let trace = Trace {
+            samples,
+            initial: vec![None; 3],
+            ..Trace::default()
+        };
+        let sep = separation(&trace, 1.5);
+        let c = sep.closest.expect("three vehicles");
+        assert_eq!(c.vehicles, [1, 2]);
+        assert!(
+            (c.t_s - 1.3).abs() < 1e-9 && (c.distance_m - 0.5).abs() < 1e-9,
+            "{c:?}"
+        );
+        assert_eq!(sep.near_misses.len(), 2, "{:?}", sep.near_misses);
+        let (a, b) = (sep.near_misses[0], sep.near_misses[1]);
+        assert!(
+            (a.from_s - 1.2).abs() < 1e-9 && (a.to_s - 1.4).abs() < 1e-9,
+            "{a:?}"
+        );
+        assert!((a.distance_m - 0.5).abs() < 1e-9);
+        assert!(
+            (b.from_s - 3.0).abs() < 1e-9 && (b.to_s - 3.1).abs() < 1e-9,
+            "{b:?}"
+        );
+        assert_eq!(sep.near_miss_pairs, 1);
+        assert_eq!(sep.samples_below, 5);
+        assert!((sep.time_below_s - 0.5).abs() < 1e-9);
+        // Nothing below a smaller minimum: the closest pass is still reported.
+        let sep = separation(&trace, 0.4);
+        assert!(sep.near_misses.is_empty() && sep.near_miss_pairs == 0);
+        assert!((sep.closest.unwrap().distance_m - 0.5).abs() < 1e-9);
     }
 
     #[test]

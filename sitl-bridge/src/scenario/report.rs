@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::metrics::{Latency, VehicleMetrics};
+use super::metrics::{Latency, Separation, VehicleMetrics};
 
 /// `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -22,6 +22,10 @@ pub struct Summary {
     /// Guidance the companions flew: "doa" or "gps-only".
     pub guidance: String,
     pub vehicles: Vec<VehicleMetrics>,
+    /// True separation over the whole flight: the closest pass and the near misses
+    /// (pairs below the scenario's `min_separation_m`).
+    #[serde(default)]
+    pub separation: Option<Separation>,
     /// The same scenario flown with `gps-only` guidance (`--baseline`).
     pub baseline: Option<Baseline>,
     /// Per follower: rms_offset_error_m / the baseline's (with `--baseline`).
@@ -52,6 +56,8 @@ pub struct Baseline {
     pub guidance: String,
     pub sim_time_s: f64,
     pub vehicles: Vec<VehicleMetrics>,
+    #[serde(default)]
+    pub separation: Option<Separation>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -149,6 +155,13 @@ impl Summary {
             s.settle_s,
             self.guidance
         );
+        if let Some(sep) = &self.separation {
+            md.push_str(&separation_md(sep, &self.guidance));
+        }
+        if let Some(sep) = self.baseline.as_ref().and_then(|b| b.separation.as_ref()) {
+            md.push_str(&separation_md(sep, "gps-only baseline"));
+        }
+        md.push('\n');
         md.push_str(&table(&self.vehicles, &self.run.latency));
         if let Some(b) = &self.baseline {
             let _ = writeln!(md, "\n## Baseline (`{}` guidance)\n", b.guidance);
@@ -180,6 +193,50 @@ impl Summary {
         );
         md
     }
+}
+
+/// The closest pass and the near misses, one paragraph (the report's first figure).
+fn separation_md(sep: &Separation, what: &str) -> String {
+    let mut md = String::new();
+    let closest = sep.closest.map_or_else(
+        || "no pair to measure".to_string(),
+        |c| {
+            format!(
+                "closest pass **{:.2} m** (vehicles {} and {} at t = {:.1} s)",
+                c.distance_m, c.vehicles[0], c.vehicles[1], c.t_s
+            )
+        },
+    );
+    let verdict = if sep.near_misses.is_empty() {
+        "none below".to_string()
+    } else {
+        format!(
+            "**{} near misses** below ({} pairs, {:.1} s pair-time)",
+            sep.near_misses.len(),
+            sep.near_miss_pairs,
+            sep.time_below_s
+        )
+    };
+    let _ = writeln!(
+        md,
+        "- Separation in truth, whole flight (`{what}`): {closest}; {verdict} min_separation_m = {} m.",
+        sep.min_separation_m
+    );
+    for m in sep.near_misses.iter().take(5) {
+        let _ = writeln!(
+            md,
+            "  - vehicles {} and {}: {:.2} m at t = {:.1} s (below from {:.1} to {:.1} s)",
+            m.vehicles[0], m.vehicles[1], m.distance_m, m.t_s, m.from_s, m.to_s
+        );
+    }
+    if sep.near_misses.len() > 5 {
+        let _ = writeln!(
+            md,
+            "  - … {} more in summary.json",
+            sep.near_misses.len() - 5
+        );
+    }
+    md
 }
 
 fn opt(x: Option<f64>, digits: usize) -> String {

@@ -127,6 +127,7 @@ pub struct Flight {
     pub wall_time_s: f64,
     pub vehicles: Vec<VehicleMetrics>,
     pub latency: Vec<Latency>,
+    pub separation: metrics::Separation,
     pub bridge: BridgeSummary,
     pub plots: Vec<String>,
 }
@@ -178,8 +179,10 @@ pub fn run(
             guidance: b.guidance.as_str().into(),
             sim_time_s: b.sim_time_s,
             vehicles: b.vehicles.clone(),
+            separation: Some(b.separation.clone()),
         }),
         vehicles: doa.vehicles.clone(),
+        separation: Some(doa.separation.clone()),
         plots: doa.plots.clone(),
         run: RunInfo {
             clock: if lockstep {
@@ -575,6 +578,7 @@ pub fn fly(
         wall_time_s,
         vehicles,
         latency,
+        separation: metrics::separation(&trace, sc.min_separation_m),
         bridge: summary,
         plots,
     })
