@@ -1076,3 +1076,266 @@ fn the_own_acceleration_is_estimated_through_a_stop_and_go() {
     est.update(10.02, Vector3::new(f64::NAN, 0.0, 0.0), 0.0, 0.0, 0.0);
     assert!(est.accel_ned_mss().is_none());
 }
+
+#[test]
+fn a_wrong_bearing_with_a_consistent_gps_is_refused_and_gps_flown() {
+    // Hovering leader 3 m north; both GPS right. The array reports it 140° off
+    // (a mirror, another source) at the right range: 5.6 m from the GPS vector,
+    // which a fixed 3σ·2 m gate let through. The chi-square gate on the
+    // covariances refuses it; the law flies the GPS vector and says so.
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, 0.0),
+        ..GuidanceConfig::default()
+    };
+    let mut g = Guidance::new(cfg);
+    let mut tr = track(0.0, 3.0);
+    tr.vel_ned_mps = Vector3::zeros();
+    let own = |t: f64| own_at(0.0, t);
+    let wrong =
+        Rotation3::from_euler_angles(0.0, 0.0, 140f64.to_radians()) * Vector3::new(3.0, 0.0, 0.0);
+    let mut outs = Vec::new();
+    for k in 0..150 {
+        let t = k as f64 * 0.02;
+        if k % 5 == 0 {
+            g.on_atcc(&TrackAt(tr).at(t), t);
+        }
+        g.on_doa(Some(fix_towards(wrong, t)), &own(t), t);
+        if k % 2 == 0 {
+            outs.push(g.update(&own(t), t));
+        }
+    }
+    assert_eq!(g.counters().doa_accepted, 0, "{:?}", g.counters());
+    assert_eq!(g.counters().doa_outliers, 150);
+    for o in &outs {
+        assert_eq!(o.rel_source, RelSource::GpsFallback);
+        let p = ned(&o.setpoint.expect("following"));
+        assert!((p - Vector3::new(0.0, 0.0, -10.0)).norm() < 1e-3, "{p}");
+    }
+    assert_eq!(RelSource::GpsFallback.name(), "gps-fallback");
+
+    // A bearing 25° off (1.3 m across the line of sight at 3 m: inside the gate
+    // fix by fix, 2σ of the GPS) held for seconds: the running innovation mean
+    // stays under the gate, and the fused vector is pulled only part of the way
+    // (the GPS weighs as much as a 1.3 m error is plausible)...
+    let slight =
+        Rotation3::from_euler_angles(0.0, 0.0, 25f64.to_radians()) * Vector3::new(3.0, 0.0, 0.0);
+    let mut g = Guidance::new(cfg);
+    let mut last = None;
+    for k in 0..150 {
+        let t = k as f64 * 0.02;
+        if k % 5 == 0 {
+            g.on_atcc(&TrackAt(tr).at(t), t);
+        }
+        g.on_doa(Some(fix_towards(slight, t)), &own(t), t);
+        last = Some(g.update(&own(t), t));
+    }
+    let o = last.unwrap();
+    assert_eq!(o.rel_source, RelSource::Doa);
+    // ... but a bearing that keeps disagreeing beyond the gate (50°: 2.3 m,
+    // 3.8σ) is dropped as a whole: GPS only, no remembered correction.
+    let far =
+        Rotation3::from_euler_angles(0.0, 0.0, 50f64.to_radians()) * Vector3::new(3.0, 0.0, 0.0);
+    for k in 150..400 {
+        let t = k as f64 * 0.02;
+        if k % 5 == 0 {
+            g.on_atcc(&TrackAt(tr).at(t), t);
+        }
+        g.on_doa(Some(fix_towards(far, t)), &own(t), t);
+        last = Some(g.update(&own(t), t));
+    }
+    let o = last.unwrap();
+    assert_eq!(o.rel_source, RelSource::GpsFallback, "{:?}", g.counters());
+    let p = ned(&o.setpoint.expect("following"));
+    assert!((p - Vector3::new(0.0, 0.0, -10.0)).norm() < 1e-3, "{p}");
+    // The running mean went over the gate: the correction is forgotten too.
+    assert_eq!(g.doa_correction_ned_m(8.0), Vector3::zeros());
+}
+
+#[test]
+fn a_good_bearing_improves_on_noisy_gps_at_the_default_sigma() {
+    // Receivers as the default GPS σ says (relative error ≈ 0.6 m per axis: a
+    // 0.8 m bias difference plus 0.3 m white noise each), bearing noise 1°, RSSI
+    // noise 1 dB (seed 7): the gate keeps the good fixes, and the fusion beats
+    // gps-only by far.
+    let b_l = Vector3::new(0.3, 0.4, -0.2);
+    let b_f = Vector3::new(-0.2, -0.2, 0.3);
+    let noise = Noise {
+        seed: 7,
+        gps_m: 0.3,
+        doa_deg: 1.0,
+        rssi_db: 1.0,
+    };
+    let cfg = |mode| GuidanceConfig {
+        offset: Offset::new(-2.0, 2.0, 0.0),
+        mode,
+        link_latency_s: PIPELINE_LAG_S,
+        ..GuidanceConfig::default()
+    };
+    let gps = fly(cfg(GuidanceMode::GpsOnly), b_l, b_f, Some(noise));
+    let doa = fly(cfg(GuidanceMode::Doa), b_l, b_f, Some(noise));
+    let used = doa.out.iter().filter(|o| o.1 == RelSource::Doa).count();
+    eprintln!(
+        "default sigma: gps-only RMS {:.3} m, fused {:.3} m ({:.2}x), DoA used in {used} of {} setpoints",
+        gps.rms_m,
+        doa.rms_m,
+        doa.rms_m / gps.rms_m,
+        doa.out.len()
+    );
+    // Seed 7; measured 0.2x; the bound leaves 2x.
+    assert!(
+        doa.rms_m < 0.5 * gps.rms_m,
+        "{} vs {}",
+        doa.rms_m,
+        gps.rms_m
+    );
+    assert!(used * 10 > doa.out.len() * 9, "{used} of {}", doa.out.len());
+}
+
+#[test]
+fn the_keep_out_widens_with_the_gps_sigma() {
+    // A neighbour known by GPS only, 1.8 m from where the follower wants to be;
+    // min separation 1.5 m. Its position relative to ours is off by both
+    // receivers' errors: the keep-out is 1.5 m + 2σ along the line between us.
+    let frame = LocalFrame::new(HOME);
+    let mut tr = track(1.0, 20.0);
+    tr.vel_ned_mps = Vector3::zeros();
+    let nb = Vector3::new(12.0, 1.8, -10.0);
+    let push = |sigma: f64, rtk: bool| {
+        let mut g = Guidance::new(GuidanceConfig {
+            // The slot 8 m behind the leader, clear of it.
+            offset: Offset::new(-8.0, 0.0, 0.0),
+            mode: GuidanceMode::GpsOnly,
+            min_separation_m: 1.5,
+            gps_rel_sigma_m: sigma,
+            ..GuidanceConfig::default()
+        });
+        if rtk {
+            g.on_gps_fix(6);
+        }
+        g.on_atcc(&tr, 1.0);
+        g.on_neighbour(7, frame.geo_of(&nb), Vector3::zeros(), 1.0);
+        let p = ned(&g
+            .update(&own_at(11.0, 1.0), 1.0)
+            .setpoint
+            .expect("following"));
+        (p - nb).norm()
+    };
+    let d0 = push(0.0, false);
+    let d06 = push(0.6, false);
+    let d1 = push(1.0, false);
+    let rtk = push(0.6, true);
+    eprintln!("keep-out: σ 0 → {d0:.3} m, 0.6 → {d06:.3} m, 1.0 → {d1:.3} m, RTK → {rtk:.3} m");
+    assert!((d0 - 1.8).abs() < 1e-3, "outside 1.5 m: left alone ({d0})");
+    assert!((d06 - 2.7).abs() < 1e-3, "{d06}");
+    assert!((d1 - 3.5).abs() < 1e-3, "{d1}");
+    assert!((rtk - 1.9).abs() < 1e-3, "RTK: 1.5 + 2·0.2 ({rtk})");
+}
+
+/// A follower whose autopilot, like ArduCopter's position controller, is
+/// acceleration- and speed-limited: velocity command = feed-forward + 2/s ×
+/// position error, the acceleration towards it bounded by `a_max`.
+struct LimitedCopter {
+    pos: Vector3<f64>,
+    vel: Vector3<f64>,
+}
+
+impl LimitedCopter {
+    fn step(&mut self, sp: &(Vector3<f64>, Vector3<f64>), dt: f64) {
+        let (a_max, v_max) = (2.5, 5.0);
+        let mut v_cmd = sp.1 + 2.0 * (sp.0 - self.pos);
+        if v_cmd.norm() > v_max {
+            v_cmd *= v_max / v_cmd.norm();
+        }
+        let mut a = (v_cmd - self.vel) / 0.25;
+        if a.norm() > a_max {
+            a *= a_max / a.norm();
+        }
+        self.vel += a * dt;
+        self.pos += self.vel * dt;
+    }
+}
+
+/// The distance from `c` to the segment `a`–`b`.
+fn segment_distance(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>) -> f64 {
+    let m = b - a;
+    let s = if m.norm_squared() > 0.0 {
+        ((c - a).dot(&m) / m.norm_squared()).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (a + s * m - c).norm()
+}
+
+#[test]
+fn a_leader_yawing_180_degrees_never_brings_the_follower_inside_min_separation() {
+    // The leader hovers at the origin and, at 3 s, turns round: 180° in 0.6 s
+    // (300°/s, ArduCopter's fast yaw to a new leg). Follower slot 2 m behind and
+    // 2 m to the right (2.83 m off), min separation 1.5 m, GPS right. The slot
+    // swings round the leader to the far side: the follower must go round it,
+    // not across. Every setpoint and the straight path to it stay outside, and
+    // so does the (acceleration-limited) follower.
+    let frame = LocalFrame::new(HOME);
+    let min = 1.5;
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-2.0, 2.0, 0.0),
+        mode: GuidanceMode::GpsOnly,
+        min_separation_m: min,
+        ..GuidanceConfig::default()
+    };
+    let leader_yaw = |t: f64| (300.0 * (t - 3.0)).clamp(0.0, 180.0);
+    let leader = Vector3::new(0.0, 0.0, -10.0);
+    let mut g = Guidance::new(cfg);
+    let mut f = LimitedCopter {
+        pos: Vector3::new(-2.0, 2.0, -10.0),
+        vel: Vector3::zeros(),
+    };
+    let mut sp = (f.pos, Vector3::zeros());
+    let (mut closest_sp, mut closest_path, mut closest_true) =
+        (f64::INFINITY, f64::INFINITY, f64::INFINITY);
+    let dt = 0.02;
+    for k in 0..(12.0 / dt) as usize {
+        let t = k as f64 * dt;
+        if k % 5 == 0 {
+            g.on_atcc(
+                &LeaderTrack {
+                    pos: frame.geo_of(&leader),
+                    vel_ned_mps: Vector3::zeros(),
+                    accel_ned_mss: None,
+                    yaw_deg: leader_yaw(t),
+                    sender_time_s: t,
+                    receive_time_s: t,
+                    beacon_power_dbm: 0.0,
+                },
+                t,
+            );
+        }
+        let own = OwnState {
+            pos: frame.geo_of(&f.pos),
+            vel_ned_mps: f.vel,
+            roll_rad: 0.0,
+            pitch_rad: 0.0,
+            yaw_rad: 0.0,
+            time_s: t,
+        };
+        if k % 2 == 0 {
+            let out = g.update(&own, t);
+            let s = out.setpoint.expect("following");
+            sp = (ned(&s), s.vel_ned_mps);
+            closest_sp = closest_sp.min((sp.0 - leader).norm());
+            closest_path = closest_path.min(segment_distance(&f.pos, &sp.0, &leader));
+        }
+        f.step(&sp, dt);
+        closest_true = closest_true.min((f.pos - leader).norm());
+    }
+    // It got round: 2 m ahead-left of the leader heading south is (2, −2).
+    let end = (f.pos - Vector3::new(2.0, -2.0, -10.0)).norm();
+    eprintln!(
+        "180° yaw: closest setpoint {closest_sp:.2} m, path {closest_path:.2} m, follower {closest_true:.2} m; ends {end:.2} m from its slot"
+    );
+    assert!(
+        closest_sp >= min && closest_path >= min,
+        "{closest_sp} {closest_path}"
+    );
+    assert!(closest_true >= min, "{closest_true}");
+    assert!(end < 0.1, "{end}");
+}

@@ -772,7 +772,9 @@ impl Guidance {
                             )
                         }
                         _ => {
-                            let c = if doa_used && consistent {
+                            // The remembered correction bridges gaps in the
+                            // array's fixes, not fixes it refuses.
+                            let c = if doa_used && fallback == RelSource::Gps {
                                 self.correction_at(now_s)
                             } else {
                                 Vector3::zeros()

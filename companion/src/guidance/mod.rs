@@ -272,7 +272,9 @@ pub struct GuidanceConfig {
     pub gps_rel_sigma_v_m: f64,
     /// The horizontal σ instead while the own receiver reports an RTK fixed
     /// solution (GPS_RAW_INT fix_type 6; the swarm's receivers taken as alike), m;
-    /// twice it vertically.
+    /// twice it vertically. Not the receivers' centimetres: with RTK the GPS
+    /// relative vector's error is the leader's ATCC age and extrapolation through
+    /// its manoeuvres (gps-only flies 0.3 m RMS in `straight-follow` on RTK).
     pub rtk_rel_sigma_m: f64,
     /// Chi-square gate on a fix's innovation against the GPS relative vector
     /// (Mahalanobis distance², 3 degrees of freedom: 11.34 = 99 %). A fix beyond it
@@ -357,7 +359,7 @@ impl Default for GuidanceConfig {
             min_doa_sinr_db: 0.0,
             gps_rel_sigma_m: 0.6,
             gps_rel_sigma_v_m: 1.0,
-            rtk_rel_sigma_m: 0.03,
+            rtk_rel_sigma_m: 0.2,
             fusion_gate_chi2: 11.34,
             fusion_nis_tau_s: 2.0,
             doa_sigma_0db_deg: 5.0,
