@@ -1228,7 +1228,7 @@ fn the_keep_out_widens_with_the_gps_sigma() {
     assert!((d0 - 1.8).abs() < 1e-3, "outside 1.5 m: left alone ({d0})");
     assert!((d06 - 2.7).abs() < 1e-3, "{d06}");
     assert!((d1 - 3.5).abs() < 1e-3, "{d1}");
-    assert!((rtk - 1.9).abs() < 1e-3, "RTK: 1.5 + 2·0.2 ({rtk})");
+    assert!((rtk - 1.8).abs() < 1e-3, "RTK: 1.5 + 2·0.05 < 1.8 ({rtk})");
 }
 
 /// A follower whose autopilot, like ArduCopter's position controller, is

@@ -575,15 +575,27 @@ impl Guidance {
         true
     }
 
-    /// Covariance of the GPS relative vector (both receivers' private errors), NED m².
+    /// Covariance of the GPS relative vector as the array is weighed against it
+    /// (both receivers' private errors; with RTK, the ATCC's age), NED m².
     fn gps_rel_cov(&self) -> Matrix3<f64> {
-        let (h, v) = if self.rtk {
-            (self.cfg.rtk_rel_sigma_m, 2.0 * self.cfg.rtk_rel_sigma_m)
+        if self.rtk {
+            diag_cov(self.cfg.rtk_rel_sigma_m, 2.0 * self.cfg.rtk_rel_sigma_m)
         } else {
-            (self.cfg.gps_rel_sigma_m, self.cfg.gps_rel_sigma_v_m)
-        };
-        let (h, v) = (h.max(1e-3).powi(2), v.max(1e-3).powi(2));
-        Matrix3::from_diagonal(&Vector3::new(h, h, v))
+            diag_cov(self.cfg.gps_rel_sigma_m, self.cfg.gps_rel_sigma_v_m)
+        }
+    }
+
+    /// Covariance of a vehicle's reported position relative to ours, for its
+    /// keep-out, NED m².
+    fn position_cov(&self) -> Matrix3<f64> {
+        if self.rtk {
+            diag_cov(
+                self.cfg.rtk_position_sigma_m,
+                2.0 * self.cfg.rtk_position_sigma_m,
+            )
+        } else {
+            diag_cov(self.cfg.gps_rel_sigma_m, self.cfg.gps_rel_sigma_v_m)
+        }
     }
 
     /// The bearing's 1-σ in azimuth and elevation, rad: the fix's own when the
@@ -728,7 +740,7 @@ impl Guidance {
             .fold(f64::NEG_INFINITY, f64::max);
         let age = now_s - last_seen;
         let mut obstacles = self.neighbour_obstacles(&frame, now_s);
-        let gps_cov = self.gps_rel_cov();
+        let gps_cov = self.position_cov();
         let consistent = self.consistency.is_none_or(|c| c.consistent);
         let fallback = if doa_used
             && (!consistent
@@ -1053,7 +1065,7 @@ impl Guidance {
 
     fn neighbour_obstacles(&mut self, frame: &LocalFrame, now_s: f64) -> Vec<Obstacle> {
         let latency = self.cfg.link_latency_s;
-        let cov = self.gps_rel_cov();
+        let cov = self.position_cov();
         let neighbours: Vec<Neighbour> = self.neighbours.values().copied().collect();
         neighbours
             .iter()
@@ -1125,35 +1137,44 @@ impl Guidance {
         let mut pushed = false;
         let mut path_pushed = false;
         let horizon = self.cfg.separation_horizon_s.max(0.0);
+        // Two paths: the straight one, and the one an autopilot still busy with its
+        // altitude (a takeoff climb) flies, horizontal first at its own height.
         for o in obstacles {
-            let start = own_ned - o.ned_m;
-            let m = (q - own_ned) + (vel - o.vel_ned_mps) * horizon;
-            if m.norm() < 1e-9 {
-                continue;
-            }
-            let s = (-start.dot(&m) / m.norm_squared()).clamp(0.0, 1.0);
-            let d = start + s * m;
-            let r_keep = radius(&(o.ned_m + d), o);
-            // Closest at the start or the end: the point stage below handles that.
-            if s <= 1e-3 || s >= 1.0 - 1e-3 || d.norm() >= r_keep {
-                continue;
-            }
-            // Round the near side: the closest point's side, else (head-on) the
-            // horizontal perpendicular of the path on our right.
-            let n = if d.norm() > 1e-3 {
-                d.normalize()
-            } else {
-                let side = Vector3::new(-m.y, m.x, 0.0);
-                if side.norm() > 1e-9 {
-                    side.normalize()
+            for level_first in [false, true] {
+                let end = if level_first {
+                    Vector3::new(q.x, q.y, own_ned.z)
                 } else {
-                    Vector3::new(0.0, 0.0, -1.0)
+                    q
+                };
+                let start = own_ned - o.ned_m;
+                let m = (end - own_ned) + (vel - o.vel_ned_mps) * horizon;
+                if m.norm() < 1e-9 {
+                    continue;
                 }
-            };
-            // Moving the end by δ moves the closest point by s·δ: the path then
-            // passes at the keep-out (an end far past the obstacle moves little).
-            q += n * (beyond(r_keep) - d.norm()) / s.max(0.2);
-            path_pushed = true;
+                let s = (-start.dot(&m) / m.norm_squared()).clamp(0.0, 1.0);
+                let d = start + s * m;
+                let r_keep = radius(&(o.ned_m + d), o);
+                // Closest at the start or the end: the point stage below handles that.
+                if s <= 1e-3 || s >= 1.0 - 1e-3 || d.norm() >= r_keep {
+                    continue;
+                }
+                // Round the near side: the closest point's side, else (head-on) the
+                // horizontal perpendicular of the path on our right.
+                let n = if d.norm() > 1e-3 {
+                    d.normalize()
+                } else {
+                    let side = Vector3::new(-m.y, m.x, 0.0);
+                    if side.norm() > 1e-9 {
+                        side.normalize()
+                    } else {
+                        Vector3::new(0.0, 0.0, -1.0)
+                    }
+                };
+                // Moving the end by δ moves the closest point by s·δ: the path then
+                // passes at the keep-out (an end far past the obstacle moves little).
+                q += n * (beyond(r_keep) - d.norm()) / s.max(0.2);
+                path_pushed = true;
+            }
         }
         for _ in 0..8 {
             let mut moved = false;
@@ -1223,6 +1244,12 @@ fn beyond_deadband(a: Vector3<f64>, deadband_mss: f64) -> Vector3<f64> {
     } else {
         a * (1.0 - deadband_mss.max(0.0) / n)
     }
+}
+
+/// A diagonal NED covariance from horizontal and vertical σ (each at least 1 mm).
+fn diag_cov(h_m: f64, v_m: f64) -> Matrix3<f64> {
+    let (h, v) = (h_m.max(1e-3).powi(2), v_m.max(1e-3).powi(2));
+    Matrix3::from_diagonal(&Vector3::new(h, h, v))
 }
 
 /// Gain of a first-order low-pass for a step of `dt` with time constant `tau`.

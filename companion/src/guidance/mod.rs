@@ -276,6 +276,11 @@ pub struct GuidanceConfig {
     /// relative vector's error is the leader's ATCC age and extrapolation through
     /// its manoeuvres (gps-only flies 0.3 m RMS in `straight-follow` on RTK).
     pub rtk_rel_sigma_m: f64,
+    /// With RTK fixed, the horizontal σ of another vehicle's reported position
+    /// relative to ours for the keep-out (twice it vertically), m: the receivers'
+    /// centimetres plus its ATCC's extrapolation. Without RTK the keep-out uses
+    /// `gps_rel_sigma_m` (the receivers' private errors dominate).
+    pub rtk_position_sigma_m: f64,
     /// Chi-square gate on a fix's innovation against the GPS relative vector
     /// (Mahalanobis distance², 3 degrees of freedom: 11.34 = 99 %). A fix beyond it
     /// is refused; the running mean of the (capped) values beyond it marks the array
@@ -360,6 +365,7 @@ impl Default for GuidanceConfig {
             gps_rel_sigma_m: 0.6,
             gps_rel_sigma_v_m: 1.0,
             rtk_rel_sigma_m: 0.2,
+            rtk_position_sigma_m: 0.05,
             fusion_gate_chi2: 11.34,
             fusion_nis_tau_s: 2.0,
             doa_sigma_0db_deg: 5.0,
