@@ -1113,10 +1113,9 @@ fn a_wrong_bearing_with_a_consistent_gps_is_refused_and_gps_flown() {
     }
     assert_eq!(RelSource::GpsFallback.name(), "gps-fallback");
 
-    // A bearing 25° off (1.3 m across the line of sight at 3 m: inside the gate
-    // fix by fix, 2σ of the GPS) held for seconds: the running innovation mean
-    // stays under the gate, and the fused vector is pulled only part of the way
-    // (the GPS weighs as much as a 1.3 m error is plausible)...
+    // A bearing 25° off (1.3 m across the line of sight at 3 m: 1.3σ of the
+    // GPS, inside the gate) held for seconds: the running innovation mean stays
+    // under the gate and the array is used (a GPS that far off is plausible)...
     let slight =
         Rotation3::from_euler_angles(0.0, 0.0, 25f64.to_radians()) * Vector3::new(3.0, 0.0, 0.0);
     let mut g = Guidance::new(cfg);
@@ -1131,10 +1130,11 @@ fn a_wrong_bearing_with_a_consistent_gps_is_refused_and_gps_flown() {
     }
     let o = last.unwrap();
     assert_eq!(o.rel_source, RelSource::Doa);
-    // ... but a bearing that keeps disagreeing beyond the gate (50°: 2.3 m,
-    // 3.8σ) is dropped as a whole: GPS only, no remembered correction.
+    // ... but a bearing that keeps disagreeing beyond the gate (80°: 2.95 m
+    // across, 2.5 m short along the line of sight; d² ≈ 14) is dropped as a
+    // whole: GPS only, no remembered correction.
     let far =
-        Rotation3::from_euler_angles(0.0, 0.0, 50f64.to_radians()) * Vector3::new(3.0, 0.0, 0.0);
+        Rotation3::from_euler_angles(0.0, 0.0, 80f64.to_radians()) * Vector3::new(3.0, 0.0, 0.0);
     for k in 150..400 {
         let t = k as f64 * 0.02;
         if k % 5 == 0 {
@@ -1153,7 +1153,7 @@ fn a_wrong_bearing_with_a_consistent_gps_is_refused_and_gps_flown() {
 
 #[test]
 fn a_good_bearing_improves_on_noisy_gps_at_the_default_sigma() {
-    // Receivers as the default GPS σ says (relative error ≈ 0.6 m per axis: a
+    // Receivers as the SITL's default GPS (relative error ≈ 0.6 m per axis: a
     // 0.8 m bias difference plus 0.3 m white noise each), bearing noise 1°, RSSI
     // noise 1 dB (seed 7): the gate keeps the good fixes, and the fusion beats
     // gps-only by far.
@@ -1195,7 +1195,8 @@ fn a_good_bearing_improves_on_noisy_gps_at_the_default_sigma() {
 fn the_keep_out_widens_with_the_gps_sigma() {
     // A neighbour known by GPS only, 1.8 m from where the follower wants to be;
     // min separation 1.5 m. Its position relative to ours is off by both
-    // receivers' errors: the keep-out is 1.5 m + 2σ along the line between us.
+    // receivers' errors: the keep-out is 1.5 m + 1σ (separation_sigmas) along the
+    // line between us.
     let frame = LocalFrame::new(HOME);
     let mut tr = track(1.0, 20.0);
     tr.vel_ned_mps = Vector3::zeros();
@@ -1206,7 +1207,7 @@ fn the_keep_out_widens_with_the_gps_sigma() {
             offset: Offset::new(-8.0, 0.0, 0.0),
             mode: GuidanceMode::GpsOnly,
             min_separation_m: 1.5,
-            gps_rel_sigma_m: sigma,
+            position_sigma_m: sigma,
             ..GuidanceConfig::default()
         });
         if rtk {
@@ -1226,9 +1227,9 @@ fn the_keep_out_widens_with_the_gps_sigma() {
     let rtk = push(0.6, true);
     eprintln!("keep-out: σ 0 → {d0:.3} m, 0.6 → {d06:.3} m, 1.0 → {d1:.3} m, RTK → {rtk:.3} m");
     assert!((d0 - 1.8).abs() < 1e-3, "outside 1.5 m: left alone ({d0})");
-    assert!((d06 - 2.7).abs() < 1e-3, "{d06}");
-    assert!((d1 - 3.5).abs() < 1e-3, "{d1}");
-    assert!((rtk - 1.8).abs() < 1e-3, "RTK: 1.5 + 2·0.05 < 1.8 ({rtk})");
+    assert!((d06 - 2.1).abs() < 1e-3, "{d06}");
+    assert!((d1 - 2.5).abs() < 1e-3, "{d1}");
+    assert!((rtk - 1.8).abs() < 1e-3, "RTK: 1.5 + 0.05 < 1.8 ({rtk})");
 }
 
 /// A follower whose autopilot, like ArduCopter's position controller, is

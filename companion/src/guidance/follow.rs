@@ -594,7 +594,7 @@ impl Guidance {
                 2.0 * self.cfg.rtk_position_sigma_m,
             )
         } else {
-            diag_cov(self.cfg.gps_rel_sigma_m, self.cfg.gps_rel_sigma_v_m)
+            diag_cov(self.cfg.position_sigma_m, self.cfg.position_sigma_v_m)
         }
     }
 

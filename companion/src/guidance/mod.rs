@@ -264,22 +264,27 @@ pub struct GuidanceConfig {
     /// Minimum SINR for a DoA fix to be used, dB.
     pub min_doa_sinr_db: f64,
     /// 1-σ per horizontal axis of the GPS relative vector between two nearby
-    /// receivers (their private errors; the part they share cancels), m. It weighs
-    /// the GPS against the array, scales the innovation gate, and widens the
-    /// keep-out around vehicles known by GPS only.
+    /// receivers as the array is weighed and gated against it, m. Wider than the
+    /// receivers' private errors (`position_sigma_m`): their biases wander with a
+    /// minute's correlation time, so in a swarm some pairs fly for a minute at
+    /// 2.5–3σ, where a right bearing must still pass the gate (measured in `tiers`).
     pub gps_rel_sigma_m: f64,
     /// The same, vertical, m.
     pub gps_rel_sigma_v_m: f64,
+    /// 1-σ per horizontal axis of another vehicle's reported position relative to
+    /// ours (both receivers' private errors; the part they share cancels), for its
+    /// keep-out, m.
+    pub position_sigma_m: f64,
+    /// The same, vertical, m.
+    pub position_sigma_v_m: f64,
     /// The horizontal σ instead while the own receiver reports an RTK fixed
     /// solution (GPS_RAW_INT fix_type 6; the swarm's receivers taken as alike), m;
     /// twice it vertically. Not the receivers' centimetres: with RTK the GPS
     /// relative vector's error is the leader's ATCC age and extrapolation through
     /// its manoeuvres (gps-only flies 0.3 m RMS in `straight-follow` on RTK).
     pub rtk_rel_sigma_m: f64,
-    /// With RTK fixed, the horizontal σ of another vehicle's reported position
-    /// relative to ours for the keep-out (twice it vertically), m: the receivers'
-    /// centimetres plus its ATCC's extrapolation. Without RTK the keep-out uses
-    /// `gps_rel_sigma_m` (the receivers' private errors dominate).
+    /// With RTK fixed, `position_sigma_m` instead (twice it vertically), m: the
+    /// receivers' centimetres plus the ATCC's extrapolation.
     pub rtk_position_sigma_m: f64,
     /// Chi-square gate on a fix's innovation against the GPS relative vector
     /// (Mahalanobis distance², 3 degrees of freedom: 11.34 = 99 %). A fix beyond it
@@ -362,8 +367,10 @@ impl Default for GuidanceConfig {
             doa_max_age_s: 0.5,
             doa_decay_tau_s: 10.0,
             min_doa_sinr_db: 0.0,
-            gps_rel_sigma_m: 0.6,
-            gps_rel_sigma_v_m: 1.0,
+            gps_rel_sigma_m: 1.0,
+            gps_rel_sigma_v_m: 1.5,
+            position_sigma_m: 0.6,
+            position_sigma_v_m: 1.0,
             rtk_rel_sigma_m: 0.2,
             rtk_position_sigma_m: 0.05,
             fusion_gate_chi2: 11.34,
@@ -375,7 +382,7 @@ impl Default for GuidanceConfig {
             carrier_hz: rf_model::geometry::DEFAULT_CARRIER_HZ,
             rssi_gain_db: 0.0,
             min_separation_m: 1.0,
-            separation_sigmas: 2.0,
+            separation_sigmas: 1.0,
             separation_horizon_s: 1.0,
             max_slot_rate_dps: 45.0,
             follow_timeout_s: 3.0,
