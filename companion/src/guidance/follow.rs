@@ -1141,6 +1141,10 @@ impl Guidance {
         // altitude (a takeoff climb) flies, horizontal first at its own height.
         for o in obstacles {
             for level_first in [false, true] {
+                // Level already: the level path is the straight one.
+                if level_first && (q.z - own_ned.z).abs() < 0.1 {
+                    continue;
+                }
                 let end = if level_first {
                     Vector3::new(q.x, q.y, own_ned.z)
                 } else {
@@ -1154,8 +1158,10 @@ impl Guidance {
                 let s = (-start.dot(&m) / m.norm_squared()).clamp(0.0, 1.0);
                 let d = start + s * m;
                 let r_keep = radius(&(o.ned_m + d), o);
-                // Closest at the start or the end: the point stage below handles that.
-                if s <= 1e-3 || s >= 1.0 - 1e-3 || d.norm() >= r_keep {
+                // Closest at the start: nothing to do on the path; at the end of
+                // the straight path the point stage below handles it, but the end
+                // of the level path is a point the point stage does not see.
+                if s <= 1e-3 || (s >= 1.0 - 1e-3 && !level_first) || d.norm() >= r_keep {
                     continue;
                 }
                 // Round the near side: the closest point's side, else (head-on) the
