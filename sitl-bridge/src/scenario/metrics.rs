@@ -282,7 +282,8 @@ fn unit_of(az_deg: f64, el_deg: f64) -> Vector3<f64> {
 #[derive(Debug, Clone, Default)]
 pub struct VehicleLogs {
     pub frames: Vec<FrameRecord>,
-    /// Sim times at which SET_POSITION_TARGET_GLOBAL_INT reached the autopilot, s.
+    /// Sim times at which SET_POSITION_TARGET_LOCAL_NED or _GLOBAL_INT reached the
+    /// autopilot, s.
     pub setpoint_times_s: Vec<f64>,
 }
 
@@ -495,7 +496,7 @@ pub fn separation(trace: &Trace, min_separation_m: f64) -> Separation {
     }
 }
 
-/// The sim times of SET_POSITION_TARGET_GLOBAL_INT frames in a `.tlog`
+/// The sim times of SET_POSITION_TARGET_LOCAL_NED and _GLOBAL_INT frames in a `.tlog`
 /// (8-byte big-endian µs Unix time before each frame), relative to
 /// `start_unix_s`, that vehicle `sysid`'s autopilot received (target it,
 /// from another component).
@@ -532,10 +533,12 @@ pub fn setpoint_times_from_tlog(
             if msgid == 86 && frame[6] != 1 {
                 let mut dec = crate::net::frame::FrameDecoder::new();
                 dec.push(frame);
-                if let Some(fr) = dec.next_frame()
-                    && let MavMessage::SET_POSITION_TARGET_GLOBAL_INT(d) = &fr.message
-                    && d.target_system == sysid
-                {
+                let target = match dec.next_frame().map(|fr| fr.message) {
+                    Some(MavMessage::SET_POSITION_TARGET_GLOBAL_INT(d)) => Some(d.target_system),
+                    Some(MavMessage::SET_POSITION_TARGET_LOCAL_NED(d)) => Some(d.target_system),
+                    _ => None,
+                };
+                if target == Some(sysid) {
                     out.push(t_us as f64 * 1e-6 - start_unix_s);
                 }
             }
