@@ -1,6 +1,7 @@
 //! The whole per-frame direction-finding pipeline on the default array (16
 //! elements), 256 snapshots, 3 IFC beacons (the paper's case 1), leader expected —
-//! and its stages, to see where the time goes.
+//! and its stages, to see where the time goes; and the code-aided pipeline with 20
+//! beacons of distinct codes at 2 samples per chip (the bridge's rate).
 //!
 //! Two clocks: criterion's wall clock, and the calling thread's CPU time
 //! (`CLOCK_THREAD_CPUTIME_ID`, group `cpu/…`), which is the time on one core and does
@@ -9,7 +10,9 @@
 
 use companion::df::covariance::{CovarianceWorkspace, sample_covariance_into};
 use companion::df::identify::{CodeCorrelator, IdentifyConfig};
-use companion::df::{CMatrix, DfConfig, DfPipeline, HermitianEigen, Music2d, MusicConfig};
+use companion::df::{
+    CMatrix, CodeAided, DfConfig, DfPipeline, HermitianEigen, Music2d, MusicConfig,
+};
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{Criterion, criterion_group, criterion_main};
 use rf_model::{ArrayGeometry, Direction, IfcId, Noise, Source, SynthConfig, Waveform, synthesize};
@@ -28,6 +31,22 @@ fn frame() -> (ArrayGeometry, rf_model::Snapshots) {
     let cfg = SynthConfig::new(1.0e6, 1.0e6, Noise::PowerDbm(0.0));
     let x = synthesize(&array, &sources, &cfg, 256, 1).expect("valid synthesis");
     (array, x)
+}
+
+/// 20 beacons of distinct codes (IFC 2.1 ..= 3.4), 0–10 dB per element, directions
+/// spread over the circle and −20°..30° in elevation, 2 samples per chip, K = 256.
+fn frame20() -> (ArrayGeometry, rf_model::Snapshots, IfcId) {
+    let array = ArrayGeometry::default_airframe();
+    let sources: Vec<Source> = (0..20)
+        .map(|i| {
+            let id = IfcId::from_code_index(1 + i).expect("family index");
+            let dir = Direction::new(18.0 * i as f64 + 5.0, -20.0 + (i * 37 % 50) as f64);
+            Source::new(dir, (i * 7 % 11) as f64, Waveform::Ifc { id })
+        })
+        .collect();
+    let cfg = SynthConfig::new(2.0e6, 1.0e6, Noise::PowerDbm(0.0));
+    let x = synthesize(&array, &sources, &cfg, 256, 3).expect("valid synthesis");
+    (array, x, IfcId::from_code_index(1).expect("IFC 2.1"))
 }
 
 /// The calling thread's CPU time, nanoseconds.
@@ -101,6 +120,35 @@ fn bench_cpu(c: &mut Criterion<ThreadCpuTime>) {
     .expect("correlator");
     c.bench_function("cpu/code correlation, 1 source, 254 phases", |b| {
         b.iter(|| black_box(corr.correlate_series(black_box(&ws.series), &w)))
+    });
+
+    let (array, x20, leader) = frame20();
+    let config = DfConfig {
+        expected_ifc: Some(leader),
+        samples_per_chip: 2.0,
+        ..DfConfig::default()
+    };
+    let mut pipeline = DfPipeline::new(&array, config).expect("valid pipeline");
+    assert!(
+        pipeline.process(&x20).expect("frame").leader.is_some(),
+        "the bench frame names its leader"
+    );
+    c.bench_function("cpu/pipeline 16 el, 256 snap, 20 beacons, code-aided", |b| {
+        b.iter(|| black_box(pipeline.process(black_box(&x20)).expect("frame")))
+    });
+    let mut ws = CovarianceWorkspace::new(16, 256);
+    let mut r = CMatrix::zeros(16, 16);
+    sample_covariance_into(&x20, &mut ws, &mut r).expect("block");
+    let mut coded = CodeAided::new(&array, leader, 2, 1e-6).expect("estimator");
+    let mut music = Music2d::new(&array, MusicConfig::default()).expect("grid");
+    c.bench_function("cpu/stage: code-aided leader, 20 beacons", |b| {
+        b.iter(|| {
+            black_box(
+                coded
+                    .process(black_box(&ws.series), &r, &mut music, -60.0, 60.0)
+                    .expect("frame"),
+            )
+        })
     });
 }
 

@@ -2,7 +2,7 @@
 //! recording (`companion doa`). The recording is streamed, so its length is bounded
 //! by the disk, not by memory.
 
-use crate::df::{DfConfig, DfError, DfPipeline, FrameResult};
+use crate::df::{DfConfig, DfError, DfPipeline, Estimator, FrameResult};
 use rf_model::ArrayGeometry;
 use rf_model::sigmf::{SigmfError, SigmfReader};
 use std::io::Write;
@@ -151,7 +151,11 @@ pub fn run(
                         },
                     )?;
                 } else {
-                    writeln!(out, "{}", text_line(sample_start, &result))?;
+                    writeln!(
+                        out,
+                        "{}",
+                        text_line(sample_start, &result, df.expected_ifc.is_some())
+                    )?;
                 }
             }
             Err(e) => {
@@ -174,12 +178,19 @@ pub fn run(
     Ok(stats)
 }
 
+fn estimator_name(e: Estimator) -> &'static str {
+    match e {
+        Estimator::CodeAided => "code-aided",
+        Estimator::Music => "music",
+    }
+}
+
 fn json_line(out: &mut impl Write, value: &impl serde::Serialize) -> std::io::Result<()> {
     serde_json::to_writer(&mut *out, value).map_err(std::io::Error::from)?;
     writeln!(out)
 }
 
-fn text_line(sample_start: u64, r: &FrameResult) -> String {
+fn text_line(sample_start: u64, r: &FrameResult, expected: bool) -> String {
     let mut s = format!("sample {sample_start:>10}: {} source(s)", r.num_sources);
     for src in &r.sources {
         s += &format!(
@@ -190,11 +201,22 @@ fn text_line(sample_start: u64, r: &FrameResult) -> String {
     match &r.leader {
         Some(l) => {
             s += &format!(
-                "  | leader IFC {} at az {:.2}° el {:.2}°: ρ {:.3}, SINR {:.1} dB, confidence {:.2}",
-                l.ifc, l.dir.az_deg, l.dir.el_deg, l.correlation, l.sinr_db, l.confidence
-            )
+                "  | leader IFC {} at az {:.2}° ± {:.2}° el {:.2}° ± {:.2}° ({}): ρ {:.3}, SINR {:.1} dB, confidence {:.2}",
+                l.ifc,
+                l.dir.az_deg,
+                l.az_std_deg,
+                l.dir.el_deg,
+                l.el_std_deg,
+                estimator_name(l.estimator),
+                l.correlation,
+                l.sinr_db,
+                l.confidence
+            );
+            if !r.beacons.is_empty() {
+                s += &format!(", {} beacon(s) by code", r.beacons.len());
+            }
         }
-        None if r.correlations.is_empty() => {}
+        None if !expected => {}
         None => s += "  | no leader",
     }
     s

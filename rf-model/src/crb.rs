@@ -1,4 +1,9 @@
-//! The stochastic (unconditional) Cramér–Rao bound on azimuth and elevation.
+//! Cramér–Rao bounds on azimuth and elevation: the stochastic (unconditional) bound
+//! for sources of unknown waveform ([`stochastic_crb`]), and the deterministic bound
+//! for a source of known waveform among others of known waveform
+//! ([`known_waveform_crb`], the code-aided leader's).
+//!
+//! Stochastic bound:
 //!
 //! For d uncorrelated sources with powers p_i (matrix S = diag p), noise power σ² per
 //! element and K snapshots, with A = [a(θ_1) … a(θ_d)], R = A·S·Aᴴ + σ²·I,
@@ -125,6 +130,116 @@ pub fn stochastic_crb(
             el_std_deg: var[d + i].sqrt().to_degrees(),
         })
         .collect())
+}
+
+/// A source of known waveform for [`known_waveform_crb`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct KnownSource {
+    /// Direction of arrival.
+    pub dir: Direction,
+    /// Received power per unit-gain element, linear (the noise power's unit).
+    pub power: f64,
+    /// Its baseband waveform over the block, unit modulus (a ±1 spreading code as
+    /// received: chip ⌊n·R_c/f_s + φ⌋ of the code at sample n), K samples.
+    pub waveform: Vec<C64>,
+}
+
+/// Deterministic Cramér–Rao bound on the direction of `sources[target]` when every
+/// source's waveform is known and its complex amplitude is not, in white noise of
+/// `noise_power` per element:
+///
+/// `x(n) = Σ_k α_k·a(θ_k)·s_k(n) + w(n)`, w ~ CN(0, σ²I), |α_k|² = power_k.
+///
+/// Unknowns: the target's (az, el) and every source's complex amplitude (the others'
+/// directions are taken as known: a looser bound would let them move too; their
+/// amplitudes are nuisance parameters, and since x is linear in them their powers do
+/// not enter, only their waveforms' correlation with the target's and their steering
+/// vectors). With D = [vec(∂a/∂az·s_T), vec(∂a/∂el·s_T)] over the K·M samples and
+/// B = [vec(a_k·s_k)]_k,
+///
+/// `FIM = (2·|α_T|²/σ²)·Re{Dᴴ·(I − B(BᴴB)⁻¹Bᴴ)·D}`,
+///
+/// every inner product a steering-vector product times the waveforms' Gram entry
+/// `G_kl = Σₙ s̄_k(n)·s_l(n)`. For one source it is the single-snapshot-model bound
+/// `2K·p/σ²·Re{∂aᴴ(I − aaᴴ/‖a‖²)∂a}`; for waveforms orthogonal over the block the
+/// others drop out (Li & Compton, "Maximum likelihood angle estimation for signals
+/// with known waveforms", IEEE TSP 41(9), 1993).
+pub fn known_waveform_crb(
+    array: &ArrayGeometry,
+    sources: &[KnownSource],
+    noise_power: f64,
+    target: usize,
+) -> Result<CrbEntry, CrbError> {
+    if sources.is_empty() {
+        return Err(CrbError::NoSources);
+    }
+    let positive = |what, value: f64| {
+        if value.is_finite() && value > 0.0 {
+            Ok(())
+        } else {
+            Err(CrbError::OutOfRange { what, value })
+        }
+    };
+    positive("noise power", noise_power)?;
+    positive("target index + 1", (target + 1) as f64)?;
+    if target >= sources.len() {
+        return Err(CrbError::OutOfRange {
+            what: "target index",
+            value: target as f64,
+        });
+    }
+    let k = sources[target].waveform.len();
+    positive("snapshots", k as f64)?;
+    for s in sources {
+        positive("source power", s.power)?;
+        if s.waveform.len() != k {
+            return Err(CrbError::OutOfRange {
+                what: "waveform length (all must match the target's)",
+                value: s.waveform.len() as f64,
+            });
+        }
+    }
+    let n = sources.len();
+    let gram = DMatrix::<C64>::from_fn(n, n, |i, j| {
+        sources[i]
+            .waveform
+            .iter()
+            .zip(&sources[j].waveform)
+            .map(|(a, b)| a.conj() * b)
+            .sum()
+    });
+    let steer: Vec<DVector<C64>> = sources.iter().map(|s| array.steering(&s.dir)).collect();
+    let (da, de) = array.steering_derivatives(&sources[target].dir);
+    let d = [da, de];
+    let gtt = gram[(target, target)];
+    // BᴴB, DᴴB, DᴴD.
+    let bb = DMatrix::<C64>::from_fn(n, n, |i, j| steer[i].dotc(&steer[j]) * gram[(i, j)]);
+    let db = DMatrix::<C64>::from_fn(2, n, |p, j| d[p].dotc(&steer[j]) * gram[(target, j)]);
+    let dd = DMatrix::<C64>::from_fn(2, 2, |p, q| d[p].dotc(&d[q]) * gtt);
+    let bb_inv = bb.try_inverse().ok_or(CrbError::Singular)?;
+    let schur = &dd - &db * bb_inv * db.adjoint();
+    let scale = 2.0 * sources[target].power / noise_power;
+    let fim = DMatrix::<f64>::from_fn(2, 2, |i, j| scale * schur[(i, j)].re);
+    let max_diag = fim[(0, 0)].max(fim[(1, 1)]);
+    let seen: Vec<usize> = (0..2)
+        .filter(|&i| fim[(i, i)] > UNIDENTIFIABLE_REL * max_diag)
+        .collect();
+    let mut var = [f64::INFINITY; 2];
+    if !seen.is_empty() {
+        let sub = DMatrix::from_fn(seen.len(), seen.len(), |i, j| fim[(seen[i], seen[j])]);
+        let inv = sub.cholesky().ok_or(CrbError::Singular)?.inverse();
+        for (c, &i) in seen.iter().enumerate() {
+            let v = inv[(c, c)];
+            if !(v.is_finite() && v > 0.0) {
+                return Err(CrbError::Singular);
+            }
+            var[i] = v;
+        }
+    }
+    Ok(CrbEntry {
+        az_std_deg: var[0].sqrt().to_degrees(),
+        el_std_deg: var[1].sqrt().to_degrees(),
+    })
 }
 
 /// Null-to-null widths of the conventional (phased-sum) beam steered at `dir`.
@@ -289,6 +404,73 @@ mod tests {
             stochastic_crb(&arr, &[(d, 1.0), (d, 1.0)], 1.0, 10),
             Err(CrbError::Singular)
         );
+    }
+
+    fn code_waveform(index: usize, phase_chips: f64, k: usize) -> Vec<C64> {
+        let chips = crate::ifc::gold_code(index).expect("code");
+        (0..k)
+            .map(|n| {
+                let c = (n as f64 * 0.5 + phase_chips).floor() as usize % chips.len();
+                C64::new(f64::from(chips[c]), 0.0)
+            })
+            .collect()
+    }
+
+    /// One source on a half-wavelength ULA: `σ²_θ = 1/(2K·SNR·π²cos²θ·M(M²−1)/12)`
+    /// (element i has phase π·i·sin θ, so ∂a/∂θ = jπi·cos θ·a; P⊥ removes the mean
+    /// of i, leaving Σ(i − ī)² = M(M² − 1)/12); the elevation is unseen.
+    #[test]
+    fn known_waveform_bound_of_one_source_matches_the_closed_form() {
+        let (m, k, snr, az) = (8usize, 256usize, 2.0f64, 25.0f64);
+        let src = KnownSource {
+            dir: Direction::new(az, 0.0),
+            power: snr,
+            waveform: code_waveform(5, 3.3, k),
+        };
+        let crb = known_waveform_crb(&ula(m), &[src], 1.0, 0).expect("bound");
+        let mf = m as f64;
+        let c = std::f64::consts::PI * az.to_radians().cos();
+        let var = 1.0 / (2.0 * k as f64 * snr * c * c * mf * (mf * mf - 1.0) / 12.0);
+        let want = var.sqrt().to_degrees();
+        assert!((crb.az_std_deg - want).abs() < 1e-9 * want, "{crb:?} vs {want}");
+        assert!(crb.el_std_deg.is_infinite());
+    }
+
+    /// Other coded sources are nuisance: the bound can only grow with them, stays
+    /// within a few percent for Gold codes (cross-correlation ≤ 17/127 per period),
+    /// and a source with the target's very waveform from another direction costs more.
+    #[test]
+    fn other_codes_cost_little_and_the_same_code_costs_more() {
+        let arr = ArrayGeometry::default_airframe();
+        let k = 256;
+        let target = KnownSource {
+            dir: Direction::new(40.0, 5.0),
+            power: 1.0,
+            waveform: code_waveform(3, 10.0, k),
+        };
+        let alone = known_waveform_crb(&arr, std::slice::from_ref(&target), 1.0, 0).unwrap();
+        let mut all = vec![target.clone()];
+        for i in 0..19 {
+            all.push(KnownSource {
+                dir: Direction::new(10.0 + 17.0 * i as f64, -15.0 + 2.5 * i as f64),
+                power: 10.0,
+                waveform: code_waveform(10 + i, 7.7 * i as f64, k),
+            });
+        }
+        let among = known_waveform_crb(&arr, &all, 1.0, 0).unwrap();
+        for (a, b) in [
+            (alone.az_std_deg, among.az_std_deg),
+            (alone.el_std_deg, among.el_std_deg),
+        ] {
+            assert!(b >= a * (1.0 - 1e-12) && b < 1.1 * a, "{a} → {b}");
+        }
+        let twin = KnownSource {
+            dir: Direction::new(55.0, 5.0),
+            power: 1.0,
+            waveform: target.waveform.clone(),
+        };
+        let with_twin = known_waveform_crb(&arr, &[target, twin], 1.0, 0).unwrap();
+        assert!(with_twin.az_std_deg > 1.2 * alone.az_std_deg, "{with_twin:?}");
     }
 
     #[test]

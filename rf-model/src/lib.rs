@@ -22,7 +22,10 @@ pub mod sigmf;
 pub mod synth;
 
 pub use array::{ConfigError, load_airframe_array, parse_airframe_array};
-pub use crb::{Beamwidth, CrbEntry, CrbError, null_to_null_beamwidth_deg, stochastic_crb};
+pub use crb::{
+    Beamwidth, CrbEntry, CrbError, KnownSource, known_waveform_crb, null_to_null_beamwidth_deg,
+    stochastic_crb,
+};
 pub use geometry::{ArrayGeometry, Direction, Element, SPEED_OF_LIGHT_MPS};
 pub use ifc::{IfcCode, IfcError, IfcId};
 pub use sigmf::{SigmfError, SigmfMeta, SigmfReader, SigmfWriter, SourceAnnotation};

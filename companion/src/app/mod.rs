@@ -892,6 +892,9 @@ impl App {
                 ifc: l.ifc.to_string(),
                 sinr_db: l.sinr_db,
                 correlation: l.correlation,
+                estimator: l.estimator,
+                az_std_deg: l.az_std_deg,
+                el_std_deg: l.el_std_deg,
                 // Without an own state this frame's fix never reached the guidance.
                 range_m: own.and(self.guidance.fix_range_m()),
             }

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::df::mvdr::gain_db;
-use crate::df::{BeamPattern, CVector, HermitianEigen, Music2d, MusicConfig};
+use crate::df::{BeamPattern, CVector, Estimator, HermitianEigen, Music2d, MusicConfig};
 use rf_model::{ArrayGeometry, Direction};
 
 /// One source in a frame line.
@@ -32,6 +32,12 @@ pub struct LeaderRecord {
     pub ifc: String,
     pub sinr_db: f64,
     pub correlation: f64,
+    /// Which estimator gave the direction (`"code-aided"` or `"music"`).
+    pub estimator: Estimator,
+    /// The direction's standard deviations from the Fisher information, degrees
+    /// (body frame; null when the array cannot see that angle).
+    pub az_std_deg: f64,
+    pub el_std_deg: f64,
     /// Range the guidance took for this fix (RSSI / GPS fusion), m; none when the
     /// fix was not used (gated, or no leader track yet).
     pub range_m: Option<f64>,

@@ -100,8 +100,16 @@ pub struct LeaderEstimate {
     pub mirrored: bool,
     /// `(ρ − max(threshold, ρ_runner_up)) / (1 − threshold)`, clamped to [0, 1]: 0 at
     /// the threshold or when another source correlates as well, 1 for a perfect,
-    /// unique match.
+    /// unique match. Code-aided: `(T − threshold)/(1 − threshold)` of its acquisition
+    /// statistic T (see `coded`).
     pub confidence: f64,
+    /// Which estimator gave `dir`.
+    pub estimator: super::pipeline::Estimator,
+    /// Standard deviations of `dir` from the Fisher information of the leader's known
+    /// waveform against the interference-plus-noise covariance, degrees (infinite
+    /// when the array cannot see that angle).
+    pub az_std_deg: f64,
+    pub el_std_deg: f64,
 }
 
 /// Peak correlation of one source.
@@ -448,6 +456,9 @@ pub fn identify_with(
             code_power: 0.0, // from its signature, below
             mirrored: false,
             confidence,
+            estimator: super::pipeline::Estimator::Music,
+            az_std_deg: f64::INFINITY,
+            el_std_deg: f64::INFINITY,
         })
     });
     // The leader's beam as reported: the same constraints, adapted to interference and
@@ -477,6 +488,12 @@ pub fn identify_with(
             }
         }
         l.code_power = a.dotc(&h).norm_sqr() / a.norm_squared().powi(2).max(1e-300);
+        if let Some(w_inv) = r_in.clone().try_inverse() {
+            let manifold = super::coded::Manifold::new(search.geometry);
+            let k = series.nrows() as f64;
+            (l.az_std_deg, l.el_std_deg, _) =
+                super::coded::fisher_std_deg(&manifold, &l.dir, &h, &w_inv, k);
+        }
         nulls.clear();
         nulls.extend(
             steering

@@ -8,7 +8,12 @@
 //! - [`music`]: 2-D (azimuth, elevation) MUSIC on any geometry with refinement.
 //! - [`ula`]: 1-D MUSIC with its cone ambiguity, root-MUSIC and ESPRIT for a ULA.
 //! - [`mvdr`]: MVDR and LCMV beamformers, beam patterns, output SINR.
-//! - [`identify`]: leader identification by its IFC spreading code.
+//! - [`gold`]: every code of the IFC family at every code phase at once (fast
+//!   m-sequence transform).
+//! - [`coded`]: the code-aided leader: acquisition of every code, joint signatures,
+//!   known-waveform ML direction with its Fisher accuracy.
+//! - [`identify`]: leader identification among MUSIC sources by its IFC spreading
+//!   code (the fallback at a fractional number of samples per chip).
 //! - [`crb`]: the stochastic Cramér–Rao bound.
 //! - [`pipeline`]: the whole per-frame chain with preallocated buffers.
 //!
@@ -16,10 +21,12 @@
 //! +x towards +y in [0, 360), elevation above the body x–y plane, steering vector
 //! `a_k = exp(+j·2π·(p_k·u)/λ)`.
 
+pub mod coded;
 pub mod covariance;
 pub mod crb;
 pub mod detect;
 pub mod eig;
+pub mod gold;
 pub mod identify;
 pub mod music;
 pub mod mvdr;
@@ -33,7 +40,8 @@ pub use eig::HermitianEigen;
 pub use identify::{Identification, IdentifyConfig, LeaderEstimate, identify_leader};
 pub use music::{Music2d, MusicConfig, MusicPeak};
 pub use mvdr::{BeamPattern, lcmv_weights, mvdr_weights};
-pub use pipeline::{DfConfig, DfPipeline, FrameResult, SourceEstimate};
+pub use coded::{CodeAided, CodedBeacon};
+pub use pipeline::{DfConfig, DfPipeline, Estimator, FrameResult, SourceEstimate};
 
 use rf_model::{C64, Cf32};
 

@@ -1,7 +1,13 @@
 //! The per-frame direction-finding chain with preallocated buffers:
-//! covariance → source count → 2-D MUSIC with refinement → source powers →
-//! LCMV beam on each source → leader identification by code.
+//! covariance → source count → 2-D MUSIC with refinement → source powers, and, when a
+//! leader's code is expected, the code-aided leader (see [`super::coded`]): every
+//! code of the family acquired, the present ones' signatures estimated jointly, the
+//! leader's direction by the known-waveform ML estimator, its beam adapted to
+//! everything but it. At a sample rate that is not a whole number of samples per
+//! chip the leader is instead identified among the MUSIC sources by its code
+//! (see [`super::identify`]).
 
+use super::coded::{CodeAided, CodedBeacon};
 use super::covariance::{CovarianceWorkspace, centro_symmetric_exchange, forward_backward};
 use super::detect::{SourceCount, count_sources, max_resolvable};
 use super::eig::HermitianEigen;
@@ -9,6 +15,7 @@ use super::identify::{
     CodeCorrelator, IdentifyConfig, LeaderEstimate, LeaderSearch, identify_with,
 };
 use super::music::{Music2d, MusicConfig};
+use super::mvdr::{lcmv_weights_with, loaded_cholesky};
 use super::{CMatrix, CVector, DfError, Snapshots, sample_covariance_into};
 use rf_model::{ArrayGeometry, C64, Direction, IfcId};
 
@@ -51,12 +58,25 @@ impl Default for DfConfig {
     }
 }
 
+/// Which estimator produced a direction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Estimator {
+    /// The known-waveform ML estimate from the beacon's code (`"code-aided"`).
+    CodeAided,
+    /// A 2-D MUSIC peak (`"music"`).
+    Music,
+}
+
 /// One estimated source.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct SourceEstimate {
     /// Direction of arrival, body frame.
     #[serde(flatten)]
     pub dir: Direction,
+    /// Where `dir` comes from: MUSIC, or the code-aided leader estimate that took the
+    /// place of the MUSIC peak nearest it (or was added when none was near).
+    pub estimator: Estimator,
     /// MUSIC pseudo-spectrum at the peak, dB (fit to the signal subspace, not power).
     pub spectrum_db: f64,
     /// Least-squares power per element, dBm when samples are scaled so that |x|² is
@@ -73,6 +93,9 @@ pub struct FrameResult {
     pub sources: Vec<SourceEstimate>,
     /// The leader, when a code is expected and a source carries it.
     pub leader: Option<LeaderEstimate>,
+    /// The beacons the code-aided pass confirmed (every code of the family is
+    /// searched), strongest first; empty without an expected code.
+    pub beacons: Vec<CodedBeacon>,
     /// The count the criterion (or the fixed setting) gave; `sources` can hold fewer
     /// when the spectrum has fewer distinct peaks in the search region.
     #[serde(skip)]
@@ -101,7 +124,12 @@ pub struct DfPipeline {
     r: CMatrix,
     music: Music2d,
     correlator: Option<CodeCorrelator>,
+    coded: Option<CodeAided>,
 }
+
+/// A MUSIC source this close to the code-aided leader is the leader: it takes the
+/// leader's direction and gets no null, deg.
+const LEADER_MATCH_DEG: f64 = 5.0;
 
 impl DfPipeline {
     /// Build the pipeline: validates the configuration, precomputes the MUSIC
@@ -138,6 +166,18 @@ impl DfPipeline {
             })?),
             None => None,
         };
+        // Code-aided at a whole number of samples per chip (the chip sums of
+        // `gold` need it); MUSIC-first identification otherwise.
+        let spc = config.samples_per_chip.round();
+        let coded = match config.expected_ifc {
+            Some(id) if (config.samples_per_chip - spc).abs() < 1e-9 => Some(CodeAided::new(
+                geometry,
+                id,
+                spc as usize,
+                config.false_alarm_prob,
+            )?),
+            _ => None,
+        };
         Ok(Self {
             geometry: geometry.clone(),
             config,
@@ -146,6 +186,7 @@ impl DfPipeline {
             r: CMatrix::zeros(m, m),
             music: Music2d::new(geometry, config.music)?,
             correlator,
+            coded,
         })
     }
 
@@ -174,6 +215,8 @@ impl DfPipeline {
             });
         }
         sample_covariance_into(x, &mut self.cov_ws, &mut self.r)?;
+        // The code-aided pass whitens by the plain sample covariance.
+        let plain_r = self.exchange.as_ref().map(|_| self.r.clone());
         if let Some(j) = &self.exchange {
             self.r = forward_backward(&self.r, j);
         }
@@ -200,14 +243,30 @@ impl DfPipeline {
         let powers = ls_powers(&self.r, &steering, noise_power);
         let mut order: Vec<usize> = (0..peaks.len()).collect();
         order.sort_by(|&a, &b| powers[b].total_cmp(&powers[a]));
-        let sources: Vec<SourceEstimate> = order
+        let mut sources: Vec<SourceEstimate> = order
             .iter()
             .map(|&i| SourceEstimate {
                 dir: peaks[i].dir,
+                estimator: Estimator::Music,
                 spectrum_db: peaks[i].spectrum_db,
                 power_dbm: 10.0 * powers[i].max(1e-30).log10(),
             })
             .collect();
+        if self.coded.is_some() {
+            let r = plain_r.as_ref().unwrap_or(&self.r).clone();
+            let (leader, beacons, leader_weights) = self.code_aided(&r, &es, &mut sources)?;
+            return Ok(FrameResult {
+                num_sources: sources.len(),
+                sources,
+                leader,
+                beacons,
+                detected_sources: count,
+                eigenvalues: eig.values,
+                noise_power,
+                correlations: Vec::new(),
+                leader_weights,
+            });
+        }
         let steering: Vec<CVector> = order.iter().map(|&i| steering[i].clone()).collect();
         let dirs: Vec<Direction> = sources.iter().map(|s| s.dir).collect();
 
@@ -230,12 +289,97 @@ impl DfPipeline {
             num_sources: sources.len(),
             sources,
             leader,
+            beacons: Vec::new(),
             detected_sources: count,
             eigenvalues: eig.values,
             noise_power,
             correlations,
             leader_weights,
         })
+    }
+}
+
+impl DfPipeline {
+    /// The code-aided leader (see [`super::coded`]), merged into `sources`: the MUSIC
+    /// source nearest it (within [`LEADER_MATCH_DEG`]) takes its direction, or it is
+    /// added; its beam has unit gain on it and nulls on the other sources, adapted to
+    /// the covariance of everything but the leader.
+    #[allow(clippy::type_complexity)]
+    fn code_aided(
+        &mut self,
+        r: &CMatrix,
+        es: &CMatrix,
+        sources: &mut Vec<SourceEstimate>,
+    ) -> Result<(Option<LeaderEstimate>, Vec<CodedBeacon>, Option<CVector>), DfError> {
+        let coded = self.coded.as_mut().expect("code-aided pipeline");
+        let res = coded.process(
+            &self.cov_ws.series,
+            r,
+            &mut self.music,
+            self.config.music.el_min_deg,
+            self.config.music.el_max_deg,
+        )?;
+        let Some(fit) = res.leader else {
+            return Ok((None, res.beacons, None));
+        };
+        let a = self.geometry.steering(&fit.dir);
+        let code_power = a.dotc(&fit.signature).norm_sqr() / a.norm_squared().powi(2).max(1e-300);
+        let power_dbm = 10.0 * code_power.max(1e-30).log10();
+        let nearest = sources
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (i, s.dir.angle_to_deg(&fit.dir)))
+            .filter(|&(_, d)| d < LEADER_MATCH_DEG)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(i, _)| i);
+        let entry = SourceEstimate {
+            dir: fit.dir,
+            estimator: Estimator::CodeAided,
+            spectrum_db: self.music.spectrum_db_at(es, &fit.dir),
+            power_dbm,
+        };
+        if let Some(i) = nearest {
+            sources.remove(i);
+        }
+        let at = sources
+            .iter()
+            .position(|s| s.power_dbm < power_dbm)
+            .unwrap_or(sources.len());
+        sources.insert(at, entry);
+        let nulls: Vec<CVector> = sources
+            .iter()
+            .enumerate()
+            .filter(|&(i, s)| i != at && s.dir.angle_to_deg(&fit.dir) >= LEADER_MATCH_DEG)
+            .map(|(_, s)| self.geometry.steering(&s.dir))
+            .collect();
+        let chol_in = loaded_cholesky(&fit.r_in, self.config.loading_rel)?;
+        let weights = match lcmv_weights_with(&chol_in, &a, &nulls) {
+            Ok(w) => w,
+            Err(_) => {
+                // More nulls than the array holds, or a null on the leader: MVDR.
+                let ri_a = chol_in.solve(&a);
+                let den = a.dotc(&ri_a);
+                ri_a / den
+            }
+        };
+        let sinr = fit.amplitude.norm_sqr() * a.dotc(&chol_in.solve(&a)).re.max(0.0);
+        let rho2 = sinr / (1.0 + sinr);
+        let confidence = ((fit.detection - fit.threshold) / (1.0 - fit.threshold)).clamp(0.0, 1.0);
+        let leader = LeaderEstimate {
+            source_index: at,
+            dir: fit.dir,
+            ifc: self.config.expected_ifc.expect("code-aided has a code"),
+            correlation: rho2.sqrt(),
+            code_phase: fit.code_phase,
+            sinr_db: 10.0 * sinr.max(1e-30).log10(),
+            code_power,
+            mirrored: fit.mirrored,
+            confidence,
+            estimator: Estimator::CodeAided,
+            az_std_deg: fit.az_std_deg,
+            el_std_deg: fit.el_std_deg,
+        };
+        Ok((Some(leader), res.beacons, Some(weights)))
     }
 }
 
