@@ -82,10 +82,12 @@ fn run_trial(array: &ArrayGeometry, seed: u64) -> Option<Trial> {
     };
     let mut df = DfPipeline::new(array, config).expect("pipeline");
     let frame = df.process(&x).expect("frame");
+    if frame.leader.is_none() { eprintln!("DBG seed {seed} missed: p {:.1} beacons {}", sources[leader].power_dbm, frame.beacons.len()); }
     let l = frame.leader?;
     assert_eq!(l.estimator, Estimator::CodeAided);
     assert_eq!(frame.sources[l.source_index].estimator, Estimator::CodeAided);
     let truth = sources[leader].dir;
+    if l.dir.angle_to_deg(&truth) > 0.8 { eprintln!("DBG seed {seed} err {:.2} truth {:?} est {:?} p {:.1} crb {:?} std {:.2} {:.2} beacons {} mirrored {}", l.dir.angle_to_deg(&truth), truth, l.dir, sources[leader].power_dbm, crb, l.az_std_deg, l.el_std_deg, frame.beacons.len(), l.mirrored); }
     Some(Trial {
         err_deg: l.dir.angle_to_deg(&truth),
         az_err: wrap_deg_180(l.dir.az_deg - truth.az_deg),

@@ -56,7 +56,11 @@ const STARTS: usize = 2;
 const REFINE_TOL_DEG: f64 = 1e-5;
 const MAX_REFINE_ITER: usize = 30;
 /// Pruning passes of the joint regression.
-const MAX_PRUNE_PASSES: usize = 6;
+const MAX_PRUNE_PASSES: usize = 8;
+/// False-alarm probability per frame of noise of the acquisition's candidate list.
+const CANDIDATE_PFA: f64 = 0.1;
+/// At most this many candidates enter the joint test (strongest first).
+const MAX_CANDIDATES: usize = 48;
 
 /// A beacon found by its code.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -199,64 +203,38 @@ impl CodeAided {
                 }
             }
         }
-        let chol = r.clone().cholesky().ok_or(DfError::SingularCovariance {
-            min_eig: 0.0,
-            max_eig: r.trace().re,
-        })?;
-        let l = chol.l();
-        self.sums_w.clear();
-        self.sums_w.resize(s * CODE_LEN * m2, 0.0);
-        let mut w = vec![C64::default(); m];
-        for col in 0..s * CODE_LEN {
-            let x = &self.sums_x[col * m..(col + 1) * m];
-            for i in 0..m {
-                let mut acc = x[i];
-                for j in 0..i {
-                    acc -= l[(i, j)] * w[j];
-                }
-                w[i] = acc / l[(i, i)];
-            }
-            let out = &mut self.sums_w[col * m2..(col + 1) * m2];
-            for i in 0..m {
-                out[i] = w[i].re as f32;
-                out[m + i] = w[i].im as f32;
-            }
-        }
-        let k2 = (k * k) as f64;
-        let peaks: Vec<(usize, f64, usize)> = self
-            .bank
-            .search(&self.sums_w, m2)
-            .iter()
-            .enumerate()
-            .map(|(c, p)| (c, p.energy / k2, p.phase_samples))
-            .collect();
         let t_acq = self.quantile(m, k - m, p_cell);
-        let mut cand: Vec<(usize, f64, usize)> =
-            peaks.into_iter().filter(|p| p.1 > t_acq).collect();
-        cand.sort_by(|a, b| b.1.total_cmp(&a.1));
-        cand.truncate(k - 2 * m);
-
-        // 2. Joint regression, pruning codes that only leakage carried.
-        let mut fit = None;
-        for _ in 0..MAX_PRUNE_PASSES {
-            if cand.is_empty() {
-                break;
+        let sums_x = std::mem::take(&mut self.sums_x);
+        let found = self.acquire(&sums_x, r, k as f64 * k as f64, m, k - m, &[]);
+        self.sums_x = sums_x;
+        let found = found?;
+        let mut confirmed = self.confirm(found, r, k, p_cell)?;
+        // The leader not among them: look again on the residual, whitened by what
+        // is left once the confirmed codes are removed (successive cancellation: a
+        // weak beacon among strong ones has little of its energy in the row space of
+        // the whole block, much in the residual's).
+        if let Some((cand, fit)) = &confirmed {
+            let d = cand.len();
+            let residual = self.residual_sums(cand, &fit.h, m, k);
+            let q = &fit.e / C64::new((k - d) as f64, 0.0);
+            let more = self.acquire(
+                &residual,
+                &q,
+                ((k - d) * k) as f64,
+                m,
+                k - d - m,
+                cand,
+            )?;
+            if !more.is_empty() {
+                let mut all = cand.clone();
+                all.extend(more);
+                all.truncate((k - 2 * m).min(MAX_CANDIDATES));
+                if let Some(c) = self.confirm(all, r, k, p_cell)? {
+                    confirmed = Some(c);
+                }
             }
-            let j = self.joint(&cand, r, k)?;
-            let t_ver = self.quantile(m, k - cand.len() - m + 1, p_cell);
-            let keep: Vec<bool> = j.stat.iter().map(|&u| u > t_ver).collect();
-            if keep.iter().all(|&x| x) {
-                fit = Some(j);
-                break;
-            }
-            cand = cand
-                .iter()
-                .zip(&keep)
-                .filter(|(_, k)| **k)
-                .map(|(c, _)| *c)
-                .collect();
         }
-        let Some(fit) = fit else {
+        let Some((cand, fit)) = confirmed else {
             return Ok(CodeAidedResult::default());
         };
         let mut beacons: Vec<CodedBeacon> = cand
@@ -344,6 +322,122 @@ impl CodeAided {
                 r_in,
             }),
         })
+    }
+
+    /// Candidates from chip sums `sums` (`[(q·127 + m)·M + i]`) whitened by `cov`:
+    /// every code not in `exclude` whose statistic `energy/norm` passes the loose
+    /// Beta(a, b) threshold, strongest first, at most [`MAX_CANDIDATES`].
+    fn acquire(
+        &mut self,
+        sums: &[C64],
+        cov: &CMatrix,
+        norm: f64,
+        a: usize,
+        b: usize,
+        exclude: &[(usize, f64, usize)],
+    ) -> Result<Vec<(usize, f64, usize)>, DfError> {
+        let m = cov.nrows();
+        let m2 = 2 * m;
+        let s = self.bank.samples_per_chip();
+        let chol = cov.clone().cholesky().ok_or(DfError::SingularCovariance {
+            min_eig: 0.0,
+            max_eig: cov.trace().re,
+        })?;
+        let l = chol.l();
+        self.sums_w.clear();
+        self.sums_w.resize(s * CODE_LEN * m2, 0.0);
+        let mut w = vec![C64::default(); m];
+        for col in 0..s * CODE_LEN {
+            let x = &sums[col * m..(col + 1) * m];
+            for i in 0..m {
+                let mut acc = x[i];
+                for j in 0..i {
+                    acc -= l[(i, j)] * w[j];
+                }
+                w[i] = acc / l[(i, i)];
+            }
+            let out = &mut self.sums_w[col * m2..(col + 1) * m2];
+            for i in 0..m {
+                out[i] = w[i].re as f32;
+                out[m + i] = w[i].im as f32;
+            }
+        }
+        let cells = (FAMILY_SIZE * self.bank.num_phases()) as f64;
+        let t_loose = self.quantile(a, b, CANDIDATE_PFA / cells);
+        let mut cand: Vec<(usize, f64, usize)> = self
+            .bank
+            .search(&self.sums_w, m2)
+            .iter()
+            .enumerate()
+            .map(|(c, p)| (c, p.energy / norm, p.phase_samples))
+            .filter(|p| p.1 > t_loose && !exclude.iter().any(|e| e.0 == p.0))
+            .collect();
+        cand.sort_by(|a, b| b.1.total_cmp(&a.1));
+        cand.truncate(MAX_CANDIDATES);
+        Ok(cand)
+    }
+
+    /// Joint regression and pruning: drops the candidates whose joint statistic
+    /// fails its threshold and regresses again, until all pass.
+    fn confirm(
+        &mut self,
+        mut cand: Vec<(usize, f64, usize)>,
+        r: &CMatrix,
+        k: usize,
+        p_cell: f64,
+    ) -> Result<Option<(Vec<(usize, f64, usize)>, Joint)>, DfError> {
+        let m = r.nrows();
+        cand.truncate(k - 2 * m);
+        for _ in 0..MAX_PRUNE_PASSES {
+            if cand.is_empty() {
+                return Ok(None);
+            }
+            let j = self.joint(&cand, r, k)?;
+            let t_ver = self.quantile(m, k - cand.len() - m + 1, p_cell);
+            let keep: Vec<bool> = j.stat.iter().map(|&u| u > t_ver).collect();
+            if keep.iter().all(|&x| x) {
+                return Ok(Some((cand, j)));
+            }
+            cand = cand
+                .iter()
+                .zip(&keep)
+                .filter(|(_, k)| **k)
+                .map(|(c, _)| *c)
+                .collect();
+        }
+        Ok(None)
+    }
+
+    /// Chip sums of the block minus the candidates' estimated contributions
+    /// `ĥ_k·s_k(n)`.
+    fn residual_sums(
+        &self,
+        cand: &[(usize, f64, usize)],
+        h: &CMatrix,
+        m: usize,
+        k: usize,
+    ) -> Vec<C64> {
+        let s = self.bank.samples_per_chip();
+        let mut out = self.sums_x.clone();
+        let mut cs = vec![0f64; s * CODE_LEN];
+        for (c, &(code, _, j)) in cand.iter().enumerate() {
+            let chips = &self.codes[code];
+            cs.fill(0.0);
+            for q in 0..s {
+                for n in 0..k {
+                    cs[q * CODE_LEN + ((n + q) / s) % CODE_LEN] +=
+                        f64::from(chips[((n + j) / s) % CODE_LEN]);
+                }
+            }
+            for (col, &v) in cs.iter().enumerate() {
+                if v != 0.0 {
+                    for i in 0..m {
+                        out[col * m + i] -= h[(i, c)] * v;
+                    }
+                }
+            }
+        }
+        out
     }
 
     /// Joint regression of the block on the candidates' waveforms.
