@@ -233,3 +233,73 @@ fn help_explains_every_option() {
         assert!(help.contains(opt), "--help lists {opt}");
     }
 }
+
+/// 20 beacons of distinct codes (IFC 2.1 ..= 3.4) on the default array, more than
+/// its 16 elements: 0–10 dB per element, directions around the circle, elevations
+/// −20°..29°, 8 blocks of 256 snapshots at 2 samples per chip (seed 11). Every
+/// block names the leader (IFC 2.6 at 95°, 6.0 dB) within 1° by the code-aided
+/// estimator, with its standard deviations, and lists the beacons found by code.
+#[test]
+fn doa_json_names_the_leader_among_twenty_beacons() {
+    let dir = workdir("twenty");
+    let base = dir.join("twenty");
+    let array = ArrayGeometry::default_airframe();
+    let sources: Vec<Source> = (0..20)
+        .map(|i| {
+            let id = IfcId::from_code_index(1 + i).expect("family index");
+            let d = Direction::new(18.0 * i as f64 + 5.0, -20.0 + (i * 37 % 50) as f64);
+            Source::new(d, (i * 7 % 11) as f64, Waveform::Ifc { id })
+        })
+        .collect();
+    let leader = sources[5];
+    assert_eq!(leader.waveform, ifc("2.6"));
+    let cfg = SynthConfig::new(SAMPLE_RATE_HZ, CHIP_RATE_HZ, Noise::PowerDbm(0.0));
+    let mut syn = Synthesizer::new(array.clone(), sources, cfg, 11).expect("synthesizer");
+    let mut meta = SigmfMeta::new(SAMPLE_RATE_HZ, array.freq_hz, &array);
+    meta.ifc_chip_rate_hz = Some(CHIP_RATE_HZ);
+    let mut w = SigmfWriter::create(&base, meta).expect("create recording");
+    for _ in 0..8 {
+        w.write_block(&syn.next_block(256).expect("block"))
+            .expect("write");
+    }
+    w.finish().expect("finish");
+    let out = companion()
+        .args(["doa", "--sigmf"])
+        .arg(base.with_extension("sigmf-meta"))
+        .args(["--block", "256", "--ifc", "2.6", "--json"])
+        .output()
+        .expect("run companion");
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).expect("utf-8");
+    let lines: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("each line is one JSON object"))
+        .collect();
+    assert_eq!(lines.len(), 8);
+    for (i, line) in lines.iter().enumerate() {
+        let l = &line["leader"];
+        let d = Direction::new(
+            l["az_deg"].as_f64().expect("leader az"),
+            l["el_deg"].as_f64().expect("leader el"),
+        );
+        assert!(d.angle_to_deg(&leader.dir) < 1.0, "block {i}: {l}");
+        assert_eq!(l["ifc"], serde_json::json!("2.6"));
+        assert_eq!(l["estimator"], serde_json::json!("code-aided"), "{l}");
+        for key in ["az_std_deg", "el_std_deg"] {
+            let s = l[key].as_f64().expect("std");
+            assert!(s > 0.0 && s < 1.0, "block {i}: {key} = {s}");
+        }
+        let idx = l["source_index"].as_u64().expect("index") as usize;
+        assert_eq!(
+            line["sources"][idx]["estimator"],
+            serde_json::json!("code-aided")
+        );
+        let beacons = line["beacons"].as_array().expect("beacons");
+        assert!(beacons.len() >= 18, "block {i}: {} beacons", beacons.len());
+        assert!(beacons.iter().any(|b| b["ifc"] == "2.6"));
+    }
+}

@@ -41,7 +41,7 @@
 //! The interference-plus-noise covariance of the leader's beam (every beacon but the
 //! leader) is `R_in = (X − ĥ_L s_Lᵀ)(X − ĥ_L s_Lᵀ)ᴴ/K`.
 
-use super::gold::GoldBank;
+use super::gold::{GoldBank, LANES};
 use super::music::Music2d;
 use super::{CMatrix, CVector, DfError};
 use nalgebra::{DMatrix, Matrix2, Vector2, Vector3};
@@ -337,7 +337,8 @@ impl CodeAided {
         exclude: &[(usize, f64, usize)],
     ) -> Result<Vec<(usize, f64, usize)>, DfError> {
         let m = cov.nrows();
-        let m2 = 2 * m;
+        let blocks = (2 * m).div_ceil(LANES);
+        let stride = blocks * LANES;
         let s = self.bank.samples_per_chip();
         let chol = cov.clone().cholesky().ok_or(DfError::SingularCovariance {
             min_eig: 0.0,
@@ -345,7 +346,7 @@ impl CodeAided {
         })?;
         let l = chol.l();
         self.sums_w.clear();
-        self.sums_w.resize(s * CODE_LEN * m2, 0.0);
+        self.sums_w.resize(s * CODE_LEN * stride, 0.0);
         let mut w = vec![C64::default(); m];
         for col in 0..s * CODE_LEN {
             let x = &sums[col * m..(col + 1) * m];
@@ -356,7 +357,7 @@ impl CodeAided {
                 }
                 w[i] = acc / l[(i, i)];
             }
-            let out = &mut self.sums_w[col * m2..(col + 1) * m2];
+            let out = &mut self.sums_w[col * stride..(col + 1) * stride];
             for i in 0..m {
                 out[i] = w[i].re as f32;
                 out[m + i] = w[i].im as f32;
@@ -366,7 +367,7 @@ impl CodeAided {
         let t_loose = self.quantile(a, b, CANDIDATE_PFA / cells);
         let mut cand: Vec<(usize, f64, usize)> = self
             .bank
-            .search(&self.sums_w, m2)
+            .search(&self.sums_w, blocks)
             .iter()
             .enumerate()
             .map(|(c, p)| (c, p.energy / norm, p.phase_samples))

@@ -74,20 +74,27 @@ pub struct CodePeak {
     pub phase_samples: usize,
 }
 
+/// Lanes per transform row: the re and im parts of 16 channels.
+pub const LANES: usize = 32;
+type Row = [f32; LANES];
+
 /// All-codes, all-phases correlator for blocks at an integer number of samples per chip.
 #[derive(Debug, Clone)]
 pub struct GoldBank {
     s: usize,
     u: MSeqTables,
     v: MSeqTables,
-    /// u's chips as ±1.
-    u_chips: [f32; CODE_LEN],
+    /// u's chips as ±1, twice over (index m + l without a modulo).
+    u_chips: [f32; 2 * CODE_LEN],
     /// Gold code 2 + k is ±u(n)·v(n + delay[k]).
     delay: [u8; CODE_LEN],
-    /// The transform's work area, WHT_LEN rows × lanes.
-    work: Vec<f32>,
-    /// Row energies of the transform's output.
-    energy: Vec<f32>,
+    /// The row of v's transform input no chip-time maps to (it must stay zero).
+    v_unused: usize,
+    u_unused: usize,
+    /// The transform's work area.
+    work: Vec<Row>,
+    /// Row energies of the transform's output, summed over lane blocks.
+    energy: [f32; WHT_LEN],
     peaks: Vec<CodePeak>,
 }
 
@@ -120,18 +127,25 @@ impl GoldBank {
             });
             *d = found.ok_or_else(|| broken("a code is not u times a delayed v"))? as u8;
         }
-        let mut u_chips = [0f32; CODE_LEN];
-        for (o, &c) in u_chips.iter_mut().zip(&uc) {
-            *o = f32::from(c);
+        let mut u_chips = [0f32; 2 * CODE_LEN];
+        for (i, o) in u_chips.iter_mut().enumerate() {
+            *o = f32::from(uc[i % CODE_LEN]);
         }
+        let unused = |t: &MSeqTables| {
+            (0..WHT_LEN)
+                .find(|r| !t.pos.iter().any(|&p| p as usize == *r))
+                .expect("127 chip-times fill 127 of 128 rows")
+        };
         Ok(Self {
             s: samples_per_chip,
+            v_unused: unused(&v),
+            u_unused: unused(&u),
             u,
             v,
             u_chips,
             delay,
-            work: Vec::new(),
-            energy: vec![0.0; WHT_LEN],
+            work: vec![[0.0; LANES]; WHT_LEN],
+            energy: [0.0; WHT_LEN],
             peaks: vec![
                 CodePeak {
                     energy: 0.0,
@@ -152,47 +166,59 @@ impl GoldBank {
         CODE_LEN * self.s
     }
 
-    /// The best phase of every code (family index order) over chip sums `sums`:
-    /// `sums[(q·127 + m)·lanes + c]` is lane c (re and im of each channel, any order)
-    /// of `A_q(m)`, q < samples per chip.
-    pub fn search(&mut self, sums: &[f32], lanes: usize) -> &[CodePeak] {
+    /// The best phase of every code (family index order) over chip sums `sums`, in
+    /// blocks of [`LANES`] lanes (re and im of the channels, any order, unused lanes
+    /// zero): `sums[((q·127 + m)·blocks + b)·LANES + c]` is lane c of block b of
+    /// `A_q(m)`, q < samples per chip.
+    pub fn search(&mut self, sums: &[f32], blocks: usize) -> &[CodePeak] {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU supports AVX2 (checked just above).
-                unsafe { self.search_avx2(sums, lanes) };
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+                unsafe { self.search_avx2(sums, blocks) };
                 return &self.peaks;
             }
         }
-        self.search_impl(sums, lanes);
+        self.search_impl(sums, blocks);
         &self.peaks
     }
 
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn search_avx2(&mut self, sums: &[f32], lanes: usize) {
-        self.search_impl(sums, lanes)
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn search_avx2(&mut self, sums: &[f32], blocks: usize) {
+        self.search_impl(sums, blocks)
     }
 
     #[inline(always)]
-    fn search_impl(&mut self, sums: &[f32], lanes: usize) {
-        assert_eq!(sums.len(), self.s * CODE_LEN * lanes, "chip sums");
+    fn search_impl(&mut self, sums: &[f32], blocks: usize) {
+        let per_q = CODE_LEN * blocks * LANES;
+        assert_eq!(sums.len(), self.s * per_q, "chip sums");
         for p in self.peaks.iter_mut() {
             *p = CodePeak {
                 energy: -1.0,
                 phase_samples: 0,
             };
         }
-        self.work.clear();
-        self.work.resize(WHT_LEN * lanes, 0.0);
         for q in 0..self.s {
-            let a = &sums[q * CODE_LEN * lanes..(q + 1) * CODE_LEN * lanes];
+            let a = &sums[q * per_q..(q + 1) * per_q];
             // Code 0 (u) and code 1 (v): the plain sums through each one's tables.
-            for (index, tables) in [(0usize, 0usize), (1, 1)] {
-                let t = if tables == 0 { &self.u } else { &self.v };
-                scatter(&mut self.work, a, lanes, &t.pos, None, 0);
-                wht(&mut self.work, lanes);
-                row_energies(&self.work, lanes, &mut self.energy);
+            for index in 0..2 {
+                let (t, unused) = if index == 0 {
+                    (&self.u, self.u_unused)
+                } else {
+                    (&self.v, self.v_unused)
+                };
+                self.energy = [0.0; WHT_LEN];
+                for b in 0..blocks {
+                    self.work[unused] = [0.0; LANES];
+                    for m in 0..CODE_LEN {
+                        let src = &a[(m * blocks + b) * LANES..(m * blocks + b + 1) * LANES];
+                        self.work[t.pos[m] as usize].copy_from_slice(src);
+                    }
+                    wht_energy(&mut self.work, &mut self.energy);
+                }
                 for l in 0..CODE_LEN {
                     let e = f64::from(self.energy[t.out[l] as usize]);
                     let p = &mut self.peaks[index];
@@ -206,18 +232,22 @@ impl GoldBank {
             }
             // Codes 2 + k at lag l: the sums times u(m + l), through v's tables.
             for l in 0..CODE_LEN {
-                scatter(
-                    &mut self.work,
-                    a,
-                    lanes,
-                    &self.v.pos,
-                    Some(&self.u_chips),
-                    l,
-                );
-                wht(&mut self.work, lanes);
-                row_energies(&self.work, lanes, &mut self.energy);
+                self.energy = [0.0; WHT_LEN];
+                for b in 0..blocks {
+                    self.work[self.v_unused] = [0.0; LANES];
+                    for m in 0..CODE_LEN {
+                        let g = self.u_chips[m + l];
+                        let src = &a[(m * blocks + b) * LANES..(m * blocks + b + 1) * LANES];
+                        let row = &mut self.work[self.v.pos[m] as usize];
+                        for (d, s) in row.iter_mut().zip(src) {
+                            *d = g * s;
+                        }
+                    }
+                    wht_energy(&mut self.work, &mut self.energy);
+                }
                 for k in 0..CODE_LEN {
-                    let t = (l + self.delay[k] as usize) % CODE_LEN;
+                    let t = l + self.delay[k] as usize;
+                    let t = if t >= CODE_LEN { t - CODE_LEN } else { t };
                     let e = f64::from(self.energy[self.v.out[t] as usize]);
                     let p = &mut self.peaks[2 + k];
                     if e > p.energy {
@@ -232,60 +262,61 @@ impl GoldBank {
     }
 }
 
-/// Row `pos[m]` of `work` ← `a(m)` (times `mult[(m + shift) mod 127]` if given); row
-/// 0 or whichever position no chip-time maps to stays zero.
+/// Sum of a row's lanes, as 8-lane partial sums (vectorisable) then 8 scalars.
 #[inline(always)]
-fn scatter(
-    work: &mut [f32],
-    a: &[f32],
-    lanes: usize,
-    pos: &[u8; CODE_LEN],
-    mult: Option<&[f32; CODE_LEN]>,
-    shift: usize,
-) {
-    work.fill(0.0);
-    for m in 0..CODE_LEN {
-        let dst = pos[m] as usize * lanes;
-        let src = &a[m * lanes..(m + 1) * lanes];
-        let row = &mut work[dst..dst + lanes];
-        match mult {
-            Some(c) => {
-                let g = c[(m + shift) % CODE_LEN];
-                for (d, s) in row.iter_mut().zip(src) {
-                    *d = g * s;
-                }
-            }
-            None => row.copy_from_slice(src),
+fn hsum(r: &Row) -> f32 {
+    let mut v = [0f32; 8];
+    for chunk in r.chunks_exact(8) {
+        for (vi, c) in v.iter_mut().zip(chunk) {
+            *vi += c;
         }
     }
+    v.iter().sum()
 }
 
-/// In-place unnormalised Walsh–Hadamard transform over the rows of `work`
-/// (`Ŵ(b) = Σ_x W(x)·(−1)^popcount(b & x)`), every lane at once.
+/// Unnormalised Walsh–Hadamard transform over the rows of `work`
+/// (`Ŵ(b) = Σ_x W(x)·(−1)^popcount(b & x)`), every lane at once, adding each output
+/// row's energy `Σ_lanes Ŵ(b)²` to `energy[b]` (the last pass is not stored). One
+/// radix-2 pass and three radix-4 passes: 7 stages in 4 sweeps of the rows.
 #[inline(always)]
-fn wht(work: &mut [f32], lanes: usize) {
-    let mut h = 1;
-    while h < WHT_LEN {
-        for i in (0..WHT_LEN).step_by(2 * h) {
-            for j in i..i + h {
-                let (lo, hi) = work.split_at_mut((j + h) * lanes);
-                let x = &mut lo[j * lanes..(j + 1) * lanes];
-                let y = &mut hi[..lanes];
-                for (p, q) in x.iter_mut().zip(y.iter_mut()) {
-                    let (a, b) = (*p, *q);
-                    *p = a + b;
-                    *q = a - b;
+fn wht_energy(work: &mut [Row], energy: &mut [f32; WHT_LEN]) {
+    for i in (0..WHT_LEN).step_by(2) {
+        let (a, b) = (work[i], work[i + 1]);
+        for c in 0..LANES {
+            work[i][c] = a[c] + b[c];
+            work[i + 1][c] = a[c] - b[c];
+        }
+    }
+    for h in [2usize, 8] {
+        for base in (0..WHT_LEN).step_by(4 * h) {
+            for j in base..base + h {
+                let (a, b, c, d) = (work[j], work[j + h], work[j + 2 * h], work[j + 3 * h]);
+                for x in 0..LANES {
+                    let (s0, s1) = (a[x] + b[x], a[x] - b[x]);
+                    let (s2, s3) = (c[x] + d[x], c[x] - d[x]);
+                    work[j][x] = s0 + s2;
+                    work[j + h][x] = s1 + s3;
+                    work[j + 2 * h][x] = s0 - s2;
+                    work[j + 3 * h][x] = s1 - s3;
                 }
             }
         }
-        h *= 2;
     }
-}
-
-#[inline(always)]
-fn row_energies(work: &[f32], lanes: usize, out: &mut [f32]) {
-    for (o, row) in out.iter_mut().zip(work.chunks_exact(lanes)) {
-        *o = row.iter().map(|v| v * v).sum();
+    let h = 32;
+    for j in 0..h {
+        let (a, b, c, d) = (work[j], work[j + h], work[j + 2 * h], work[j + 3 * h]);
+        let mut sq = [[0f32; LANES]; 4];
+        for x in 0..LANES {
+            let (s0, s1) = (a[x] + b[x], a[x] - b[x]);
+            let (s2, s3) = (c[x] + d[x], c[x] - d[x]);
+            let o = [s0 + s2, s1 + s3, s0 - s2, s1 - s3];
+            for (sqi, oi) in sq.iter_mut().zip(o) {
+                sqi[x] = oi * oi;
+            }
+        }
+        for (i, sqi) in sq.iter().enumerate() {
+            energy[j + i * h] += hsum(sqi);
+        }
     }
 }
 
@@ -308,19 +339,18 @@ mod tests {
                     .collect()
             })
             .collect();
-        let lanes = 2 * ch;
-        let mut sums = vec![0f32; s * CODE_LEN * lanes];
+        let mut sums = vec![0f32; s * CODE_LEN * LANES];
         for q in 0..s {
             for n in 0..k {
                 let m = ((n + q) / s) % CODE_LEN;
                 for c in 0..ch {
-                    sums[(q * CODE_LEN + m) * lanes + c] += x[c][n].0 as f32;
-                    sums[(q * CODE_LEN + m) * lanes + ch + c] += x[c][n].1 as f32;
+                    sums[(q * CODE_LEN + m) * LANES + c] += x[c][n].0 as f32;
+                    sums[(q * CODE_LEN + m) * LANES + ch + c] += x[c][n].1 as f32;
                 }
             }
         }
         let mut bank = GoldBank::new(s).expect("bank");
-        let peaks = bank.search(&sums, lanes).to_vec();
+        let peaks = bank.search(&sums, 1).to_vec();
         for (index, peak) in peaks.iter().enumerate() {
             let chips = gold_code(index).expect("code");
             let energy_at = |j: usize| -> f64 {
