@@ -133,9 +133,10 @@ fn bench_cpu(c: &mut Criterion<ThreadCpuTime>) {
         pipeline.process(&x20).expect("frame").leader.is_some(),
         "the bench frame names its leader"
     );
-    c.bench_function("cpu/pipeline 16 el, 256 snap, 20 beacons, code-aided", |b| {
-        b.iter(|| black_box(pipeline.process(black_box(&x20)).expect("frame")))
-    });
+    c.bench_function(
+        "cpu/pipeline 16 el, 256 snap, 20 beacons, code-aided",
+        |b| b.iter(|| black_box(pipeline.process(black_box(&x20)).expect("frame"))),
+    );
     let mut ws = CovarianceWorkspace::new(16, 256);
     let mut r = CMatrix::zeros(16, 16);
     sample_covariance_into(&x20, &mut ws, &mut r).expect("block");

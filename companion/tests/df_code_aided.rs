@@ -17,8 +17,7 @@ use rf_model::geometry::wrap_deg_180;
 use rf_model::ifc::{CODE_LEN, FAMILY_SIZE, gold_code};
 use rf_model::synth::{SynthConfig, draw_phases, synthesize_block};
 use rf_model::{
-    ArrayGeometry, C64, Direction, IfcId, KnownSource, Noise, Source, Waveform,
-    known_waveform_crb,
+    ArrayGeometry, C64, Direction, IfcId, KnownSource, Noise, Source, Waveform, known_waveform_crb,
 };
 
 const BEACONS: usize = 20;
@@ -84,7 +83,10 @@ fn run_trial(array: &ArrayGeometry, seed: u64) -> Option<Trial> {
     let frame = df.process(&x).expect("frame");
     let l = frame.leader?;
     assert_eq!(l.estimator, Estimator::CodeAided);
-    assert_eq!(frame.sources[l.source_index].estimator, Estimator::CodeAided);
+    assert_eq!(
+        frame.sources[l.source_index].estimator,
+        Estimator::CodeAided
+    );
     let truth = sources[leader].dir;
     Some(Trial {
         err_deg: l.dir.angle_to_deg(&truth),

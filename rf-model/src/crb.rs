@@ -432,7 +432,10 @@ mod tests {
         let c = std::f64::consts::PI * az.to_radians().cos();
         let var = 1.0 / (2.0 * k as f64 * snr * c * c * mf * (mf * mf - 1.0) / 12.0);
         let want = var.sqrt().to_degrees();
-        assert!((crb.az_std_deg - want).abs() < 1e-9 * want, "{crb:?} vs {want}");
+        assert!(
+            (crb.az_std_deg - want).abs() < 1e-9 * want,
+            "{crb:?} vs {want}"
+        );
         assert!(crb.el_std_deg.is_infinite());
     }
 
@@ -470,7 +473,10 @@ mod tests {
             waveform: target.waveform.clone(),
         };
         let with_twin = known_waveform_crb(&arr, &[target, twin], 1.0, 0).unwrap();
-        assert!(with_twin.az_std_deg > 1.2 * alone.az_std_deg, "{with_twin:?}");
+        assert!(
+            with_twin.az_std_deg > 1.2 * alone.az_std_deg,
+            "{with_twin:?}"
+        );
     }
 
     #[test]

@@ -217,14 +217,7 @@ impl CodeAided {
             let d = cand.len();
             let residual = self.residual_sums(cand, &fit.h, m, k);
             let q = &fit.e / C64::new((k - d) as f64, 0.0);
-            let more = self.acquire(
-                &residual,
-                &q,
-                ((k - d) * k) as f64,
-                m,
-                k - d - m,
-                cand,
-            )?;
+            let more = self.acquire(&residual, &q, ((k - d) * k) as f64, m, k - d - m, cand)?;
             if !more.is_empty() {
                 let mut all = cand.clone();
                 all.extend(more);
@@ -776,7 +769,10 @@ mod tests {
             .sum();
         assert!((beta_upper_tail(a, b, t) - integral).abs() < 1e-9);
         let q = beta_upper_quantile(16, 240, 1e-10);
-        assert!((beta_upper_tail(16, 240, q) / 1e-10 - 1.0).abs() < 1e-6, "{q}");
+        assert!(
+            (beta_upper_tail(16, 240, q) / 1e-10 - 1.0).abs() < 1e-6,
+            "{q}"
+        );
     }
 
     /// The analytic gradient and Hessian of the ML criterion against central
@@ -787,7 +783,10 @@ mod tests {
         let man = Manifold::new(&array);
         let m = array.len();
         let b = CMatrix::from_fn(m, m, |i, j| {
-            C64::new(((i * 7 + j * 3) % 5) as f64 * 0.1, ((i + 2 * j) % 3) as f64 * 0.1)
+            C64::new(
+                ((i * 7 + j * 3) % 5) as f64 * 0.1,
+                ((i + 2 * j) % 3) as f64 * 0.1,
+            )
         });
         let q = &b * b.adjoint() + CMatrix::identity(m, m);
         let w = q.try_inverse().expect("invertible");
@@ -799,8 +798,16 @@ mod tests {
         let f = |a: f64, e: f64| ml_derivatives(&man, &w, &z, a, e);
         let ga = (f(az + eps, el).0 - f(az - eps, el).0) / (2.0 * eps);
         let ge = (f(az, el + eps).0 - f(az, el - eps).0) / (2.0 * eps);
-        assert!((ga - g[0]).abs() < 1e-5 * (1.0 + g[0].abs()), "{ga} {}", g[0]);
-        assert!((ge - g[1]).abs() < 1e-5 * (1.0 + g[1].abs()), "{ge} {}", g[1]);
+        assert!(
+            (ga - g[0]).abs() < 1e-5 * (1.0 + g[0].abs()),
+            "{ga} {}",
+            g[0]
+        );
+        assert!(
+            (ge - g[1]).abs() < 1e-5 * (1.0 + g[1].abs()),
+            "{ge} {}",
+            g[1]
+        );
         let haa = (f(az + eps, el).1[0] - f(az - eps, el).1[0]) / (2.0 * eps);
         let hae = (f(az, el + eps).1[0] - f(az, el - eps).1[0]) / (2.0 * eps);
         let hee = (f(az, el + eps).1[1] - f(az, el - eps).1[1]) / (2.0 * eps);

@@ -33,6 +33,7 @@ pub mod mvdr;
 pub mod pipeline;
 pub mod ula;
 
+pub use coded::{CodeAided, CodedBeacon};
 pub use covariance::{Smoothing, forward_backward, sample_covariance, sample_covariance_into};
 pub use detect::Criterion;
 pub use detect::{SourceCount, count_sources};
@@ -40,7 +41,6 @@ pub use eig::HermitianEigen;
 pub use identify::{Identification, IdentifyConfig, LeaderEstimate, identify_leader};
 pub use music::{Music2d, MusicConfig, MusicPeak};
 pub use mvdr::{BeamPattern, lcmv_weights, mvdr_weights};
-pub use coded::{CodeAided, CodedBeacon};
 pub use pipeline::{DfConfig, DfPipeline, Estimator, FrameResult, SourceEstimate};
 
 use rf_model::{C64, Cf32};

@@ -332,20 +332,34 @@ impl DfPipeline {
             .filter(|&(_, d)| d < LEADER_MATCH_DEG)
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(i, _)| i);
-        let entry = SourceEstimate {
-            dir: fit.dir,
-            estimator: Estimator::CodeAided,
-            spectrum_db: self.music.spectrum_db_at(es, &fit.dir),
-            power_dbm,
+        // A matched MUSIC source keeps its least-squares power (everything arriving
+        // from there, a beacon in line with the leader included); an added one gets
+        // the leader's code power.
+        let spectrum_db = self.music.spectrum_db_at(es, &fit.dir);
+        let at = match nearest {
+            Some(i) => {
+                sources[i].dir = fit.dir;
+                sources[i].estimator = Estimator::CodeAided;
+                sources[i].spectrum_db = spectrum_db;
+                i
+            }
+            None => {
+                let at = sources
+                    .iter()
+                    .position(|s| s.power_dbm < power_dbm)
+                    .unwrap_or(sources.len());
+                sources.insert(
+                    at,
+                    SourceEstimate {
+                        dir: fit.dir,
+                        estimator: Estimator::CodeAided,
+                        spectrum_db,
+                        power_dbm,
+                    },
+                );
+                at
+            }
         };
-        if let Some(i) = nearest {
-            sources.remove(i);
-        }
-        let at = sources
-            .iter()
-            .position(|s| s.power_dbm < power_dbm)
-            .unwrap_or(sources.len());
-        sources.insert(at, entry);
         let nulls: Vec<CVector> = sources
             .iter()
             .enumerate()
