@@ -62,6 +62,9 @@ const CANDIDATE_PFA: f64 = 0.1;
 /// At most this many candidates enter the joint test (strongest first).
 const MAX_CANDIDATES: usize = 48;
 
+/// A code found in acquisition: (family index, statistic T, phase in samples).
+type Candidate = (usize, f64, usize);
+
 /// A beacon found by its code.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct CodedBeacon {
@@ -327,8 +330,8 @@ impl CodeAided {
         norm: f64,
         a: usize,
         b: usize,
-        exclude: &[(usize, f64, usize)],
-    ) -> Result<Vec<(usize, f64, usize)>, DfError> {
+        exclude: &[Candidate],
+    ) -> Result<Vec<Candidate>, DfError> {
         let m = cov.nrows();
         let blocks = (2 * m).div_ceil(LANES);
         let stride = blocks * LANES;
@@ -358,7 +361,7 @@ impl CodeAided {
         }
         let cells = (FAMILY_SIZE * self.bank.num_phases()) as f64;
         let t_loose = self.quantile(a, b, CANDIDATE_PFA / cells);
-        let mut cand: Vec<(usize, f64, usize)> = self
+        let mut cand: Vec<Candidate> = self
             .bank
             .search(&self.sums_w, blocks)
             .iter()
@@ -375,11 +378,11 @@ impl CodeAided {
     /// fails its threshold and regresses again, until all pass.
     fn confirm(
         &mut self,
-        mut cand: Vec<(usize, f64, usize)>,
+        mut cand: Vec<Candidate>,
         r: &CMatrix,
         k: usize,
         p_cell: f64,
-    ) -> Result<Option<(Vec<(usize, f64, usize)>, Joint)>, DfError> {
+    ) -> Result<Option<(Vec<Candidate>, Joint)>, DfError> {
         let m = r.nrows();
         cand.truncate(k - 2 * m);
         for _ in 0..MAX_PRUNE_PASSES {
@@ -404,13 +407,7 @@ impl CodeAided {
 
     /// Chip sums of the block minus the candidates' estimated contributions
     /// `ĥ_k·s_k(n)`.
-    fn residual_sums(
-        &self,
-        cand: &[(usize, f64, usize)],
-        h: &CMatrix,
-        m: usize,
-        k: usize,
-    ) -> Vec<C64> {
+    fn residual_sums(&self, cand: &[Candidate], h: &CMatrix, m: usize, k: usize) -> Vec<C64> {
         let s = self.bank.samples_per_chip();
         let mut out = self.sums_x.clone();
         let mut cs = vec![0f64; s * CODE_LEN];
@@ -435,7 +432,7 @@ impl CodeAided {
     }
 
     /// Joint regression of the block on the candidates' waveforms.
-    fn joint(&self, cand: &[(usize, f64, usize)], r: &CMatrix, k: usize) -> Result<Joint, DfError> {
+    fn joint(&self, cand: &[Candidate], r: &CMatrix, k: usize) -> Result<Joint, DfError> {
         let m = r.nrows();
         let d = cand.len();
         let s = self.bank.samples_per_chip();

@@ -328,6 +328,7 @@ mod tests {
     /// random complex data of 3 channels at 2 samples per chip, K = 300 (not a whole
     /// number of periods): the same best phase and energy (to 1e-4 relative, f32).
     #[test]
+    #[allow(clippy::needless_range_loop)]
     fn the_transform_matches_the_direct_correlation_for_every_code() {
         use rand::{RngExt, SeedableRng};
         let (s, k, ch) = (2usize, 300usize, 3usize);

@@ -127,6 +127,9 @@ pub struct DfPipeline {
     coded: Option<CodeAided>,
 }
 
+/// The code-aided leader, the beacons found by code, the leader's beam.
+type CodeAidedLeader = (Option<LeaderEstimate>, Vec<CodedBeacon>, Option<CVector>);
+
 /// A MUSIC source this close to the code-aided leader is the leader: it takes the
 /// leader's direction and gets no null, deg.
 const LEADER_MATCH_DEG: f64 = 5.0;
@@ -304,13 +307,12 @@ impl DfPipeline {
     /// source nearest it (within [`LEADER_MATCH_DEG`]) takes its direction, or it is
     /// added; its beam has unit gain on it and nulls on the other sources, adapted to
     /// the covariance of everything but the leader.
-    #[allow(clippy::type_complexity)]
     fn code_aided(
         &mut self,
         r: &CMatrix,
         es: &CMatrix,
         sources: &mut Vec<SourceEstimate>,
-    ) -> Result<(Option<LeaderEstimate>, Vec<CodedBeacon>, Option<CVector>), DfError> {
+    ) -> Result<CodeAidedLeader, DfError> {
         let coded = self.coded.as_mut().expect("code-aided pipeline");
         let res = coded.process(
             &self.cov_ws.series,
