@@ -41,6 +41,15 @@ pub struct DfConfig {
     pub samples_per_chip: f64,
     /// False-alarm probability of leader detection on noise alone.
     pub false_alarm_prob: f64,
+    /// Find the leader code-aided (see [`super::coded`]) when a code is expected and
+    /// the sample rate is a whole number of samples per chip; `false` keeps the
+    /// MUSIC-first identification (cheaper: see docs/direction-finding.md, Speed).
+    #[serde(default = "code_aided_default")]
+    pub code_aided: bool,
+}
+
+fn code_aided_default() -> bool {
+    true
 }
 
 impl Default for DfConfig {
@@ -54,6 +63,7 @@ impl Default for DfConfig {
             expected_ifc: None,
             samples_per_chip: 1.0,
             false_alarm_prob: 1e-6,
+            code_aided: true,
         }
     }
 }
@@ -173,12 +183,9 @@ impl DfPipeline {
         // `gold` need it); MUSIC-first identification otherwise.
         let spc = config.samples_per_chip.round();
         let coded = match config.expected_ifc {
-            Some(id) if (config.samples_per_chip - spc).abs() < 1e-9 => Some(CodeAided::new(
-                geometry,
-                id,
-                spc as usize,
-                config.false_alarm_prob,
-            )?),
+            Some(id) if config.code_aided && (config.samples_per_chip - spc).abs() < 1e-9 => Some(
+                CodeAided::new(geometry, id, spc as usize, config.false_alarm_prob)?,
+            ),
             _ => None,
         };
         Ok(Self {
