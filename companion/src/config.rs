@@ -112,6 +112,12 @@ pub struct RunArgs {
     #[arg(long, value_name = "ID")]
     pub leader_sysid: Option<u8>,
 
+    /// Minimum separation from every other vehicle, metres: setpoints are kept this
+    /// far (plus the position uncertainty) from the leader and the neighbours
+    /// [follow.min_separation_m; FOLL_MIN_SEP].
+    #[arg(long, value_name = "M")]
+    pub min_separation: Option<f64>,
+
     /// Take off by itself (MAV_CMD_NAV_TAKEOFF) when armed in GUIDED on the ground
     /// and the leader is airborne [follow.auto_takeoff; FOLL_AUTO_TKOFF].
     #[arg(long)]
@@ -1003,6 +1009,17 @@ impl Config {
             &f.min_separation_m,
             &mut params,
         )?;
+        if let Some(m) = args.min_separation {
+            let spec = param_spec("FOLL_MIN_SEP");
+            let m = cli_num(
+                "min-separation",
+                m,
+                f64::from(spec.min),
+                f64::from(spec.max),
+                "m",
+            )?;
+            params.set("FOLL_MIN_SEP", m as f32);
+        }
         cx.param(
             "follow.range_weight",
             "FOLL_RANGE_W",

@@ -402,6 +402,12 @@ fn companion_args(
     if let Some(c) = &sc.companion_config {
         args.extend(["--config".into(), c.display().to_string()]);
     }
+    // The scenario's minimum separation is the companions' too (FOLL_MIN_SEP):
+    // the report judges every pair against it.
+    args.extend([
+        "--min-separation".into(),
+        format!("{}", sc.min_separation_m),
+    ]);
     let tdir = dir.join("companions").join(i.to_string());
     args.extend([
         "--airframe".into(),
