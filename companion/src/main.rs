@@ -94,7 +94,7 @@ struct DoaArgs {
     #[arg(long)]
     forward_backward: bool,
 
-    /// Print one JSON object per line (DESIGN.md's format) instead of text.
+    /// Print one JSON object per line (the format of docs/conventions.md) instead of text.
     #[arg(long)]
     json: bool,
 }

@@ -83,7 +83,7 @@ pub struct OfflineOptions {
     pub df: DfConfig,
     /// IFC chip rate, chips/s, overriding the recording's.
     pub chip_rate_hz: Option<f64>,
-    /// JSON lines (DESIGN.md's format) instead of text.
+    /// JSON lines (the format of docs/conventions.md) instead of text.
     pub json: bool,
 }
 

@@ -1,7 +1,7 @@
 //! Roles in the swarm: who follows whom, the IFC_TG parameter encoding, and when a
 //! vehicle transmits its beacon.
 //!
-//! The rule (DESIGN.md): a robot IFC_TG with tier T ≥ 3 follows IFC_(T−1)G, tier 2
+//! The rule (docs/conventions.md, "Roles and codes"): a robot IFC_TG with tier T ≥ 3 follows IFC_(T−1)G, tier 2
 //! follows the swarm leader IFC_10, tier 1 follows nobody; an explicit `--follow` /
 //! `FOLL_TG` overrides it.
 

@@ -100,7 +100,7 @@ fn run(truth: [(Direction, f64); 3]) {
     println!("worst direction error {worst_err:.3} deg, shallowest null {worst_null:.1} dB");
 }
 
-/// The `companion doa --json` line format of DESIGN.md (without `sample_start`,
+/// The `companion doa --json` line format of docs/conventions.md (without `sample_start`,
 /// which the command adds).
 fn check_json(frame: &companion::df::FrameResult) {
     let v: serde_json::Value = serde_json::to_value(frame).expect("serialisable");

@@ -21,7 +21,7 @@
 //!   `flags` u8 (bit 0: lockstep — the sender waits for this frame's acknowledgement),
 //!   `autopilot_frames` u32, `radio_frames` u32 (see [`LinkCounts`]), then
 //!   `num_elements × num_snapshots` samples `cf32_le` interleaved by sample (all
-//!   elements of snapshot 0, then snapshot 1, …), as DESIGN.md and SigMF.
+//!   elements of snapshot 0, then snapshot 1, …), as docs/conventions.md and SigMF.
 //! - **beacon settings**: `tier` u8, `group` u8, `enabled` u8 (0 or 1), reserved u8,
 //!   `power_dbm` f32 (transmit power).
 //! - **frame acknowledgement**: `seq` u32 of the array frame answered,

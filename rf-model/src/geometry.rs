@@ -1,6 +1,6 @@
 //! Directions, array element positions and the narrowband array manifold.
 //!
-//! Conventions (DESIGN.md, contract): element positions are metres in the body frame
+//! Conventions (docs/conventions.md, a contract): element positions are metres in the body frame
 //! FRD (x forward, y right, z down). A direction is seen from the receiving array:
 //! azimuth in degrees clockwise from body +x towards +y, in [0, 360); elevation in
 //! degrees above the body x–y plane, in [−90, 90]. The unit vector towards the source

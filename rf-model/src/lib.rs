@@ -1,7 +1,7 @@
 //! `rf-model`: what an antenna array on a multirotor receives.
 //!
 //! - [`geometry`]: array geometries (element positions in body FRD, metres), the
-//!   direction convention of DESIGN.md and the array manifold (steering vectors).
+//!   direction convention of docs/conventions.md and the array manifold (steering vectors).
 //! - [`array`]: array geometries from an airframe file's `[array]` section (TOML).
 //! - [`crb`]: the stochastic Cramér–Rao bound and the null-to-null beamwidth.
 //! - [`ifc`]: the identification-friend-code (IFC) spreading-code family.

@@ -14,7 +14,7 @@
 //!
 //! Deviation from the spatial extension: its coordinate reference system has +z up
 //! (ISO 80000-2), while `spatial:element_geometry` here holds metres in the body frame
-//! FRD (x forward, y right, z down) as DESIGN.md requires, i.e. (x, −y, −z) of the
+//! FRD (x forward, y right, z down) as docs/conventions.md requires, i.e. (x, −y, −z) of the
 //! extension's frame. The writer says so in the global field `rfmodel:frame` =
 //! `"body_frd"`. Azimuth (clockwise from +x) and elevation (above the x–y plane) mean
 //! the same in both. A reader also accepts `spatial:element_geometry` in the global

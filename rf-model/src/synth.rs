@@ -50,7 +50,7 @@ use rand_distr::{Distribution, StandardNormal};
 use std::f64::consts::{PI, TAU};
 
 /// Array snapshots: M elements × K snapshots, column-major, so the memory order is
-/// DESIGN.md's "interleaved by sample" (all elements of snapshot 0, then snapshot 1, …).
+/// the "interleaved by sample" order of docs/conventions.md (all elements of snapshot 0, then snapshot 1, …).
 pub type Snapshots = DMatrix<Cf32>;
 
 /// Thermal noise density at 290 K, dBm/Hz.

@@ -17,7 +17,7 @@
 //! - [`crb`]: the stochastic Cramér–Rao bound.
 //! - [`pipeline`]: the whole per-frame chain with preallocated buffers.
 //!
-//! Conventions are DESIGN.md's (see `rf_model::geometry`): azimuth clockwise from body
+//! Conventions are docs/conventions.md's (see `rf_model::geometry`): azimuth clockwise from body
 //! +x towards +y in [0, 360), elevation above the body x–y plane, steering vector
 //! `a_k = exp(+j·2π·(p_k·u)/λ)`.
 

@@ -39,7 +39,7 @@ impl Offset {
 
     /// The offset whose follower sees the leader at (`az_deg`, `el_deg`) from
     /// `distance_m` away: offset = −d·u(az, el), u = (cos el·cos az, cos el·sin az,
-    /// −sin el) (the DESIGN.md direction convention).
+    /// −sin el) (the direction convention of docs/conventions.md).
     pub fn from_preset(distance_m: f64, az_deg: f64, el_deg: f64) -> Self {
         let (az, el) = (az_deg.to_radians(), el_deg.to_radians());
         let u = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), -el.sin());

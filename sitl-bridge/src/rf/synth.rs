@@ -3,7 +3,7 @@
 //!
 //! For each transmitter (another vehicle's beacon or a fixed interferer):
 //! - direction: the world-frame vector to it, rotated into the receiver's body
-//!   frame (FRD) by the receiver's true attitude, as DESIGN.md's az/el;
+//!   frame (FRD) by the receiver's true attitude, as docs/conventions.md's az/el;
 //! - power per element: P_rx = P_tx − FSPL(R, f_c), FSPL = 20·log10(4πR/λ)
 //!   (isotropic transmitter, 0 dBi elements; element gain errors apply on top);
 //! - ground: the flat ground at the world home's height (world down = 0)

@@ -1408,7 +1408,7 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
     Ok(scenario)
 }
 
-/// The code a vehicle follows by the tier rule (DESIGN.md): T ≥ 3 follows
+/// The code a vehicle follows by the tier rule (docs/conventions.md): T ≥ 3 follows
 /// (T−1).G, tier 2 the swarm leader, tier 1 nobody.
 pub fn leader_code(own: IfcId) -> Option<IfcId> {
     match own.tier {
