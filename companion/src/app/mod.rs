@@ -774,6 +774,10 @@ impl App {
                 expected_ifc: self.role.leader,
                 samples_per_chip: spc.max(1.0),
                 false_alarm_prob: d.false_alarm_prob,
+                // The code-aided leader costs ~2 ms a frame (docs/results/
+                // 2026-12-18-code-aided-df.md), over the flight loop's budget: the
+                // flight process keeps MUSIC-first identification until it is faster.
+                code_aided: false,
                 ..DfConfig::default()
             };
             match DfPipeline::new(&self.geometry, cfg) {
