@@ -294,9 +294,13 @@ fn the_leader_sysid_is_refused_when_it_is_our_own() {
 
 #[test]
 fn the_minimum_separation_comes_from_the_command_line_over_the_file() {
-    let c = resolve("[follow]\nmin_separation_m = 2.0\n", &["--min-separation", "1.5"]).unwrap();
+    let c = resolve(
+        "[follow]\nmin_separation_m = 2.0\n",
+        &["--min-separation", "1.5"],
+    )
+    .unwrap();
     assert_eq!(c.params.get("FOLL_MIN_SEP"), Some(1.5));
-    let e = resolve("", &["--min-separation", "-1"]).unwrap_err();
+    let e = resolve("", &["--min-separation=-1"]).unwrap_err();
     assert!(
         e.to_string().starts_with("--min-separation -1: expected "),
         "{e}"
