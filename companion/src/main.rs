@@ -46,7 +46,7 @@ enum Command {
     ///   companion run --instance 0 --ifc 1.0
     ///   companion run --instance 1 --ifc 2.1 --offset -2,2,0
     #[command(verbatim_doc_comment)]
-    Run(companion::config::RunArgs),
+    Run(Box<companion::config::RunArgs>),
 }
 
 #[derive(Args, Debug)]
@@ -114,7 +114,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Doa(args) => doa(args),
-        Command::Run(args) => run(args),
+        Command::Run(args) => run(*args),
     }
 }
 
