@@ -42,7 +42,7 @@
 //! leader) is `R_in = (X − ĥ_L s_Lᵀ)(X − ĥ_L s_Lᵀ)ᴴ/K`.
 
 use super::gold::{GoldBank, LANES};
-use super::music::Music2d;
+use super::music::{Music2d, NewtonAscent};
 use super::{CMatrix, CVector, DfError};
 use nalgebra::{DMatrix, Matrix2, Vector2, Vector3};
 use rf_model::ifc::{CODE_LEN, FAMILY_SIZE, gold_code};
@@ -509,7 +509,8 @@ impl CodeAided {
         t
     }
 
-    /// Newton ascent of `φ = ln f` from `start`; returns the direction and φ there.
+    /// Newton ascent of `φ = ln f` from `start` (see [`NewtonAscent`]); returns the
+    /// direction and φ there.
     fn refine(
         &self,
         q_inv: &CMatrix,
@@ -518,45 +519,15 @@ impl CodeAided {
         el_min_deg: f64,
         el_max_deg: f64,
     ) -> (Direction, f64) {
-        let (lo, hi) = (el_min_deg.to_radians(), el_max_deg.to_radians());
-        let tol = REFINE_TOL_DEG.to_radians();
-        let max_step = 4f64.to_radians();
-        let mut x = Vector2::new(start.az_deg.to_radians(), start.el_deg.to_radians());
-        let mut cur = ml_derivatives(&self.manifold, q_inv, z, x[0], x[1]);
-        for _ in 0..MAX_REFINE_ITER {
-            let (phi, g, hess) = cur;
-            let mut step = match (-hess).cholesky() {
-                Some(ch) => ch.solve(&g),
-                None => g * (max_step * 0.25 / g.norm().max(1e-300)),
-            };
-            if step.norm() > max_step {
-                step *= max_step / step.norm();
-            }
-            let mut accepted = false;
-            for _ in 0..20 {
-                let mut trial = x + step;
-                trial[1] = trial[1].clamp(lo, hi);
-                let t = ml_derivatives(&self.manifold, q_inv, z, trial[0], trial[1]);
-                if t.0 >= phi {
-                    let moved = (trial - x).norm();
-                    x = trial;
-                    cur = t;
-                    accepted = true;
-                    if moved < tol {
-                        return (to_direction(x), cur.0);
-                    }
-                    break;
-                }
-                step *= 0.5;
-                if step.norm() < tol * 1e-3 {
-                    break;
-                }
-            }
-            if !accepted {
-                break;
-            }
-        }
-        (to_direction(x), cur.0)
+        let ascent = NewtonAscent {
+            el_range_rad: (el_min_deg.to_radians(), el_max_deg.to_radians()),
+            max_step_rad: 4f64.to_radians(),
+            tol_rad: REFINE_TOL_DEG.to_radians(),
+            max_iter: MAX_REFINE_ITER,
+        };
+        ascent.run(start, |az, el| {
+            ml_derivatives(&self.manifold, q_inv, z, az, el)
+        })
     }
 }
 
@@ -703,10 +674,6 @@ pub fn fisher_std_deg(
         Some(inv) => (std(inv[(0, 0)]), std(inv[(1, 1)]), alpha),
         None => (f64::INFINITY, f64::INFINITY, alpha),
     }
-}
-
-fn to_direction(x: Vector2<f64>) -> Direction {
-    Direction::new(x[0].to_degrees(), x[1].to_degrees().clamp(-90.0, 90.0))
 }
 
 /// `P(X > t)` for X ~ Beta(a, b), integers a, b ≥ 1: `P(Bin(a + b − 1, t) ≤ a − 1)`.

@@ -427,24 +427,54 @@ impl Music2d {
         (h, g, hess)
     }
 
-    /// Newton ascent of `‖Esᴴa‖²` from a grid point; steps that do not improve are
-    /// halved, and a non-concave Hessian falls back to a scaled gradient step.
+    /// Newton ascent of `‖Esᴴa‖²` from a grid point (see [`newton_ascent`]).
     fn refine(&self, es: &CMatrix, start: Direction) -> Direction {
-        let (el_lo, el_hi) = (
-            self.config.el_min_deg.to_radians(),
-            self.config.el_max_deg.to_radians(),
-        );
-        let tol = self.config.refine_tol_deg.to_radians();
-        let mut x = Vector2::new(start.az_deg.to_radians(), start.el_deg.to_radians());
-        let (mut h, mut g, mut hess) = self.fit_derivatives(es, x[0], x[1]);
         let max_step = self
             .config
             .az_step_deg
             .max(self.config.el_step_deg)
             .to_radians();
-        for _ in 0..self.config.max_refine_iter {
-            let neg = -hess;
-            let mut step = match neg.cholesky() {
+        let ascent = NewtonAscent {
+            el_range_rad: (
+                self.config.el_min_deg.to_radians(),
+                self.config.el_max_deg.to_radians(),
+            ),
+            max_step_rad: max_step,
+            tol_rad: self.config.refine_tol_deg.to_radians(),
+            max_iter: self.config.max_refine_iter,
+        };
+        ascent
+            .run(start, |az, el| self.fit_derivatives(es, az, el))
+            .0
+    }
+}
+
+/// Damped Newton ascent over (azimuth, elevation) in radians, shared by the MUSIC
+/// peak refinement and the code-aided ML refinement: a step that does not improve
+/// the objective is halved, a non-concave Hessian falls back to a scaled gradient
+/// step, elevation is clamped to its range, and the ascent stops once a step moves
+/// less than the tolerance.
+pub(super) struct NewtonAscent {
+    pub el_range_rad: (f64, f64),
+    pub max_step_rad: f64,
+    pub tol_rad: f64,
+    pub max_iter: usize,
+}
+
+impl NewtonAscent {
+    /// Ascend from `start`; `f(az, el)` gives the objective, its gradient and its
+    /// Hessian. Returns the direction reached and the objective there.
+    pub fn run(
+        &self,
+        start: Direction,
+        mut f: impl FnMut(f64, f64) -> (f64, Vector2<f64>, Matrix2<f64>),
+    ) -> (Direction, f64) {
+        let (lo, hi) = self.el_range_rad;
+        let (max_step, tol) = (self.max_step_rad, self.tol_rad);
+        let mut x = Vector2::new(start.az_deg.to_radians(), start.el_deg.to_radians());
+        let (mut h, mut g, mut hess) = f(x[0], x[1]);
+        for _ in 0..self.max_iter {
+            let mut step = match (-hess).cholesky() {
                 Some(ch) => ch.solve(&g),
                 None => g * (max_step * 0.25 / g.norm().max(1e-300)),
             };
@@ -454,15 +484,15 @@ impl Music2d {
             let mut accepted = false;
             for _ in 0..20 {
                 let mut trial = x + step;
-                trial[1] = trial[1].clamp(el_lo, el_hi);
-                let (ht, gt, hesst) = self.fit_derivatives(es, trial[0], trial[1]);
+                trial[1] = trial[1].clamp(lo, hi);
+                let (ht, gt, hesst) = f(trial[0], trial[1]);
                 if ht >= h {
                     let moved = (trial - x).norm();
                     x = trial;
                     (h, g, hess) = (ht, gt, hesst);
                     accepted = true;
                     if moved < tol {
-                        return to_direction(x);
+                        return (to_direction(x), h);
                     }
                     break;
                 }
@@ -475,7 +505,7 @@ impl Music2d {
                 break;
             }
         }
-        to_direction(x)
+        (to_direction(x), h)
     }
 }
 
