@@ -69,13 +69,6 @@ pub fn stochastic_crb(
             elements: m,
         });
     }
-    let positive = |what, value: f64| {
-        if value.is_finite() && value > 0.0 {
-            Ok(())
-        } else {
-            Err(CrbError::OutOfRange { what, value })
-        }
-    };
     positive("noise power", noise_power)?;
     positive("snapshots", snapshots as f64)?;
     for (_, p) in sources {
@@ -173,15 +166,7 @@ pub fn known_waveform_crb(
     if sources.is_empty() {
         return Err(CrbError::NoSources);
     }
-    let positive = |what, value: f64| {
-        if value.is_finite() && value > 0.0 {
-            Ok(())
-        } else {
-            Err(CrbError::OutOfRange { what, value })
-        }
-    };
     positive("noise power", noise_power)?;
-    positive("target index + 1", (target + 1) as f64)?;
     if target >= sources.len() {
         return Err(CrbError::OutOfRange {
             what: "target index",
@@ -240,6 +225,15 @@ pub fn known_waveform_crb(
         az_std_deg: var[0].sqrt().to_degrees(),
         el_std_deg: var[1].sqrt().to_degrees(),
     })
+}
+
+/// `Ok` for a finite, positive value; otherwise the range error naming it.
+fn positive(what: &'static str, value: f64) -> Result<(), CrbError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(CrbError::OutOfRange { what, value })
+    }
 }
 
 /// Null-to-null widths of the conventional (phased-sum) beam steered at `dir`.
