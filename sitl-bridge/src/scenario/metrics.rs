@@ -526,11 +526,12 @@ pub fn setpoint_times_from_tlog(
             break;
         }
         let frame = &f[..len];
-        // v2: msgid at bytes 7..10 (LE), compid at 6: only frames from
+        // v2: msgid at bytes 7..10 (LE), compid at 6: SET_POSITION_TARGET_LOCAL_NED
+        // (84) and _GLOBAL_INT (86), only frames from
         // another component than the autopilot are decoded.
         if frame[0] == 0xFD {
             let msgid = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
-            if msgid == 86 && frame[6] != 1 {
+            if (msgid == 84 || msgid == 86) && frame[6] != 1 {
                 let mut dec = crate::net::frame::FrameDecoder::new();
                 dec.push(frame);
                 let target = match dec.next_frame().map(|fr| fr.message) {
@@ -743,5 +744,53 @@ mod tests {
         });
         assert_eq!(trace.expectation(1, 4.9).unwrap().offset_frd_m.x, -2.0);
         assert_eq!(trace.expectation(1, 5.0).unwrap().offset_frd_m.x, -4.0);
+    }
+
+    #[test]
+    fn both_setpoint_messages_count_from_the_tlog() {
+        use crate::net::frame::encode_v2;
+        use crate::net::tlog::TlogWriter;
+        use mavlink::MavHeader;
+        use mavlink::dialects::ardupilotmega as ap;
+        let dir = std::env::temp_dir().join(format!("tlog-sp-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("vehicle1.tlog");
+        let companion = MavHeader {
+            system_id: 1,
+            component_id: 191,
+            sequence: 0,
+        };
+        let mut w = TlogWriter::create(&path).unwrap();
+        let local =
+            ap::MavMessage::SET_POSITION_TARGET_LOCAL_NED(ap::SET_POSITION_TARGET_LOCAL_NED_DATA {
+                target_system: 1,
+                ..Default::default()
+            });
+        let global = ap::MavMessage::SET_POSITION_TARGET_GLOBAL_INT(
+            ap::SET_POSITION_TARGET_GLOBAL_INT_DATA {
+                target_system: 1,
+                ..Default::default()
+            },
+        );
+        let other =
+            ap::MavMessage::SET_POSITION_TARGET_LOCAL_NED(ap::SET_POSITION_TARGET_LOCAL_NED_DATA {
+                target_system: 2,
+                ..Default::default()
+            });
+        w.write_frame(100_000_000, &encode_v2(companion, &local))
+            .unwrap();
+        w.write_frame(100_050_000, &encode_v2(companion, &global))
+            .unwrap();
+        w.write_frame(100_100_000, &encode_v2(companion, &other))
+            .unwrap();
+        w.flush().unwrap();
+        drop(w);
+        let t = setpoint_times_from_tlog(&path, 1, 99.0).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(t.len(), 2, "{t:?}");
+        assert!(
+            (t[0] - 1.0).abs() < 1e-9 && (t[1] - 1.05).abs() < 1e-9,
+            "{t:?}"
+        );
     }
 }
