@@ -118,6 +118,12 @@ pub struct RunArgs {
     #[arg(long, value_name = "M")]
     pub min_separation: Option<f64>,
 
+    /// Highest acceleration of the slot round the leader when the leader turns,
+    /// m/s² (0: the slot turns with the leader's heading at once)
+    /// [follow.slot_accel_mss; FOLL_SLOT_ACC].
+    #[arg(long, value_name = "MSS")]
+    pub slot_accel: Option<f64>,
+
     /// Take off by itself (MAV_CMD_NAV_TAKEOFF) when armed in GUIDED on the ground
     /// and the leader is airborne [follow.auto_takeoff; FOLL_AUTO_TKOFF].
     #[arg(long)]
@@ -268,6 +274,11 @@ pub struct DfSettings {
     pub forward_backward: bool,
     /// False-alarm probability of leader detection.
     pub false_alarm_prob: f64,
+    /// Find the leader code-aided (acquire every beacon's code, estimate the
+    /// signatures jointly, known-waveform ML; docs/direction-finding.md) rather than
+    /// MUSIC first and the code afterwards. Needed once beacons outnumber what
+    /// MUSIC resolves; costs ~2 ms a frame.
+    pub code_aided: bool,
 }
 
 impl Default for DfSettings {
@@ -280,6 +291,7 @@ impl Default for DfSettings {
             loading_rel: d.loading_rel,
             forward_backward: d.forward_backward,
             false_alarm_prob: d.false_alarm_prob,
+            code_aided: d.code_aided,
         }
     }
 }
@@ -438,6 +450,7 @@ struct FollowSection {
     fs_timeout_s: Option<Num>,
     fs_action: Option<FsAction>,
     min_separation_m: Option<Num>,
+    slot_accel_mss: Option<Num>,
     range_weight: Option<Num>,
     params_file: Option<PathBuf>,
 }
@@ -459,6 +472,7 @@ struct DfSection {
     loading_rel: Option<Num>,
     forward_backward: Option<bool>,
     false_alarm_prob: Option<Num>,
+    code_aided: Option<bool>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -1021,6 +1035,23 @@ impl Config {
             params.set("FOLL_MIN_SEP", m as f32);
         }
         cx.param(
+            "follow.slot_accel_mss",
+            "FOLL_SLOT_ACC",
+            &f.slot_accel_mss,
+            &mut params,
+        )?;
+        if let Some(a) = args.slot_accel {
+            let spec = param_spec("FOLL_SLOT_ACC");
+            let a = cli_num(
+                "slot-accel",
+                a,
+                f64::from(spec.min),
+                f64::from(spec.max),
+                "m/s²",
+            )?;
+            params.set("FOLL_SLOT_ACC", a as f32);
+        }
+        cx.param(
             "follow.range_weight",
             "FOLL_RANGE_W",
             &f.range_weight,
@@ -1077,6 +1108,9 @@ impl Config {
         }
         if let Some(b) = d.forward_backward {
             df.forward_backward = b;
+        }
+        if let Some(b) = d.code_aided {
+            df.code_aided = b;
         }
         if let Some(x) = cx.num(
             "df.false_alarm_prob",

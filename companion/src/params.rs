@@ -127,6 +127,15 @@ pub const PARAMS: &[ParamSpec] = &[
         param_type: REAL32,
     },
     ParamSpec {
+        name: "FOLL_SLOT_ACC",
+        default: 1.0,
+        min: 0.0,
+        max: 10.0,
+        unit: "m/s/s",
+        description: "Slot's acceleration round the leader when it turns (0: turns at once)",
+        param_type: REAL32,
+    },
+    ParamSpec {
         name: "FOLL_GUIDANCE",
         default: 0.0,
         min: 0.0,
@@ -451,7 +460,8 @@ impl Params {
     }
 
     /// `base` with the fields this table holds replaced by the parameter values
-    /// (offset, mode, range weight, minimum separation, timeouts, failsafe action).
+    /// (offset, mode, range weight, minimum separation, slot acceleration,
+    /// timeouts, failsafe action).
     pub fn guidance_config(&self, base: &GuidanceConfig) -> GuidanceConfig {
         GuidanceConfig {
             offset: self.offset(),
@@ -462,6 +472,7 @@ impl Params {
             },
             range_weight: f64::from(self.value("FOLL_RANGE_W")),
             min_separation_m: f64::from(self.value("FOLL_MIN_SEP")),
+            slot_accel_mss: f64::from(self.value("FOLL_SLOT_ACC")),
             follow_timeout_s: f64::from(self.value("FOLL_TIMEOUT")),
             fs_timeout_s: f64::from(self.value("FOLL_FS_TIMEOUT")),
             fs_action: FsAction::from_param(self.value("FOLL_FS_ACTION")).unwrap_or_default(),
@@ -488,6 +499,7 @@ impl Params {
             ("FOLL_GUIDANCE", mode),
             ("FOLL_RANGE_W", cfg.range_weight as f32),
             ("FOLL_MIN_SEP", cfg.min_separation_m as f32),
+            ("FOLL_SLOT_ACC", cfg.slot_accel_mss as f32),
             ("FOLL_TIMEOUT", cfg.follow_timeout_s as f32),
             ("FOLL_FS_TIMEOUT", cfg.fs_timeout_s as f32),
             ("FOLL_FS_ACTION", cfg.fs_action.param()),
@@ -660,7 +672,7 @@ mod tests {
     #[test]
     fn the_table_is_well_formed() {
         let p = Params::new();
-        assert_eq!(p.count(), 19);
+        assert_eq!(p.count(), 20);
         for (i, (spec, v)) in p.iter().enumerate() {
             assert!(
                 spec.name.len() <= 16,
@@ -676,7 +688,7 @@ mod tests {
             assert_eq!(p.by_index(i).map(|(s, _)| s.name), Some(spec.name));
             assert!(check(spec, v).is_ok(), "default of {} refused", spec.name);
         }
-        assert!(p.by_index(19).is_none());
+        assert!(p.by_index(20).is_none());
         // Every name the accessors use exists.
         for name in [
             "IFC_TG",
@@ -688,6 +700,7 @@ mod tests {
             "FOLL_FS_TIMEOUT",
             "FOLL_FS_ACTION",
             "FOLL_MIN_SEP",
+            "FOLL_SLOT_ACC",
             "FOLL_GUIDANCE",
             "FOLL_SP_RATE",
             "BCN_ENABLE",
@@ -788,7 +801,7 @@ mod tests {
 
         let mut q = Params::new();
         let changes = q.set_from_guidance(&cfg).expect("valid");
-        assert_eq!(changes.len(), 9);
+        assert_eq!(changes.len(), 10);
         assert_eq!(q.guidance_config(&base), cfg);
         // All or nothing.
         let bad = GuidanceConfig {

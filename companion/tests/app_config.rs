@@ -97,6 +97,7 @@ el_max_deg = 60
 loading_rel = 0.02
 forward_backward = false
 false_alarm_prob = 1e-5
+code_aided = false
 [log]
 level = "debug"
 telemetry_dir = "tele"
@@ -116,6 +117,8 @@ spectrum_at_s = 5
     assert_eq!(c.spectrum_at_s, 5.0);
     assert_eq!(c.df.sources, Some(3));
     assert_eq!((c.df.el_min_deg, c.df.el_max_deg), (-30.0, 60.0));
+    assert!(!c.df.code_aided, "df.code_aided = false read");
+    assert!(resolve("", &[]).unwrap().df.code_aided, "code-aided by default");
     let p = &c.params;
     assert_eq!(p.get("IFC_TG"), Some(302.0));
     assert_eq!(p.get("FOLL_TG"), Some(201.0));
@@ -307,6 +310,25 @@ fn the_minimum_separation_comes_from_the_command_line_over_the_file() {
     );
     let e = resolve("", &["--min-separation", "NaN"]).unwrap_err();
     assert!(e.to_string().starts_with("--min-separation NaN"), "{e}");
+}
+
+#[test]
+fn the_slot_acceleration_comes_from_the_file_or_the_command_line() {
+    let c = resolve("[follow]\nslot_accel_mss = 2.0\n", &[]).unwrap();
+    assert_eq!(c.params.get("FOLL_SLOT_ACC"), Some(2.0));
+    let c = resolve("[follow]\nslot_accel_mss = 2.0\n", &["--slot-accel", "0"]).unwrap();
+    assert_eq!(c.params.get("FOLL_SLOT_ACC"), Some(0.0));
+    let e = resolve("", &["--slot-accel=-1"]).unwrap_err();
+    assert!(
+        e.to_string().starts_with("--slot-accel -1: expected "),
+        "{e}"
+    );
+    let e = resolve("[follow]\nslot_accel_mss = 50\n", &[]).unwrap_err();
+    assert!(
+        e.to_string()
+            .starts_with("test.toml:2: follow.slot_accel_mss = 50"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -629,6 +629,47 @@ fn bad_fixes_are_counted_not_flown() {
 }
 
 #[test]
+fn a_leader_does_not_move_for_its_own_follower() {
+    // We follow our leader 3 m behind it; a vehicle 1.6 m behind our slot is
+    // inside our 2 m keep-out. As a neighbour it pushes our setpoint away; as our
+    // own follower (its ATCC names our code) it gives way, and we stay in our slot
+    // — otherwise it would push us on, follow, and push again. Closer than half
+    // the minimum separation even our follower moves us.
+    let frame = LocalFrame::new(HOME);
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, 0.0),
+        mode: GuidanceMode::GpsOnly,
+        min_separation_m: 2.0,
+        ..GuidanceConfig::default()
+    };
+    let mut tr = track(1.0, 20.0);
+    tr.vel_ned_mps = Vector3::zeros();
+    let slot = Vector3::new(17.0, 0.0, -10.0);
+    let behind = Vector3::new(15.4, 0.0, -10.0);
+    let setpoint = |g: &mut Guidance| ned(&g.update(&own_at(17.0, 1.0), 1.0).setpoint.expect("following"));
+
+    let mut g = Guidance::new(cfg);
+    g.on_atcc(&tr, 1.0);
+    g.on_neighbour(7, frame.geo_of(&behind), Vector3::zeros(), 1.0);
+    let p = setpoint(&mut g);
+    assert!((p - slot).norm() > 0.3, "a neighbour pushes: {p}");
+
+    let mut g = Guidance::new(cfg);
+    g.on_atcc(&tr, 1.0);
+    g.on_follower(7, frame.geo_of(&behind), Vector3::zeros(), 1.0);
+    let p = setpoint(&mut g);
+    assert!((p - slot).norm() < 1e-3, "our follower gives way: {p}");
+    assert_eq!(g.counters().separation_pushes, 0);
+
+    let mut g = Guidance::new(cfg);
+    g.on_atcc(&tr, 1.0);
+    let close = Vector3::new(16.4, 0.0, -10.0);
+    g.on_follower(7, frame.geo_of(&close), Vector3::zeros(), 1.0);
+    let p = setpoint(&mut g);
+    assert!((p - close).norm() >= 1.0 - 1e-6, "the emergency bubble holds: {p}");
+}
+
+#[test]
 fn setpoints_never_land_inside_the_minimum_separation() {
     let frame = LocalFrame::new(HOME);
     let cfg = GuidanceConfig {

@@ -4,6 +4,7 @@
 //!   direction convention of docs/conventions.md and the array manifold (steering vectors).
 //! - [`array`]: array geometries from an airframe file's `[array]` section (TOML).
 //! - [`crb`]: the stochastic Cramér–Rao bound and the null-to-null beamwidth.
+//! - [`formation`]: the formation frame's heading (a slot's bounded turn round its leader).
 //! - [`ifc`]: the identification-friend-code (IFC) spreading-code family.
 //! - [`synth`]: snapshot synthesis from sources, noise and a ground reflection.
 //! - [`sigmf`]: SigMF recordings (core plus the `spatial` extension).
@@ -14,6 +15,7 @@
 
 pub mod array;
 pub mod crb;
+pub mod formation;
 pub mod frontend;
 pub mod geo;
 pub mod geometry;

@@ -792,6 +792,9 @@ impl App {
             self.guidance.on_atcc(&track, now);
             self.leader_heard_s = Some(now);
             self.leader_airborne = atcc.flags.airborne;
+        } else if atcc.follow == Some(self.role.own) {
+            self.guidance
+                .on_follower(sysid, atcc.pos, atcc.vel_ned_mps, now);
         } else {
             self.guidance
                 .on_neighbour(sysid, atcc.pos, atcc.vel_ned_mps, now);
@@ -885,10 +888,7 @@ impl App {
                 expected_ifc: self.role.leader,
                 samples_per_chip: spc.max(1.0),
                 false_alarm_prob: d.false_alarm_prob,
-                // The code-aided leader costs ~2 ms a frame (docs/results/
-                // 2026-12-18-code-aided-df.md), over the flight loop's budget: the
-                // flight process keeps MUSIC-first identification until it is faster.
-                code_aided: false,
+                code_aided: d.code_aided,
                 ..DfConfig::default()
             };
             match DfPipeline::new(&self.geometry, cfg) {

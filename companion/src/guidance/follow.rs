@@ -4,6 +4,7 @@
 use std::collections::{BTreeMap, VecDeque};
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use rf_model::formation::SlotHeading;
 use rf_model::geo::{GeoPoint, LocalFrame};
 
 use super::frames::{free_space_range_m, heading_to_ned};
@@ -140,13 +141,6 @@ struct Consistency {
     consistent: bool,
 }
 
-/// The slot's heading (unwrapped, deg) as carried round at the bounded rate.
-#[derive(Debug, Clone, Copy)]
-struct Slot {
-    yaw_deg: f64,
-    t_s: f64,
-}
-
 /// Another vehicle the setpoint and its path must keep clear of.
 #[derive(Debug, Clone, Copy)]
 struct Obstacle {
@@ -154,6 +148,9 @@ struct Obstacle {
     vel_ned_mps: Vector3<f64>,
     /// Covariance of its position relative to ours, NED m².
     cov_ned_m2: Matrix3<f64>,
+    /// It follows us: it keeps clear of us (it holds its slot on our position),
+    /// so we only keep out of its emergency bubble (see [`Guidance::on_follower`]).
+    gives_way: bool,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -161,6 +158,8 @@ struct Neighbour {
     pos: GeoPoint,
     vel_ned_mps: Vector3<f64>,
     rx_s: f64,
+    /// It follows us (its ATCC names our code).
+    follows_us: bool,
 }
 
 /// The follower's guidance: feed it messages, ask it for setpoints.
@@ -185,7 +184,9 @@ pub struct Guidance {
     rejected_s: Option<f64>,
     /// The leader's heading unwrapped over its ATCCs: (last raw, unwrapped), deg.
     yaw_unwrapped: Option<(f64, f64)>,
-    slot: Option<Slot>,
+    /// The formation heading's limiter and when it last stepped (s).
+    slot: SlotHeading,
+    slot_t_s: Option<f64>,
     /// The own receiver reports RTK fixed.
     rtk: bool,
     hold: Option<HoldPoint>,
@@ -215,7 +216,8 @@ impl Guidance {
             consistency: None,
             rejected_s: None,
             yaw_unwrapped: None,
-            slot: None,
+            slot: SlotHeading::new(cfg.offset.as_array(), cfg.slot_accel_mss),
+            slot_t_s: None,
             rtk: false,
             hold: None,
             state: FollowState::Idle,
@@ -260,7 +262,8 @@ impl Guidance {
         self.consistency = None;
         self.rejected_s = None;
         self.yaw_unwrapped = None;
-        self.slot = None;
+        self.slot.reset();
+        self.slot_t_s = None;
         self.hold = None;
         self.state = FollowState::Idle;
         self.fs_sent = false;
@@ -398,6 +401,27 @@ impl Guidance {
 
     /// Another vehicle's position (from its ATCC) for the separation guard.
     pub fn on_neighbour(&mut self, id: u8, pos: GeoPoint, vel_ned_mps: Vector3<f64>, now_s: f64) {
+        self.insert_neighbour(id, pos, vel_ned_mps, false, now_s);
+    }
+
+    /// A vehicle that follows us reported its position (its ATCC names our code).
+    /// Right of way: a follower keeps clear of its leader, so its leader does not
+    /// move for it. Were both to keep each other's keep-out, a follower whose slot
+    /// lies inside ours (the GPS σ widens it) would push us on, follow, and push
+    /// again: a chase. We keep out of half the minimum separation round it only,
+    /// an emergency bubble its own guard should never let us near.
+    pub fn on_follower(&mut self, id: u8, pos: GeoPoint, vel_ned_mps: Vector3<f64>, now_s: f64) {
+        self.insert_neighbour(id, pos, vel_ned_mps, true, now_s);
+    }
+
+    fn insert_neighbour(
+        &mut self,
+        id: u8,
+        pos: GeoPoint,
+        vel_ned_mps: Vector3<f64>,
+        follows_us: bool,
+        now_s: f64,
+    ) {
         let finite = [pos.lat_deg, pos.lon_deg, pos.alt_m, now_s]
             .iter()
             .chain(vel_ned_mps.iter())
@@ -409,6 +433,7 @@ impl Guidance {
                     pos,
                     vel_ned_mps,
                     rx_s: now_s,
+                    follows_us,
                 },
             );
         }
@@ -871,6 +896,7 @@ impl Guidance {
                 ned_m: leader_ned,
                 vel_ned_mps: leader_vel,
                 cov_ned_m2: cov,
+                gives_way: false,
             });
             self.hold = None;
             self.fs_sent = false;
@@ -893,6 +919,7 @@ impl Guidance {
                 ned_m: leader_ned,
                 vel_ned_mps: Vector3::zeros(),
                 cov_ned_m2: gps_cov,
+                gives_way: false,
             });
             let state = if age <= self.cfg.follow_timeout_s + self.cfg.fs_timeout_s {
                 FollowState::Hold
@@ -940,29 +967,15 @@ impl Guidance {
         }
     }
 
-    /// The slot's heading at `now_s`: towards the leader's (unwrapped) heading
-    /// `target_deg` at no more than `max_slot_rate_dps`; with the rate at which it
-    /// turns, deg/s (the leader's own while it is not limited).
+    /// The formation heading at `now_s` (deg, unwrapped) and its rate (deg/s):
+    /// the leader's (unwrapped) heading `target_deg` through the slot's limiter
+    /// (rf_model::formation), which the bridge's report judges against too.
     fn slot_heading(&mut self, target_deg: f64, leader_rate_dps: f64, now_s: f64) -> (f64, f64) {
-        let max = self.cfg.max_slot_rate_dps;
-        let (yaw, rate) = match self.slot {
-            Some(s) if max > 0.0 && now_s > s.t_s => {
-                let step = max * (now_s - s.t_s);
-                let gap = target_deg - s.yaw_deg;
-                if gap.abs() <= step {
-                    (target_deg, leader_rate_dps.clamp(-max, max))
-                } else {
-                    (s.yaw_deg + step.copysign(gap), max.copysign(gap))
-                }
-            }
-            Some(s) if max > 0.0 => (s.yaw_deg, 0.0),
-            _ => (target_deg, leader_rate_dps),
-        };
-        self.slot = Some(Slot {
-            yaw_deg: yaw,
-            t_s: now_s,
-        });
-        (yaw, rate)
+        self.slot
+            .retune(self.cfg.offset.as_array(), self.cfg.slot_accel_mss);
+        let dt = self.slot_t_s.map_or(0.0, |t| now_s - t);
+        self.slot_t_s = Some(now_s);
+        self.slot.step(target_deg, leader_rate_dps, dt)
     }
 
     fn push_own(&mut self, own: &OwnState) {
@@ -1111,6 +1124,7 @@ impl Guidance {
                     ned_m: frame.ned_of(&n.pos) + n.vel_ned_mps * dt,
                     vel_ned_mps: n.vel_ned_mps,
                     cov_ned_m2: cov,
+                    gives_way: n.follows_us,
                 }
             })
             .collect()
@@ -1120,6 +1134,9 @@ impl Guidance {
     /// us): the minimum separation plus `separation_sigmas` σ of its position
     /// relative to ours along that line.
     fn keep_out(cfg: &GuidanceConfig, o: &Obstacle, n: &Vector3<f64>) -> f64 {
+        if o.gives_way {
+            return 0.5 * cfg.min_separation_m;
+        }
         let var = n.dot(&(o.cov_ned_m2 * n)).max(0.0);
         cfg.min_separation_m + cfg.separation_sigmas.max(0.0) * var.sqrt()
     }

@@ -319,10 +319,12 @@ pub struct GuidanceConfig {
     /// How far ahead the straight path to the setpoint is checked against the other
     /// vehicles moving with their velocities, s.
     pub separation_horizon_s: f64,
-    /// Fastest rotation of the slot around the leader when the leader turns, deg/s:
-    /// the slot is carried round on its arc (never cut across) and every follower
-    /// turns the same way at the same rate, so the formation turns rigidly.
-    pub max_slot_rate_dps: f64,
+    /// Highest acceleration of the slot round the leader when the leader turns
+    /// (FOLL_SLOT_ACC), m/s²: the slot is carried round on its arc the way the
+    /// leader turned (never cut across) within it, and settles on the leader's
+    /// heading (rf_model::formation). 0: the slot turns with the leader's heading
+    /// at once.
+    pub slot_accel_mss: f64,
     /// Leader neither heard nor seen for this long → Hold (FOLL_TIMEOUT), s.
     pub follow_timeout_s: f64,
     /// Hold for this long → the failsafe action (FOLL_FS_TIMEOUT), s.
@@ -386,7 +388,7 @@ impl Default for GuidanceConfig {
             min_separation_m: 1.0,
             separation_sigmas: 1.0,
             separation_horizon_s: 1.0,
-            max_slot_rate_dps: 45.0,
+            slot_accel_mss: 1.0,
             follow_timeout_s: 3.0,
             fs_timeout_s: 10.0,
             fs_action: FsAction::Rtl,

@@ -74,6 +74,11 @@ impl Offset {
         Vector3::new(self.x_m, self.y_m, self.z_m)
     }
 
+    /// The offset as (forward, right, down) m.
+    pub fn as_array(&self) -> [f64; 3] {
+        [self.x_m, self.y_m, self.z_m]
+    }
+
     /// From a vector (x, y, z), m.
     pub fn from_vector(v: &Vector3<f64>) -> Self {
         Self::new(v.x, v.y, v.z)

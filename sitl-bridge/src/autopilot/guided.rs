@@ -523,6 +523,7 @@ impl Autopilot {
                     vel_ff_ned_mps: *vel_ned_mps,
                     accel_ff_ned_mss: *accel_ned_mss,
                     yaw: yaw.unwrap_or(YawTarget::Hold),
+                    limit_total: false,
                 };
                 (t, *yaw)
             }

@@ -121,6 +121,7 @@ impl NavCtx {
             vel_ff_ned_mps: Vector3::zeros(),
             accel_ff_ned_mss: Vector3::zeros(),
             yaw,
+            limit_total: true,
         }
     }
 }

@@ -123,6 +123,7 @@ impl Track {
             vel_ff_ned_mps: self.dir * self.v_mps,
             accel_ff_ned_mss: Vector3::zeros(),
             yaw,
+            limit_total: true,
         }
     }
 }
@@ -178,6 +179,7 @@ impl Lander {
             vel_ff_ned_mps: Vector3::new(0.0, 0.0, v),
             accel_ff_ned_mss: Vector3::zeros(),
             yaw,
+            limit_total: true,
         }
     }
 }

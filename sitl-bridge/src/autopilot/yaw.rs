@@ -120,12 +120,14 @@ pub(crate) fn with_yaw(target: ControlTarget, yaw: YawTarget) -> ControlTarget {
             pos_ned_m,
             vel_ff_ned_mps,
             accel_ff_ned_mss,
+            limit_total,
             ..
         } => ControlTarget::Position {
             pos_ned_m,
             vel_ff_ned_mps,
             accel_ff_ned_mss,
             yaw,
+            limit_total,
         },
         ControlTarget::Velocity {
             vel_ned_mps,
@@ -155,6 +157,7 @@ mod tests {
             vel_ff_ned_mps: v,
             accel_ff_ned_mss: Vector3::zeros(),
             yaw: YawTarget::Hold,
+            limit_total: true,
         }
     }
 

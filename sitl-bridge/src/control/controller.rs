@@ -300,8 +300,15 @@ impl FlightController {
                 vel_ff_ned_mps,
                 accel_ff_ned_mss,
                 yaw,
+                limit_total,
             } => {
-                self.shape(dt_s, Some(pos_ned_m), vel_ff_ned_mps, accel_ff_ned_mss);
+                self.shape(
+                    dt_s,
+                    Some(pos_ned_m),
+                    vel_ff_ned_mps,
+                    accel_ff_ned_mss,
+                    limit_total,
+                );
                 let (axy, az) = self.track(dt_s, nav);
                 self.attitude_and_rates(dt_s, nav, axy, az, &yaw, false)
             }
@@ -310,7 +317,7 @@ impl FlightController {
                 accel_ff_ned_mss,
                 yaw,
             } => {
-                self.shape(dt_s, None, vel_ned_mps, accel_ff_ned_mss);
+                self.shape(dt_s, None, vel_ned_mps, accel_ff_ned_mss, true);
                 let (axy, az) = self.track(dt_s, nav);
                 self.attitude_and_rates(dt_s, nav, axy, az, &yaw, false)
             }
@@ -364,25 +371,38 @@ impl FlightController {
     }
 
     /// Advance the kinematic reference toward `dest` (or at velocity `vel` when
-    /// there is no destination).
+    /// there is no destination). `limit_total` as in [`ControlTarget::Position`]:
+    /// false bounds the correction alone (speed and acceleration), so a reference
+    /// that started late can catch up with a path that already uses the full
+    /// acceleration limit, as ArduCopter's GUIDED does.
     fn shape(
         &mut self,
         dt: f64,
         dest: Option<Vector3<f64>>,
         vel: Vector3<f64>,
         accel_ff: Vector3<f64>,
+        limit_total: bool,
     ) {
         let (lxy, speed_xy) = self.xy_limits();
         let (lz, up, dn) = self.z_limits();
         let ref_pos_xy = self.ref_pos.xy();
-        let mut vcmd_xy = Vector2::new(vel.x, vel.y);
-        let mut vcmd_z = vel.z;
+        let vel_xy = Vector2::new(vel.x, vel.y);
+        let (mut corr_xy, mut corr_z) = (Vector2::zeros(), 0.0);
         if let Some(d) = dest {
-            vcmd_xy += approach_speed_2d(d.xy() - ref_pos_xy, self.ref_vel.xy() - vcmd_xy, &lxy);
-            vcmd_z += approach_speed(d.z - self.ref_pos.z, self.ref_vel.z - vcmd_z, &lz);
+            corr_xy = approach_speed_2d(d.xy() - ref_pos_xy, self.ref_vel.xy() - vel_xy, &lxy);
+            corr_z = approach_speed(d.z - self.ref_pos.z, self.ref_vel.z - vel.z, &lz);
         }
-        let vcmd_xy = limit_2d(vcmd_xy, speed_xy);
-        let vcmd_z = vcmd_z.clamp(-up, dn);
+        let (vcmd_xy, vcmd_z) = if limit_total {
+            (
+                limit_2d(vel_xy + corr_xy, speed_xy),
+                (vel.z + corr_z).clamp(-up, dn),
+            )
+        } else {
+            (
+                vel_xy + limit_2d(corr_xy, speed_xy),
+                vel.z + corr_z.clamp(-up, dn),
+            )
+        };
         let a_xy = shape_accel_2d(
             vcmd_xy,
             self.ref_vel.xy(),
@@ -390,6 +410,7 @@ impl FlightController {
             accel_ff.xy(),
             &lxy,
             dt,
+            limit_total,
         );
         let a_z = shape_accel(
             vcmd_z,
@@ -398,6 +419,7 @@ impl FlightController {
             accel_ff.z,
             &lz,
             dt,
+            limit_total,
         );
         self.ref_accel = Vector3::new(a_xy.x, a_xy.y, a_z);
         self.ref_vel += self.ref_accel * dt;
@@ -505,15 +527,28 @@ impl FlightController {
         }
         self.yaw_target_rad = wrap_pi(self.yaw_target_rad);
 
-        // accel_to_lean_angles (ArduPilot), in the heading frame of the vehicle:
-        // pitch = atan(−fwd/g), roll = atan(right·cos(pitch)/g). Built directly as
-        // half-angle quaternions (cos from the tangent by a square root) because
-        // this runs for every vehicle at 400 Hz; the |accel| limit above keeps both
-        // angles within ANGLE_MAX.
+        // accel_to_lean_angles (ArduPilot), in the frame of the heading target the
+        // tilt is composed with below: pitch = atan(−fwd/g), roll =
+        // atan(right·cos(pitch)/g). So the thrust points where the acceleration is
+        // asked for in the earth frame whatever the heading error, as ArduCopter's
+        // thrust vector does (`input_thrust_vector_heading`); decomposed in the
+        // vehicle's own heading instead, a 180° turn leans the wrong way. Built
+        // directly as half-angle quaternions (cos from the tangent by a square
+        // root) because this runs for every vehicle at 400 Hz; the |accel| limit
+        // above keeps both angles within ANGLE_MAX.
+        if self.yaw_q_cache.0 != self.yaw_target_rad {
+            let (s, c) = (0.5 * self.yaw_target_rad).sin_cos();
+            self.yaw_q_cache = (
+                self.yaw_target_rad,
+                UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(c, 0.0, 0.0, s)),
+            );
+        }
         let q_tilt = if level {
             UnitQuaternion::identity()
         } else {
-            let (c, s) = heading_cos_sin(&nav.att);
+            // cos and sin of the heading target from its half-angle quaternion.
+            let (ch, sh) = (self.yaw_q_cache.1.w, self.yaw_q_cache.1.k);
+            let (c, s) = (ch * ch - sh * sh, 2.0 * ch * sh);
             let fwd = accel_xy.x * c + accel_xy.y * s;
             let right = -accel_xy.x * s + accel_xy.y * c;
             let hp = (GRAVITY_MSS * GRAVITY_MSS + fwd * fwd).sqrt();
@@ -531,13 +566,6 @@ impl FlightController {
             let qr = nalgebra::Quaternion::new(crh, srh, 0.0, 0.0);
             UnitQuaternion::new_unchecked(qp * qr)
         };
-        if self.yaw_q_cache.0 != self.yaw_target_rad {
-            let (s, c) = (0.5 * self.yaw_target_rad).sin_cos();
-            self.yaw_q_cache = (
-                self.yaw_target_rad,
-                UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(c, 0.0, 0.0, s)),
-            );
-        }
         let q_target = self.yaw_q_cache.1 * q_tilt;
 
         // Throttle: hover + accel PI on the measured vertical acceleration.
@@ -634,20 +662,6 @@ impl FlightController {
             motor_cmd: cmd,
         };
         cmd
-    }
-}
-
-/// Cosine and sine of the heading of an attitude, from the rotation matrix's first
-/// column projected on the horizontal (no trigonometry).
-fn heading_cos_sin(q: &UnitQuaternion<f64>) -> (f64, f64) {
-    let (w, x, y, z) = (q.w, q.i, q.j, q.k);
-    let r00 = 1.0 - 2.0 * (y * y + z * z);
-    let r10 = 2.0 * (x * y + w * z);
-    let h = (r00 * r00 + r10 * r10).sqrt();
-    if h < 1e-9 {
-        (1.0, 0.0)
-    } else {
-        (r00 / h, r10 / h)
     }
 }
 

@@ -111,6 +111,9 @@ pub fn approach_speed_2d(
 /// Velocity demand toward a destination, then a jerk-limited acceleration that
 /// reaches it: one axis of AC_PosControl's `shape_pos_vel_accel`. Returns the new
 /// reference acceleration; the caller integrates velocity and position.
+/// `limit_total` (AC_PosControl's `limit_output`): the correction plus the
+/// feed-forward is bounded by `accel_max`; otherwise the correction alone is, and
+/// the feed-forward comes on top.
 pub fn shape_accel(
     vel_cmd: f64,
     ref_vel: f64,
@@ -118,10 +121,15 @@ pub fn shape_accel(
     accel_ff: f64,
     lim: &ShapeLimits,
     dt_s: f64,
+    limit_total: bool,
 ) -> f64 {
     let kv = lim.jerk_max / lim.accel_max;
-    let a_cmd = (sqrt_controller(vel_cmd - ref_vel, kv, lim.jerk_max, dt_s) + accel_ff)
-        .clamp(-lim.accel_max, lim.accel_max);
+    let corr = sqrt_controller(vel_cmd - ref_vel, kv, lim.jerk_max, dt_s);
+    let a_cmd = if limit_total {
+        (corr + accel_ff).clamp(-lim.accel_max, lim.accel_max)
+    } else {
+        corr.clamp(-lim.accel_max, lim.accel_max) + accel_ff
+    };
     let da = (a_cmd - ref_accel).clamp(-lim.jerk_max * dt_s, lim.jerk_max * dt_s);
     ref_accel + da
 }
@@ -134,12 +142,15 @@ pub fn shape_accel_2d(
     accel_ff: Vector2<f64>,
     lim: &ShapeLimits,
     dt_s: f64,
+    limit_total: bool,
 ) -> Vector2<f64> {
     let kv = lim.jerk_max / lim.accel_max;
-    let a_cmd = limit_2d(
-        sqrt_controller_2d(vel_cmd - ref_vel, kv, lim.jerk_max, dt_s) + accel_ff,
-        lim.accel_max,
-    );
+    let corr = sqrt_controller_2d(vel_cmd - ref_vel, kv, lim.jerk_max, dt_s);
+    let a_cmd = if limit_total {
+        limit_2d(corr + accel_ff, lim.accel_max)
+    } else {
+        limit_2d(corr, lim.accel_max) + accel_ff
+    };
     ref_accel + limit_2d(a_cmd - ref_accel, lim.jerk_max * dt_s)
 }
 
@@ -180,7 +191,7 @@ mod tests {
         let (mut vmax, mut amax, mut overshoot) = (0.0f64, 0.0f64, 0.0f64);
         for _ in 0..(30.0 / dt) as usize {
             let vc = approach_speed(20.0 - p, v, &lim).clamp(-10.0, 10.0);
-            let na = shape_accel(vc, v, a, 0.0, &lim, dt);
+            let na = shape_accel(vc, v, a, 0.0, &lim, dt, true);
             assert!((na - a).abs() <= lim.jerk_max * dt + 1e-12);
             a = na;
             v += a * dt;
@@ -193,5 +204,59 @@ mod tests {
         assert!(vmax <= 10.0 + 1e-9 && amax <= 2.5 + 1e-9);
         // The jerk-limited reference may run slightly past; 2 cm at most.
         assert!(overshoot < 0.02, "{overshoot}");
+    }
+
+    /// Lag of a reference chasing a path that accelerates at 2.4 m/s² (limit
+    /// 2.5) to 6 m/s, started at rest 0.4 s after the path: (lag at 2 s, worst lag
+    /// after 4 s).
+    fn late_reference_lag(limit_total: bool) -> (f64, f64) {
+        let lim = ShapeLimits {
+            pos_p: 1.0,
+            accel_max: 2.5,
+            jerk_max: 5.0,
+        };
+        let dt = 0.0025;
+        let path = |t: f64| -> (f64, f64, f64) {
+            // Accelerate at 2.4 m/s² for 2.5 s (to 6 m/s), then cruise.
+            let t = t.max(0.0);
+            if t < 2.5 {
+                (1.2 * t * t, 2.4 * t, 2.4)
+            } else {
+                (7.5 + 6.0 * (t - 2.5), 6.0, 0.0)
+            }
+        };
+        let (mut p, mut v, mut a) = (0.0f64, 0.0f64, 0.0f64);
+        let (mut at3, mut worst) = (0.0, 0.0f64);
+        for k in 0..(8.0 / dt) as usize {
+            let t = k as f64 * dt;
+            let (pc, vc, ac) = path(t + 0.4);
+            let vcmd = vc + approach_speed(pc - p, v - vc, &lim);
+            a = shape_accel(vcmd, v, a, ac, &lim, dt, limit_total);
+            v += a * dt;
+            p += v * dt;
+            let (pc, _, _) = path(t + dt + 0.4);
+            if (t - 2.0).abs() < dt / 2.0 {
+                at3 = pc - p;
+            }
+            if t > 4.0 {
+                worst = worst.max((pc - p).abs());
+            }
+        }
+        (at3, worst)
+    }
+
+    #[test]
+    fn guided_reference_catches_a_path_at_the_acceleration_limit() {
+        // ArduCopter's GUIDED shapes with limit_output = false: the correction has
+        // its own acceleration budget on top of the path's, so a late start is
+        // made up while the path still accelerates.
+        let (free_at2, free_worst) = late_reference_lag(false);
+        let (total_at2, total_worst) = late_reference_lag(true);
+        // Measured: 1.24 m at 2 s and 0.29 m at worst after 4 s, against 3.05 m
+        // and 1.69 m with the total bounded (waypoint navigation's shaping),
+        // which has only 0.1 m/s² to catch up with.
+        assert!(free_worst < 0.4, "{free_worst}");
+        assert!(free_at2 < 0.5 * total_at2, "{free_at2} {total_at2}");
+        assert!(total_worst > 1.0, "{total_worst}");
     }
 }

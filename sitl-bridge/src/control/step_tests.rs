@@ -28,6 +28,7 @@ fn pos_target(p: Vector3<f64>) -> ControlTarget {
         vel_ff_ned_mps: Vector3::zeros(),
         accel_ff_ned_mss: Vector3::zeros(),
         yaw: YawTarget::Hold,
+        limit_total: true,
     }
 }
 
@@ -259,6 +260,41 @@ fn yaw_of_matches_euler_yaw() {
 }
 
 #[test]
+fn a_heading_step_does_not_throw_the_vehicle_sideways() {
+    // Hover, then fly 10 m north while the heading target steps 180° (a leader
+    // turning to face its next waypoint): the lean is asked for in the earth
+    // frame, so the vehicle keeps to its line while it turns round.
+    let af = airframe("default");
+    let mut f = Flight::new(&af, NavSource::Truth, 1);
+    let hold = Vector3::new(0.0, 0.0, -10.0);
+    f.fly(pos_target(hold), 20.0);
+    let tgt = ControlTarget::Position {
+        pos_ned_m: hold + Vector3::new(10.0, 0.0, 0.0),
+        vel_ff_ned_mps: Vector3::zeros(),
+        accel_ff_ned_mss: Vector3::zeros(),
+        yaw: YawTarget::Angle {
+            yaw_rad: std::f64::consts::PI,
+        },
+        limit_total: true,
+    };
+    let mut worst_east = 0.0f64;
+    let mut worst_back = 0.0f64;
+    for _ in 0..(8.0 / DT) as usize {
+        f.fly(tgt, DT);
+        let p = f.v.truth().pos_ned_m;
+        worst_east = worst_east.max(p.y.abs());
+        worst_back = worst_back.max(-p.x);
+    }
+    assert!(worst_east < 0.3, "{worst_east} m off the line");
+    assert!(worst_back < 0.1, "{worst_back} m the wrong way");
+    let turned = super::controller::yaw_of(&f.v.truth().att);
+    assert!(
+        super::controller::wrap_pi(turned - std::f64::consts::PI).abs() < 0.05,
+        "{turned}"
+    );
+}
+
+#[test]
 fn yaw_rate_target_turns_the_vehicle() {
     // Hover, then a 30°/s yaw-rate demand for 3 s: heading advances ≈ 90° and the
     // position holds.
@@ -275,6 +311,7 @@ fn yaw_rate_target_turns_the_vehicle() {
         yaw: YawTarget::Rate {
             yaw_rate_radps: rate,
         },
+        limit_total: true,
     };
     f.fly(tgt, 3.0);
     let turned = super::controller::wrap_pi(super::controller::yaw_of(&f.v.truth().att) - y0);

@@ -27,6 +27,12 @@ pub enum ControlTarget {
         vel_ff_ned_mps: Vector3<f64>,
         accel_ff_ned_mss: Vector3<f64>,
         yaw: YawTarget,
+        /// AC_PosControl's `limit_output`: true limits the total velocity and
+        /// acceleration of the shaped reference (waypoint navigation); false
+        /// limits only the correction, the feed-forward coming on top (GUIDED's
+        /// position-velocity-acceleration targets, `input_pos_vel_accel_NE_cm(...,
+        /// false)`).
+        limit_total: bool,
     },
     /// Fly a NED velocity with acceleration feed-forward.
     Velocity {

@@ -11,6 +11,8 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
+use rf_model::formation::{SlotHeading, unwrap_deg};
+
 use super::spec::Preset;
 
 /// The truth of every vehicle at one instant, world NED from home.
@@ -60,6 +62,19 @@ pub struct Trace {
     pub exclusions: Vec<Exclusion>,
     /// Each vehicle's own code at the start, `T.G`.
     pub ifc: Vec<String>,
+    /// The scenario's `slot_accel_mss`: how the slots turn round their leaders
+    /// (0, the default: with the leader's heading at once).
+    pub slot_accel_mss: f64,
+}
+
+/// One follower's formation-heading limiter while its role stays the same.
+struct SlotTrack {
+    leader: usize,
+    offset_frd_m: Vector3<f64>,
+    filter: SlotHeading,
+    /// The leader's unwrapped heading at the last sample, deg, and that time, s.
+    leader_deg: f64,
+    t_s: f64,
 }
 
 impl Trace {
@@ -75,6 +90,53 @@ impl Trace {
             }
         }
         e
+    }
+
+    /// The formation frame's heading of every vehicle at every sample, rad
+    /// (`[sample][vehicle]`; `None` while it follows nobody): its leader's true
+    /// heading through the slot's limiter (rf_model::formation), the slot the
+    /// companion flies. A new leader or offset starts the limiter afresh.
+    pub fn formation_yaws(&self) -> Vec<Vec<Option<f64>>> {
+        let n = self.initial.len();
+        let mut tracks: Vec<Option<SlotTrack>> = (0..n).map(|_| None).collect();
+        let mut out = Vec::with_capacity(self.samples.len());
+        for s in &self.samples {
+            let mut row = vec![None; n];
+            for (v, track) in tracks.iter_mut().enumerate() {
+                let Some(e) = self.expectation(v, s.t_s) else {
+                    *track = None;
+                    continue;
+                };
+                let Some(yaw_deg) = s.yaw_rad.get(e.leader).map(|y| y.to_degrees()) else {
+                    continue;
+                };
+                let same = track
+                    .as_ref()
+                    .is_some_and(|t| t.leader == e.leader && t.offset_frd_m == e.offset_frd_m);
+                if !same {
+                    *track = Some(SlotTrack {
+                        leader: e.leader,
+                        offset_frd_m: e.offset_frd_m,
+                        filter: SlotHeading::new(e.offset_frd_m.into(), self.slot_accel_mss),
+                        leader_deg: yaw_deg,
+                        t_s: s.t_s,
+                    });
+                }
+                let Some(t) = track.as_mut() else { continue };
+                let unwrapped = unwrap_deg(t.leader_deg, yaw_deg);
+                let dt = s.t_s - t.t_s;
+                let rate = if dt > 0.0 {
+                    (unwrapped - t.leader_deg) / dt
+                } else {
+                    0.0
+                };
+                t.leader_deg = unwrapped;
+                t.t_s = s.t_s;
+                row[v] = Some(t.filter.step(unwrapped, rate, dt).0.to_radians());
+            }
+            out.push(row);
+        }
+        out
     }
 
     fn excluded(&self, v: usize, t: f64) -> bool {
@@ -212,9 +274,15 @@ pub struct Latency {
 }
 
 /// The offset error vector of follower `v` in a sample: true position minus
-/// (leader true position + R(leader true yaw)·offset).
-pub fn offset_error(s: &TruthSample, v: usize, e: &Expectation) -> Vector3<f64> {
-    let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), s.yaw_rad[e.leader]);
+/// (leader true position + R(formation heading)·offset), the formation heading
+/// from [`Trace::formation_yaws`] (rad).
+pub fn offset_error(
+    s: &TruthSample,
+    v: usize,
+    e: &Expectation,
+    formation_yaw_rad: f64,
+) -> Vector3<f64> {
+    let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), formation_yaw_rad);
     s.pos_ned_m[v] - (s.pos_ned_m[e.leader] + rot * e.offset_frd_m)
 }
 
@@ -225,7 +293,8 @@ pub fn offset_error(s: &TruthSample, v: usize, e: &Expectation) -> Vector3<f64> 
 pub fn truth_csv(trace: &Trace) -> String {
     use std::fmt::Write as _;
     let mut out = String::from("t_s,vehicle,n_m,e_m,d_m,yaw_deg,leader,err_n_m,err_e_m,err_d_m\n");
-    for s in &trace.samples {
+    let formation = trace.formation_yaws();
+    for (s, fy) in trace.samples.iter().zip(&formation) {
         for (v, p) in s.pos_ned_m.iter().enumerate() {
             let _ = write!(
                 out,
@@ -236,22 +305,27 @@ pub fn truth_csv(trace: &Trace) -> String {
                 p.z,
                 s.yaw_rad[v].to_degrees().rem_euclid(360.0)
             );
-            match trace.expectation(v, s.t_s) {
-                Some(e) => {
-                    let d = offset_error(s, v, e);
+            match (trace.expectation(v, s.t_s), fy[v]) {
+                (Some(e), Some(y)) => {
+                    let d = offset_error(s, v, e, y);
                     let _ = writeln!(out, ",{},{:.4},{:.4},{:.4}", e.leader, d.x, d.y, d.z);
                 }
-                None => out.push_str(",,,,\n"),
+                _ => out.push_str(",,,,\n"),
             }
         }
     }
     out
 }
 
-/// The true direction from follower `v` to its leader in the leader's
-/// heading frame, as the paper's preset angles (az, el) in degrees.
-pub fn true_angles(s: &TruthSample, v: usize, e: &Expectation) -> (f64, f64) {
-    let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), -s.yaw_rad[e.leader]);
+/// The true direction from follower `v` to its leader in the formation frame
+/// (heading `formation_yaw_rad`), as the paper's preset angles (az, el) in degrees.
+pub fn true_angles(
+    s: &TruthSample,
+    v: usize,
+    e: &Expectation,
+    formation_yaw_rad: f64,
+) -> (f64, f64) {
+    let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), -formation_yaw_rad);
     let d = rot * (s.pos_ned_m[e.leader] - s.pos_ned_m[v]);
     let p = Preset::of_offset(&-d);
     (p.az_deg, p.el_deg)
@@ -299,6 +373,7 @@ pub fn compute(
         [a, b, ..] => b.t_s - a.t_s,
         _ => 0.0,
     };
+    let formation = trace.formation_yaws();
     (0..n)
         .map(|v| -> (VehicleMetrics, Latency) {
             let judged = |t: f64| t >= settle_s && !trace.excluded(v, t);
@@ -307,7 +382,7 @@ pub fn compute(
             let mut el = Vec::new();
             let mut min_sep = f64::INFINITY;
             let mut judged_samples = 0usize;
-            for s in &trace.samples {
+            for (s, fy) in trace.samples.iter().zip(&formation) {
                 if !judged(s.t_s) {
                     continue;
                 }
@@ -317,9 +392,9 @@ pub fn compute(
                         min_sep = min_sep.min((p - s.pos_ned_m[v]).norm());
                     }
                 }
-                if let Some(e) = trace.expectation(v, s.t_s) {
-                    err.push(offset_error(s, v, e).norm());
-                    let (a, b) = true_angles(s, v, e);
+                if let (Some(e), Some(y)) = (trace.expectation(v, s.t_s), fy[v]) {
+                    err.push(offset_error(s, v, e, y).norm());
+                    let (a, b) = true_angles(s, v, e, y);
                     let preset = Preset::of_offset(&e.offset_frd_m);
                     az.push(wrap180(a - preset.az_deg));
                     el.push(b - preset.el_deg);
@@ -574,14 +649,14 @@ mod tests {
         // Leader heading east (90°): "2 m behind" is 2 m west.
         let s = sample(0.0, &[[0.0, 0.0, -10.0], [0.0, -2.0, -10.0]], &[90.0, 90.0]);
         let e = expect([-2.0, 0.0, 0.0]);
-        assert!(offset_error(&s, 1, &e).norm() < 1e-9);
-        let (az, el) = true_angles(&s, 1, &e);
+        assert!(offset_error(&s, 1, &e, s.yaw_rad[0]).norm() < 1e-9);
+        let (az, el) = true_angles(&s, 1, &e, s.yaw_rad[0]);
         assert!(az.abs() < 1e-9 && el.abs() < 1e-9, "{az} {el}");
         // 0.5 m north of its place (to the leader's left): error 0.5 m, the
         // leader seen 14° right of its heading.
         let s = sample(0.0, &[[0.0, 0.0, -10.0], [0.5, -2.0, -10.0]], &[90.0, 90.0]);
-        assert!((offset_error(&s, 1, &e).norm() - 0.5).abs() < 1e-9);
-        let (az, _) = true_angles(&s, 1, &e);
+        assert!((offset_error(&s, 1, &e, s.yaw_rad[0]).norm() - 0.5).abs() < 1e-9);
+        let (az, _) = true_angles(&s, 1, &e, s.yaw_rad[0]);
         assert!((az - 0.5f64.atan2(2.0).to_degrees()).abs() < 1e-9, "{az}");
     }
 
@@ -598,6 +673,7 @@ mod tests {
             changes: Vec::new(),
             exclusions: Vec::new(),
             ifc: vec!["1.0".into(), "2.1".into()],
+            slot_accel_mss: 0.0,
         };
         let csv = truth_csv(&trace);
         let rows: Vec<&str> = csv.lines().collect();
@@ -635,6 +711,7 @@ mod tests {
             changes: vec![],
             exclusions: vec![],
             ifc: vec!["1.0".into(), "2.1".into()],
+            slot_accel_mss: 0.0,
         };
         // Frames: DoA exactly true, one frame names the wrong leader.
         let frames: Vec<FrameRecord> = (100..200)
@@ -729,6 +806,42 @@ mod tests {
         let sep = separation(&trace, 0.4);
         assert!(sep.near_misses.is_empty() && sep.near_miss_pairs == 0);
         assert!((sep.closest.unwrap().distance_m - 0.5).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_slot_is_judged_where_the_formation_heading_has_carried_it() {
+        // The leader turns 180° between two samples; the follower stays put at
+        // the slot (−2, 2) it held. Judged on the leader's heading at once, it
+        // is 2·|offset| off; judged on the limited slot (1 m/s²), it is still
+        // near its slot, which then swings round in about 7 s.
+        let samples: Vec<TruthSample> = (0..400)
+            .map(|k| {
+                let yaw = if k == 0 { 0.0 } else { 180.0 };
+                sample(k as f64 * 0.05, &[[0.0; 3], [-2.0, 2.0, 0.0]], &[yaw, 0.0])
+            })
+            .collect();
+        let mut trace = Trace {
+            samples,
+            initial: vec![None, Some(expect([-2.0, 2.0, 0.0]))],
+            ..Trace::default()
+        };
+        let err_at = |trace: &Trace, k: usize| {
+            let fy = trace.formation_yaws();
+            let e = trace.expectation(1, trace.samples[k].t_s).unwrap().clone();
+            offset_error(&trace.samples[k], 1, &e, fy[k][1].unwrap()).norm()
+        };
+        assert!((err_at(&trace, 1) - 2.0 * 8f64.sqrt()).abs() < 1e-9);
+        trace.slot_accel_mss = 1.0;
+        assert!(err_at(&trace, 1) < 0.01, "{}", err_at(&trace, 1));
+        assert!(err_at(&trace, 40) > 1.0, "swinging round after 2 s");
+        assert!(
+            (err_at(&trace, 399) - 2.0 * 8f64.sqrt()).abs() < 0.01,
+            "settled on the leader's heading"
+        );
+        // The leader turned clockwise the short way (0 → 180 is ambiguous; the
+        // unwrap takes +180): the slot went round through the leader's left.
+        let fy = trace.formation_yaws();
+        assert!(fy[40][1].unwrap() > 0.0);
     }
 
     #[test]

@@ -399,15 +399,16 @@ pub fn trajectories(
 /// Each follower's offset error (true state) over time.
 pub fn offset_errors(dir: &Path, trace: &Trace, settle_s: f64) -> Result<Vec<String>, String> {
     let n = trace.initial.len();
+    let formation = trace.formation_yaws();
     let series: Vec<(usize, Vec<(f64, f64)>)> = (0..n)
         .filter_map(|v| {
             let pts: Vec<(f64, f64)> = trace
                 .samples
                 .iter()
-                .filter_map(|s| {
-                    trace
-                        .expectation(v, s.t_s)
-                        .map(|e| (s.t_s, offset_error(s, v, e).norm()))
+                .zip(&formation)
+                .filter_map(|(s, fy)| {
+                    let e = trace.expectation(v, s.t_s)?;
+                    Some((s.t_s, offset_error(s, v, e, fy[v]?).norm()))
                 })
                 .collect();
             (!pts.is_empty()).then_some((v, pts))

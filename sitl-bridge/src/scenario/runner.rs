@@ -408,6 +408,8 @@ fn companion_args(
         "--min-separation".into(),
         format!("{}", sc.min_separation_m),
     ]);
+    // The slot the report judges against is the one the companions fly.
+    args.extend(["--slot-accel".into(), format!("{}", sc.slot_accel_mss)]);
     let tdir = dir.join("companions").join(i.to_string());
     args.extend([
         "--airframe".into(),

@@ -150,6 +150,7 @@ impl Script {
         let initial = s.expectations();
         if let Ok(mut log) = s.log.lock() {
             log.trace.initial = initial;
+            log.trace.slot_accel_mss = s.sc.slot_accel_mss;
             log.trace.ifc = s.roles.iter().map(|r| r.ifc.to_string()).collect();
         }
         s.upload_items = s.mission_items();

@@ -85,6 +85,8 @@ struct RawScenario {
     gps: Spanned<String>,
     min_separation_m: Spanned<f64>,
     #[serde(default)]
+    slot_accel_mss: Option<Spanned<f64>>,
+    #[serde(default)]
     home: Option<RawHome>,
     #[serde(default)]
     wind: Option<RawWind>,
@@ -529,6 +531,10 @@ pub struct Scenario {
     pub gps: GpsKind,
     /// Closest two vehicles' formation slots may be, m.
     pub min_separation_m: f64,
+    /// Highest acceleration of a slot round its leader when the leader turns,
+    /// m/s² (rf_model::formation; 0: the slot turns with the leader's heading at
+    /// once). The companions fly it (FOLL_SLOT_ACC) and the report judges by it.
+    pub slot_accel_mss: f64,
     pub home: Home,
     /// Steady wind and turbulence, with the gust events already in it.
     pub wind: WindConfig,
@@ -865,6 +871,11 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
             ),
         ));
     }
+
+    let slot_accel_mss = match &raw.slot_accel_mss {
+        Some(v) => cx.range("slot_accel_mss", v, 0.0, 10.0, "m/s²")?,
+        None => 1.0,
+    };
 
     let home = match &raw.home {
         None => Home::default(),
@@ -1394,6 +1405,7 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
         companion_config,
         gps,
         min_separation_m,
+        slot_accel_mss,
         home,
         wind,
         radio,
