@@ -118,7 +118,10 @@ spectrum_at_s = 5
     assert_eq!(c.df.sources, Some(3));
     assert_eq!((c.df.el_min_deg, c.df.el_max_deg), (-30.0, 60.0));
     assert!(!c.df.code_aided, "df.code_aided = false read");
-    assert!(resolve("", &[]).unwrap().df.code_aided, "code-aided by default");
+    assert!(
+        resolve("", &[]).unwrap().df.code_aided,
+        "code-aided by default"
+    );
     let p = &c.params;
     assert_eq!(p.get("IFC_TG"), Some(302.0));
     assert_eq!(p.get("FOLL_TG"), Some(201.0));

@@ -629,6 +629,90 @@ fn bad_fixes_are_counted_not_flown() {
 }
 
 #[test]
+fn a_climbing_follower_in_a_tight_lattice_keeps_its_setpoint_near_its_slot() {
+    // `scale`'s rows: slots 2 m apart, FOLL_MIN_SEP 1.5 m, GPS σ widening the
+    // keep-out to about 2.1 m. Every vehicle still climbing to its height (the
+    // takeoff) when its companion takes over: the leader 3 m ahead and 1 m above
+    // the slot, the row's neighbours 2 and 4 m left and right, the next row 3 m
+    // behind, all climbing at 1 m/s, 3 m below their slots. The
+    // neighbours' keep-outs touch the slot; the setpoint may move out of them by
+    // a few decimetres, never metres (it jumped 5–17 m in `scale`, and two
+    // vehicles passed at 0.14 m).
+    let frame = LocalFrame::new(HOME);
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, -1.0),
+        mode: GuidanceMode::GpsOnly,
+        min_separation_m: 1.5,
+        ..GuidanceConfig::default()
+    };
+    let mut g = Guidance::new(cfg);
+    let mut tr = track(1.0, 20.0);
+    tr.vel_ned_mps = Vector3::new(0.0, 0.0, -1.0);
+    g.on_atcc(&tr, 1.0);
+    let climbing = Vector3::new(0.0, 0.0, -1.0);
+    let slot = Vector3::new(17.0, 0.0, -11.0);
+    for (id, nb) in [
+        (7, Vector3::new(17.0, -2.0, -8.0)),
+        (8, Vector3::new(17.0, 2.0, -8.0)),
+        (9, Vector3::new(14.0, 0.0, -8.0)),
+        (10, Vector3::new(17.0, -4.0, -8.0)),
+        (11, Vector3::new(17.0, 4.0, -8.0)),
+        (12, Vector3::new(14.0, -2.0, -8.0)),
+        (13, Vector3::new(14.0, 2.0, -8.0)),
+    ] {
+        g.on_neighbour(id, frame.geo_of(&nb), climbing, 1.0);
+    }
+    // Own: 2 m below the slot, climbing.
+    let own = OwnState {
+        pos: frame.geo_of(&Vector3::new(17.0, 0.0, -7.0)),
+        vel_ned_mps: climbing,
+        ..own_at(17.0, 1.0)
+    };
+    let p = ned(&g.update(&own, 1.0).setpoint.expect("following"));
+    assert!((p - slot).norm() < 0.5, "setpoint {p}, slot {slot}");
+
+    // Boxed in: neighbours all round the slot at 2 m, none of it resolvable. The
+    // least bad setpoint is sent, but never more than one keep-out (≈ 2.1 m) from
+    // the slot: the pushes of a crowd must not add up to a leap.
+    let mut g = Guidance::new(GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, 0.0),
+        ..cfg
+    });
+    let mut tr = track(1.0, 20.0);
+    tr.vel_ned_mps = Vector3::zeros();
+    g.on_atcc(&tr, 1.0);
+    let slot = Vector3::new(17.0, 0.0, -10.0);
+    let mut id = 20;
+    for k in 0..8 {
+        let a = k as f64 * std::f64::consts::FRAC_PI_4;
+        for dz in [-1.0, 0.0, 1.0] {
+            let nb = slot + Vector3::new(2.0 * a.cos(), 2.0 * a.sin(), dz);
+            g.on_neighbour(id, frame.geo_of(&nb), Vector3::zeros(), 1.0);
+            id += 1;
+        }
+    }
+    for dz in [-2.0, 2.0] {
+        g.on_neighbour(
+            id,
+            frame.geo_of(&(slot + Vector3::new(0.0, 0.0, dz))),
+            Vector3::zeros(),
+            1.0,
+        );
+        id += 1;
+    }
+    let own = OwnState {
+        pos: frame.geo_of(&Vector3::new(16.0, 0.5, -10.0)),
+        ..own_at(16.0, 1.0)
+    };
+    let p = ned(&g.update(&own, 1.0).setpoint.expect("following"));
+    assert!(
+        (p - slot).norm() <= 2.3,
+        "setpoint {p} leapt from the slot {slot}"
+    );
+    assert!(g.counters().separation_unresolved > 0);
+}
+
+#[test]
 fn a_leader_does_not_move_for_its_own_follower() {
     // We follow our leader 3 m behind it; a vehicle 1.6 m behind our slot is
     // inside our 2 m keep-out. As a neighbour it pushes our setpoint away; as our
@@ -646,7 +730,12 @@ fn a_leader_does_not_move_for_its_own_follower() {
     tr.vel_ned_mps = Vector3::zeros();
     let slot = Vector3::new(17.0, 0.0, -10.0);
     let behind = Vector3::new(15.4, 0.0, -10.0);
-    let setpoint = |g: &mut Guidance| ned(&g.update(&own_at(17.0, 1.0), 1.0).setpoint.expect("following"));
+    let setpoint = |g: &mut Guidance| {
+        ned(&g
+            .update(&own_at(17.0, 1.0), 1.0)
+            .setpoint
+            .expect("following"))
+    };
 
     let mut g = Guidance::new(cfg);
     g.on_atcc(&tr, 1.0);
@@ -666,7 +755,10 @@ fn a_leader_does_not_move_for_its_own_follower() {
     let close = Vector3::new(16.4, 0.0, -10.0);
     g.on_follower(7, frame.geo_of(&close), Vector3::zeros(), 1.0);
     let p = setpoint(&mut g);
-    assert!((p - close).norm() >= 1.0 - 1e-6, "the emergency bubble holds: {p}");
+    assert!(
+        (p - close).norm() >= 1.0 - 1e-6,
+        "the emergency bubble holds: {p}"
+    );
 }
 
 #[test]

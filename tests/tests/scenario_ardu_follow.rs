@@ -25,11 +25,17 @@ fn ardu_follow_holds_the_slot_round_the_leaders_turn() {
     assert_eq!(s["separation"]["near_miss_pairs"], 0, "{s:#}");
     // No worse than flying on the leader's radioed GPS alone (within 5 %).
     let base = num(&s, &["baseline"], 1, "rms_offset_error_m");
-    assert!(rms <= 1.05 * base, "DoA {rms:.3} m against gps-only {base:.3} m");
+    assert!(
+        rms <= 1.05 * base,
+        "DoA {rms:.3} m against gps-only {base:.3} m"
+    );
     // The setpoints are LOCAL_NED ones and the report counts them.
     let sp = setpoint_rate_from_tlog(&out, 1, 20.0);
     let reported = num(&s, &[], 1, "setpoint_rate_hz");
     assert!(sp >= 10.0, "{sp:.1} setpoints/s in the tlog");
-    assert!((reported - sp).abs() < 0.25 * sp, "report {reported:.1} Hz, tlog {sp:.1} Hz");
+    assert!(
+        (reported - sp).abs() < 0.25 * sp,
+        "report {reported:.1} Hz, tlog {sp:.1} Hz"
+    );
     let _ = std::fs::remove_dir_all(&out);
 }

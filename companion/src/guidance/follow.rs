@@ -55,6 +55,8 @@ pub struct GuidanceCounters {
     /// Setpoints for which no point outside every neighbour's minimum separation was
     /// found (the least bad one was sent).
     pub separation_unresolved: u64,
+    /// Setpoints whose pushes added up to more than one keep-out, held back to it.
+    pub separation_capped: u64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -1200,6 +1202,13 @@ impl Guidance {
                     q
                 };
                 let start = own_ned - o.ned_m;
+                // Already at or inside its keep-out: the path does not bring us
+                // there, and going round it would throw the setpoint metres away
+                // (a lattice tighter than the widened keep-out, every vehicle
+                // climbing); the point stage moves us out instead.
+                if start.norm() <= radius(&own_ned, o) {
+                    continue;
+                }
                 let m = (end - own_ned) + (vel - o.vel_ned_mps) * horizon;
                 if m.norm() < 1e-9 {
                     continue;
@@ -1226,8 +1235,9 @@ impl Guidance {
                     }
                 };
                 // Moving the end by δ moves the closest point by s·δ: the path then
-                // passes at the keep-out (an end far past the obstacle moves little).
-                q += n * (beyond(r_keep) - d.norm()) / s.max(0.2);
+                // passes at the keep-out (an end far past the obstacle moves little),
+                // by no more than the keep-out itself.
+                q += n * ((beyond(r_keep) - d.norm()) / s.max(0.2)).min(r_keep);
                 path_pushed = true;
             }
         }
@@ -1264,6 +1274,16 @@ impl Guidance {
         }
         if !pushed && !path_pushed {
             return (p, vel, accel);
+        }
+        // Never more than one keep-out from where the guidance wanted to be: in a
+        // crowd the pushes of many vehicles add up (setpoints 5–17 m away in
+        // `scale`, where the vehicles then met), and a setpoint that leaps does
+        // not separate anyone.
+        let max_shift = obstacles.iter().map(|o| radius(&p, o)).fold(min, f64::max);
+        let shift = q - p;
+        if shift.norm() > max_shift {
+            q = p + shift * (max_shift / shift.norm());
+            self.counters.separation_capped += 1;
         }
         if pushed {
             self.counters.separation_pushes += 1;
