@@ -29,7 +29,7 @@ use rf_model::geo::{self, LocalFrame};
 
 use crate::autopilot::{
     Autopilot, BatteryReading, Chan, EKF_ORIGIN_DELAY_S, GeoPoint, GpsFixKind, GpsReport, Outbox,
-    ParamDef, ParamKind, ParamTable, SensorInput, TruthState,
+    ParamDef, ParamKind, ParamTable, RxExt, SensorInput, TruthState,
 };
 use crate::control::{ControlParams, ControlTarget, FlightController};
 use crate::net::endpoint::NUM_CHANS;
@@ -602,9 +602,23 @@ impl World {
         msg: &MavMessage,
         out: &mut Outbox,
     ) {
+        self.handle_msg_ext(i, chan, header, msg, RxExt::default(), out);
+    }
+
+    /// [`World::handle_msg`] with the extension fields the frame carried.
+    pub fn handle_msg_ext(
+        &mut self,
+        i: usize,
+        chan: Chan,
+        header: &MavHeader,
+        msg: &MavMessage,
+        ext: RxExt,
+        out: &mut Outbox,
+    ) {
         let now_s = self.time_s();
         if let Some(v) = self.vehicles.get_mut(i) {
-            v.autopilot.handle_msg(chan, header, msg, now_s, out);
+            v.autopilot
+                .handle_msg_ext(chan, header, msg, ext, now_s, out);
         }
         self.apply_param_changes(i);
     }

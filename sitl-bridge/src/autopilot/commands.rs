@@ -13,7 +13,7 @@ use mavlink::dialects::ardupilotmega::{
 
 use super::geo::{GeoPoint, geo_from_ned};
 use super::modes::FlightMode;
-use super::{Autopilot, Chan, Dest, Outbox, statustext};
+use super::{Autopilot, Chan, Dest, Outbox, Peer, WireExt, statustext};
 
 /// ArduPilot's magic param2 values that skip the arming / disarming checks.
 const FORCE_ARM: f32 = 2989.0;
@@ -83,17 +83,17 @@ impl Autopilot {
     pub(super) fn handle_command_long(
         &mut self,
         chan: Chan,
-        _header: &MavHeader,
+        header: &MavHeader,
         m: &COMMAND_LONG_DATA,
         out: &mut Outbox,
     ) {
-        self.run_command(chan, Cmd::from(m), out);
+        self.run_command(chan, header, Cmd::from(m), out);
     }
 
     pub(super) fn handle_command_int(
         &mut self,
         chan: Chan,
-        _header: &MavHeader,
+        header: &MavHeader,
         m: &COMMAND_INT_DATA,
         out: &mut Outbox,
     ) {
@@ -109,17 +109,18 @@ impl Autopilot {
             cmd.x = f64::from(m.x);
             cmd.y = f64::from(m.y);
         }
-        self.run_command(chan, cmd, out);
+        self.run_command(chan, header, cmd, out);
     }
 
-    fn run_command(&mut self, chan: Chan, cmd: Cmd, out: &mut Outbox) {
+    fn run_command(&mut self, chan: Chan, header: &MavHeader, cmd: Cmd, out: &mut Outbox) {
         let (result, reply) = self.execute(chan, &cmd, out);
-        out.push(
-            Dest::Chan(chan),
-            MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-                command: cmd.command,
-                result,
-            }),
+        command_ack(
+            out,
+            chan,
+            Peer::of(header),
+            cmd.command,
+            cmd.command as u16,
+            result,
         );
         if let Some(msg) = reply {
             out.push(Dest::Chan(chan), msg);
@@ -391,4 +392,26 @@ impl Autopilot {
             MavResult::MAV_RESULT_FAILED
         }
     }
+}
+
+/// Queues a COMMAND_ACK to `peer` on `chan`, as ArduPilot sends it
+/// (`mavlink_msg_command_ack_send(..., msg.sysid, msg.compid)`): `command` is the
+/// typed command, `wire_id` the id on the wire.
+pub(super) fn command_ack(
+    out: &mut Outbox,
+    chan: Chan,
+    peer: Peer,
+    command: MavCmd,
+    wire_id: u16,
+    result: MavResult,
+) {
+    out.push_ext(
+        Dest::Chan(chan),
+        MavMessage::COMMAND_ACK(COMMAND_ACK_DATA { command, result }),
+        WireExt::CommandAck {
+            command_id: wire_id,
+            target_system: peer.sysid,
+            target_component: peer.compid,
+        },
+    );
 }

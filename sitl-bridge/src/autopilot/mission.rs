@@ -13,7 +13,6 @@
 //!   DO_CHANGE_SPEED, in frames GLOBAL(_INT) and GLOBAL_RELATIVE_ALT(_INT)
 //!   (MISSION for DO commands).
 
-use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{
     MISSION_ACK_DATA, MISSION_COUNT_DATA, MISSION_CURRENT_DATA, MISSION_ITEM_DATA,
     MISSION_ITEM_INT_DATA, MISSION_ITEM_REACHED_DATA, MISSION_REQUEST_DATA,
@@ -25,7 +24,7 @@ use nalgebra::Vector3;
 use super::geo::{GeoPoint, deg_e7, ned_from_geo};
 use super::modes::{FlightMode, NavCtx, Rtl};
 use super::wpnav::{Lander, Track};
-use super::{Autopilot, Chan, Dest, Outbox, statustext};
+use super::{Autopilot, Chan, Dest, Outbox, Peer, WireExt, statustext};
 use crate::control::{ControlTarget, YawTarget};
 
 /// Most items a mission may hold (home included).
@@ -101,6 +100,8 @@ fn validate(item: &MissionItem) -> Result<(), MavMissionResult> {
 #[derive(Debug, Clone)]
 struct Upload {
     chan: Chan,
+    /// The uploader: every request and the closing ACK go to it.
+    peer: Peer,
     count: u16,
     next: u16,
     items: Vec<MissionItem>,
@@ -144,6 +145,8 @@ pub struct MissionState {
     last_dest_ned_m: Option<Vector3<f64>>,
     /// Channels already warned about legacy MISSION_REQUEST.
     warned_legacy: Vec<Chan>,
+    /// Fence and rally messages refused (MAV_MISSION_UNSUPPORTED).
+    refused_other_types: u64,
 }
 
 impl MissionState {
@@ -155,6 +158,7 @@ impl MissionState {
             step: AutoStep::Start,
             last_dest_ned_m: None,
             warned_legacy: Vec::new(),
+            refused_other_types: 0,
         }
     }
 
@@ -184,29 +188,45 @@ impl MissionState {
             .is_some_and(|i| i.command == MavCmd::MAV_CMD_NAV_TAKEOFF)
     }
 
+    /// Geofence and rally messages refused as unsupported since boot.
+    pub fn refused_other_types(&self) -> u64 {
+        self.refused_other_types
+    }
+
     pub fn upload_in_progress(&self) -> bool {
         self.upload.is_some()
     }
 }
 
-fn ack(chan: Chan, result: MavMissionResult, out: &mut Outbox) {
-    out.push(
-        Dest::Chan(chan),
-        MavMessage::MISSION_ACK(MISSION_ACK_DATA {
-            target_system: 0,
-            target_component: 0,
-            mavtype: result,
-        }),
-    );
+/// mission_type of the flight plan, the only store the bridge keeps.
+const MISSION_TYPE_MISSION: u8 = 0;
+
+fn ack(chan: Chan, peer: Peer, result: MavMissionResult, out: &mut Outbox) {
+    ack_typed(chan, peer, MISSION_TYPE_MISSION, result, out);
 }
 
-fn request(chan: Chan, seq: u16, out: &mut Outbox) {
+/// MISSION_ACK for `mission_type` to `peer` (ArduPilot's
+/// `send_mission_ack(msg, mission_type, result)`).
+fn ack_typed(chan: Chan, peer: Peer, mission_type: u8, result: MavMissionResult, out: &mut Outbox) {
+    let msg = MavMessage::MISSION_ACK(MISSION_ACK_DATA {
+        target_system: peer.sysid,
+        target_component: peer.compid,
+        mavtype: result,
+    });
+    if mission_type == MISSION_TYPE_MISSION {
+        out.push(Dest::Chan(chan), msg);
+    } else {
+        out.push_ext(Dest::Chan(chan), msg, WireExt::MissionType(mission_type));
+    }
+}
+
+fn request(chan: Chan, peer: Peer, seq: u16, out: &mut Outbox) {
     out.push(
         Dest::Chan(chan),
         MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
             seq,
-            target_system: 0,
-            target_component: 0,
+            target_system: peer.sysid,
+            target_component: peer.compid,
         }),
     );
 }
@@ -228,10 +248,56 @@ impl Autopilot {
         self.mission.item(seq).copied()
     }
 
-    pub(super) fn handle_mission_count(
+    /// The mission protocol's door. Geofence and rally points (mission_type 1
+    /// and 2) are not kept: every message for them is refused with
+    /// MAV_MISSION_UNSUPPORTED for that type, as ArduPilot answers a type it has
+    /// no store for, and no other store is touched.
+    pub(super) fn handle_mission_msg(
         &mut self,
         chan: Chan,
-        _header: &MavHeader,
+        peer: Peer,
+        msg: &MavMessage,
+        mission_type: u8,
+        out: &mut Outbox,
+    ) {
+        if mission_type != MISSION_TYPE_MISSION {
+            match msg {
+                // A GCS's ACK for a type we never sent: nothing to end.
+                MavMessage::MISSION_ACK(_) => {}
+                _ => {
+                    self.mission.refused_other_types += 1;
+                    ack_typed(
+                        chan,
+                        peer,
+                        mission_type,
+                        MavMissionResult::MAV_MISSION_UNSUPPORTED,
+                        out,
+                    );
+                }
+            }
+            return;
+        }
+        match msg {
+            MavMessage::MISSION_COUNT(m) => self.handle_mission_count(chan, peer, m, out),
+            MavMessage::MISSION_ITEM_INT(m) => self.handle_mission_item_int(chan, peer, m, out),
+            MavMessage::MISSION_ITEM(m) => self.handle_mission_item(chan, peer, m, out),
+            MavMessage::MISSION_REQUEST_LIST(_) => {
+                self.handle_mission_request_list(chan, peer, out)
+            }
+            MavMessage::MISSION_REQUEST_INT(m) => {
+                self.handle_mission_request_int(chan, peer, m, out)
+            }
+            MavMessage::MISSION_REQUEST(m) => self.handle_mission_request(chan, peer, m, out),
+            MavMessage::MISSION_ACK(m) => self.handle_mission_ack(chan, m),
+            MavMessage::MISSION_CLEAR_ALL(_) => self.handle_mission_clear_all(chan, peer, out),
+            _ => {}
+        }
+    }
+
+    fn handle_mission_count(
+        &mut self,
+        chan: Chan,
+        peer: Peer,
         m: &MISSION_COUNT_DATA,
         out: &mut Outbox,
     ) {
@@ -243,36 +309,38 @@ impl Autopilot {
                 MavSeverity::MAV_SEVERITY_WARNING,
                 "Mission upload already in progress",
             );
-            ack(chan, MavMissionResult::MAV_MISSION_DENIED, out);
+            ack(chan, peer, MavMissionResult::MAV_MISSION_DENIED, out);
             return;
         }
         if m.count > MAX_ITEMS {
-            ack(chan, MavMissionResult::MAV_MISSION_NO_SPACE, out);
+            ack(chan, peer, MavMissionResult::MAV_MISSION_NO_SPACE, out);
             return;
         }
         if self.armed && self.modes.mode == FlightMode::Auto && m.count <= 1 {
-            ack(chan, MavMissionResult::MAV_MISSION_DENIED, out);
+            ack(chan, peer, MavMissionResult::MAV_MISSION_DENIED, out);
             return;
         }
         if m.count == 0 {
             self.replace_mission(Vec::new());
-            ack(chan, MavMissionResult::MAV_MISSION_ACCEPTED, out);
+            ack(chan, peer, MavMissionResult::MAV_MISSION_ACCEPTED, out);
             return;
         }
         self.mission.upload = Some(Upload {
             chan,
+            peer,
             count: m.count,
             next: 0,
             items: Vec::with_capacity(usize::from(m.count)),
             last_progress_s: self.now_s,
             last_request_s: self.now_s,
         });
-        request(chan, 0, out);
+        request(chan, peer, 0, out);
     }
 
-    pub(super) fn handle_mission_item_int(
+    fn handle_mission_item_int(
         &mut self,
         chan: Chan,
+        peer: Peer,
         m: &MISSION_ITEM_INT_DATA,
         out: &mut Outbox,
     ) {
@@ -285,12 +353,13 @@ impl Autopilot {
             z: m.z,
             autocontinue: m.autocontinue != 0,
         };
-        self.receive_item(chan, m.seq, item, out);
+        self.receive_item(chan, peer, m.seq, item, out);
     }
 
-    pub(super) fn handle_mission_item(
+    fn handle_mission_item(
         &mut self,
         chan: Chan,
+        peer: Peer,
         m: &MISSION_ITEM_DATA,
         out: &mut Outbox,
     ) {
@@ -314,22 +383,29 @@ impl Autopilot {
             z: m.z,
             autocontinue: m.autocontinue != 0,
         };
-        self.receive_item(chan, m.seq, item, out);
+        self.receive_item(chan, peer, m.seq, item, out);
     }
 
-    fn receive_item(&mut self, chan: Chan, seq: u16, item: MissionItem, out: &mut Outbox) {
+    fn receive_item(
+        &mut self,
+        chan: Chan,
+        peer: Peer,
+        seq: u16,
+        item: MissionItem,
+        out: &mut Outbox,
+    ) {
         let now = self.now_s;
         let Some(up) = self.mission.upload.as_mut() else {
             // Not uploading: ArduPilot ignores stray items.
             self.ignored_msgs += 1;
             return;
         };
-        if up.chan != chan {
+        if up.chan != chan || up.peer != peer {
             return;
         }
         if seq != up.next {
             // Out of order: ask again for the one we need.
-            request(chan, up.next, out);
+            request(chan, peer, up.next, out);
             up.last_request_s = now;
             return;
         }
@@ -342,7 +418,7 @@ impl Autopilot {
                 MavSeverity::MAV_SEVERITY_WARNING,
                 &format!("Mission item {seq} refused: {result:?}"),
             );
-            ack(chan, result, out);
+            ack(chan, peer, result, out);
             return;
         }
         up.items.push(item);
@@ -351,7 +427,7 @@ impl Autopilot {
         if up.next < up.count {
             let next = up.next;
             up.last_request_s = now;
-            request(chan, next, out);
+            request(chan, peer, next, out);
             return;
         }
         let Some(up) = self.mission.upload.take() else {
@@ -359,7 +435,7 @@ impl Autopilot {
         };
         // Item 0 is home; the uploaded one is dropped.
         self.replace_mission(up.items.into_iter().skip(1).collect());
-        ack(chan, MavMissionResult::MAV_MISSION_ACCEPTED, out);
+        ack(chan, peer, MavMissionResult::MAV_MISSION_ACCEPTED, out);
         statustext(
             out,
             MavSeverity::MAV_SEVERITY_INFO,
@@ -382,41 +458,52 @@ impl Autopilot {
             return;
         };
         if now - up.last_progress_s > UPLOAD_TIMEOUT_S {
-            let chan = up.chan;
+            let (chan, peer) = (up.chan, up.peer);
             self.mission.upload = None;
             statustext(
                 out,
                 MavSeverity::MAV_SEVERITY_WARNING,
                 "Mission upload timeout",
             );
-            ack(chan, MavMissionResult::MAV_MISSION_OPERATION_CANCELLED, out);
+            ack(
+                chan,
+                peer,
+                MavMissionResult::MAV_MISSION_OPERATION_CANCELLED,
+                out,
+            );
             return;
         }
         if now - up.last_request_s > UPLOAD_RETRY_S {
             up.last_request_s = now;
-            request(up.chan, up.next, out);
+            request(up.chan, up.peer, up.next, out);
         }
     }
 
-    pub(super) fn handle_mission_request_list(&mut self, chan: Chan, out: &mut Outbox) {
+    fn handle_mission_request_list(&mut self, chan: Chan, peer: Peer, out: &mut Outbox) {
         out.push(
             Dest::Chan(chan),
             MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
                 count: self.mission.num_items(),
-                target_system: 0,
-                target_component: 0,
+                target_system: peer.sysid,
+                target_component: peer.compid,
             }),
         );
     }
 
-    pub(super) fn handle_mission_request_int(
+    fn handle_mission_request_int(
         &mut self,
         chan: Chan,
+        peer: Peer,
         m: &MISSION_REQUEST_INT_DATA,
         out: &mut Outbox,
     ) {
         let Some(it) = self.mission_item_or_home(m.seq) else {
-            ack(chan, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE, out);
+            ack(
+                chan,
+                peer,
+                MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
+                out,
+            );
             return;
         };
         out.push(
@@ -431,8 +518,8 @@ impl Autopilot {
                 z: it.z,
                 seq: m.seq,
                 command: it.command,
-                target_system: 0,
-                target_component: 0,
+                target_system: peer.sysid,
+                target_component: peer.compid,
                 frame: it.frame,
                 current: u8::from(m.seq == self.mission.current),
                 autocontinue: u8::from(it.autocontinue),
@@ -440,9 +527,10 @@ impl Autopilot {
         );
     }
 
-    pub(super) fn handle_mission_request(
+    fn handle_mission_request(
         &mut self,
         chan: Chan,
+        peer: Peer,
         m: &MISSION_REQUEST_DATA,
         out: &mut Outbox,
     ) {
@@ -455,7 +543,12 @@ impl Autopilot {
             );
         }
         let Some(it) = self.mission_item_or_home(m.seq) else {
-            ack(chan, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE, out);
+            ack(
+                chan,
+                peer,
+                MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
+                out,
+            );
             return;
         };
         let global = is_global(it.frame);
@@ -483,8 +576,8 @@ impl Autopilot {
                 z: it.z,
                 seq: m.seq,
                 command: it.command,
-                target_system: 0,
-                target_component: 0,
+                target_system: peer.sysid,
+                target_component: peer.compid,
                 frame,
                 current: u8::from(m.seq == self.mission.current),
                 autocontinue: u8::from(it.autocontinue),
@@ -492,7 +585,7 @@ impl Autopilot {
         );
     }
 
-    pub(super) fn handle_mission_ack(&mut self, chan: Chan, _m: &MISSION_ACK_DATA) {
+    fn handle_mission_ack(&mut self, chan: Chan, _m: &MISSION_ACK_DATA) {
         // A GCS's ACK ends its download; an ACK during our upload from the same
         // channel cancels it.
         if self.mission.upload.as_ref().is_some_and(|u| u.chan == chan) {
@@ -500,19 +593,19 @@ impl Autopilot {
         }
     }
 
-    pub(super) fn handle_mission_clear_all(&mut self, chan: Chan, out: &mut Outbox) {
+    fn handle_mission_clear_all(&mut self, chan: Chan, peer: Peer, out: &mut Outbox) {
         if self.armed && self.modes.mode == FlightMode::Auto {
             statustext(
                 out,
                 MavSeverity::MAV_SEVERITY_WARNING,
                 "Mission clear refused in AUTO",
             );
-            ack(chan, MavMissionResult::MAV_MISSION_DENIED, out);
+            ack(chan, peer, MavMissionResult::MAV_MISSION_DENIED, out);
             return;
         }
         self.mission.upload = None;
         self.replace_mission(Vec::new());
-        ack(chan, MavMissionResult::MAV_MISSION_ACCEPTED, out);
+        ack(chan, peer, MavMissionResult::MAV_MISSION_ACCEPTED, out);
     }
 
     pub(super) fn handle_mission_set_current(

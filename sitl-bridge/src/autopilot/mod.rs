@@ -36,10 +36,10 @@ mod yaw;
 #[cfg(test)]
 mod tests;
 
+use std::sync::atomic::{AtomicU16, Ordering};
+
 use mavlink::MavHeader;
-use mavlink::dialects::ardupilotmega::{
-    COMMAND_ACK_DATA, MavMessage, MavSeverity, STATUSTEXT_DATA,
-};
+use mavlink::dialects::ardupilotmega::{MavMessage, MavSeverity, STATUSTEXT_DATA};
 use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::control::{ControlTarget, NavState};
@@ -62,14 +62,41 @@ pub enum Dest {
     AllChans,
 }
 
+/// Fields of an outgoing message that the typed dialect cannot hold: the
+/// MAVLink 2 extension fields (the generated structs leave them out) and
+/// COMMAND_ACK command ids that are not a `MavCmd`. The network layer puts them
+/// on the wire (`net::frame::encode_v2_ext`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WireExt {
+    /// COMMAND_ACK: the command id as sent (ArduCopter answers the SET_MODE
+    /// message with command 11, its message id) and the requester it is
+    /// addressed to (extension fields target_system / target_component).
+    CommandAck {
+        command_id: u16,
+        target_system: u8,
+        target_component: u8,
+    },
+    /// Mission protocol messages: the extension field mission_type.
+    MissionType(u8),
+    /// STATUSTEXT: the extension fields id and chunk_seq of a text sent in
+    /// several messages (id 0: a text that fits in one).
+    StatusText { id: u16, chunk_seq: u8 },
+}
+
+/// What an incoming frame carried beyond its typed message (MAVLink 2
+/// extension fields the generated structs leave out).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RxExt {
+    /// The mission protocol's mission_type (0 mission, 1 fence, 2 rally).
+    pub mission_type: u8,
+}
+
 /// Messages the autopilot emits, in order. The sender is (sysid, component 1).
 #[derive(Debug, Default, Clone)]
 pub struct Outbox {
     msgs: Vec<(Dest, MavMessage)>,
-    /// COMMAND_ACKs whose command id on the wire is not a `MavCmd`: (index in
-    /// `msgs`, id). ArduCopter answers the SET_MODE message with COMMAND_ACK
-    /// command 11, the message's id, which the typed `MavCmd` cannot hold.
-    wire_ack_ids: Vec<(usize, u16)>,
+    /// Wire fields of some queued messages: (index in `msgs`, fields).
+    wire: Vec<(usize, WireExt)>,
 }
 
 impl Outbox {
@@ -81,40 +108,35 @@ impl Outbox {
         self.msgs.push((dest, msg));
     }
 
-    /// Queues a COMMAND_ACK that goes on the wire with command id `wire_id` in place
-    /// of `ack.command` (which stays the closest `MavCmd`, for typed readers).
-    pub fn push_ack_with_wire_id(&mut self, dest: Dest, ack: COMMAND_ACK_DATA, wire_id: u16) {
-        self.wire_ack_ids.push((self.msgs.len(), wire_id));
-        self.msgs.push((dest, MavMessage::COMMAND_ACK(ack)));
+    /// Queues a message with the wire fields the typed one cannot hold.
+    pub fn push_ext(&mut self, dest: Dest, msg: MavMessage, ext: WireExt) {
+        self.wire.push((self.msgs.len(), ext));
+        self.msgs.push((dest, msg));
     }
 
     /// Takes every queued message, oldest first.
     pub fn drain(&mut self) -> std::vec::Drain<'_, (Dest, MavMessage)> {
-        self.wire_ack_ids.clear();
+        self.wire.clear();
         self.msgs.drain(..)
     }
 
-    /// Takes every queued message, oldest first, each with the command id it must
-    /// carry on the wire when that is not its typed one (see
-    /// [`Outbox::push_ack_with_wire_id`]).
-    pub fn drain_for_wire(&mut self) -> Vec<(Dest, MavMessage, Option<u16>)> {
-        let ids = std::mem::take(&mut self.wire_ack_ids);
+    /// Takes every queued message, oldest first, each with its wire fields (see
+    /// [`Outbox::push_ext`]).
+    pub fn drain_for_wire(&mut self) -> Vec<(Dest, MavMessage, Option<WireExt>)> {
+        let wire = std::mem::take(&mut self.wire);
         self.msgs
             .drain(..)
             .enumerate()
             .map(|(i, (dest, msg))| {
-                let id = ids.iter().find(|(j, _)| *j == i).map(|&(_, id)| id);
-                (dest, msg, id)
+                let ext = wire.iter().find(|(j, _)| *j == i).map(|&(_, e)| e);
+                (dest, msg, ext)
             })
             .collect()
     }
 
-    /// The wire command id of the queued message at `index`, if it has one.
-    pub fn wire_ack_id(&self, index: usize) -> Option<u16> {
-        self.wire_ack_ids
-            .iter()
-            .find(|(j, _)| *j == index)
-            .map(|&(_, id)| id)
+    /// The wire fields of the queued message at `index`, if it has any.
+    pub fn wire_ext(&self, index: usize) -> Option<WireExt> {
+        self.wire.iter().find(|(j, _)| *j == index).map(|&(_, e)| e)
     }
 
     pub fn iter(&self) -> std::slice::Iter<'_, (Dest, MavMessage)> {
@@ -131,7 +153,24 @@ impl Outbox {
 
     pub fn clear(&mut self) {
         self.msgs.clear();
-        self.wire_ack_ids.clear();
+        self.wire.clear();
+    }
+}
+
+/// Who sent a request: replies go back to this system and component, as
+/// ArduPilot addresses them (`msg.sysid`, `msg.compid`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub(crate) struct Peer {
+    pub sysid: u8,
+    pub compid: u8,
+}
+
+impl Peer {
+    pub(crate) fn of(header: &MavHeader) -> Self {
+        Self {
+            sysid: u8::try_from(header.system_id).unwrap_or(0),
+            compid: header.component_id,
+        }
     }
 }
 
@@ -223,19 +262,62 @@ pub struct SensorInput<'a> {
     pub throttle: f64,
 }
 
-/// Severity of a STATUSTEXT, as MAVLink numbers it.
+/// Bytes of text one STATUSTEXT carries.
+const STATUSTEXT_LEN: usize = 50;
+/// Most chunks a long text is sent in (ArduPilot's queue holds a few dozen).
+const STATUSTEXT_MAX_CHUNKS: usize = 8;
+/// The id of the last text sent in chunks; one counter per process, as
+/// ArduPilot's `static uint16_t msgid` in `GCS::send_textv`.
+static STATUSTEXT_ID: AtomicU16 = AtomicU16::new(0);
+
+/// Queues a STATUSTEXT to every channel. A text longer than 50 bytes goes out as
+/// ArduPilot sends it: 50-byte chunks under one non-zero id, chunk_seq 0, 1, …,
+/// the last one shorter than 50 bytes (empty when the text fills the others
+/// exactly), so a MAVLink 2 GCS joins them.
 pub(crate) fn statustext(out: &mut Outbox, severity: MavSeverity, text: &str) {
-    // STATUSTEXT carries 50 bytes; longer texts are cut as ArduPilot does.
-    let mut t = text.to_string();
-    t.truncate(50);
-    tracing::info!(target: "autopilot", "{t}");
-    out.push(
-        Dest::AllChans,
-        MavMessage::STATUSTEXT(STATUSTEXT_DATA {
-            severity,
-            text: t.as_str().into(),
-        }),
-    );
+    tracing::info!(target: "autopilot", "{text}");
+    let mut rest = text;
+    if rest.len() <= STATUSTEXT_LEN {
+        out.push(
+            Dest::AllChans,
+            MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+                severity,
+                text: rest.into(),
+            }),
+        );
+        return;
+    }
+    let id = match STATUSTEXT_ID
+        .fetch_add(1, Ordering::Relaxed)
+        .wrapping_add(1)
+    {
+        0 => STATUSTEXT_ID
+            .fetch_add(1, Ordering::Relaxed)
+            .wrapping_add(1),
+        id => id,
+    };
+    for chunk_seq in 0..STATUSTEXT_MAX_CHUNKS {
+        let mut n = rest.len().min(STATUSTEXT_LEN);
+        while !rest.is_char_boundary(n) {
+            n -= 1;
+        }
+        let (piece, tail) = rest.split_at(n);
+        out.push_ext(
+            Dest::AllChans,
+            MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+                severity,
+                text: piece.into(),
+            }),
+            WireExt::StatusText {
+                id,
+                chunk_seq: chunk_seq as u8,
+            },
+        );
+        rest = tail;
+        if n < STATUSTEXT_LEN {
+            break;
+        }
+    }
 }
 
 /// What the autopilot last saw from its sensors (used between updates, e.g. by
@@ -392,12 +474,26 @@ impl Autopilot {
     }
 
     /// One door for MAVLink: every message addressed to this autopilot (target
-    /// system = own or 0 broadcast) from channel `chan`.
+    /// system = own or 0 broadcast) from channel `chan`, without extension
+    /// fields (see [`Autopilot::handle_msg_ext`]).
     pub fn handle_msg(
         &mut self,
         chan: Chan,
         header: &MavHeader,
         msg: &MavMessage,
+        now_s: f64,
+        out: &mut Outbox,
+    ) {
+        self.handle_msg_ext(chan, header, msg, RxExt::default(), now_s, out);
+    }
+
+    /// [`Autopilot::handle_msg`] with the extension fields the frame carried.
+    pub fn handle_msg_ext(
+        &mut self,
+        chan: Chan,
+        header: &MavHeader,
+        msg: &MavMessage,
+        ext: RxExt,
         now_s: f64,
         out: &mut Outbox,
     ) {
@@ -421,7 +517,7 @@ impl Autopilot {
         self.now_s = self.now_s.max(now_s);
         match msg {
             MavMessage::HEARTBEAT(_) => {}
-            MavMessage::SET_MODE(m) => self.handle_set_mode(chan, m, out),
+            MavMessage::SET_MODE(m) => self.handle_set_mode(chan, header, m, out),
             MavMessage::COMMAND_LONG(m) => self.handle_command_long(chan, header, m, out),
             MavMessage::COMMAND_INT(m) => self.handle_command_int(chan, header, m, out),
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => {
@@ -430,14 +526,16 @@ impl Autopilot {
             MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) => {
                 self.handle_set_position_target_global(m)
             }
-            MavMessage::MISSION_COUNT(m) => self.handle_mission_count(chan, header, m, out),
-            MavMessage::MISSION_ITEM_INT(m) => self.handle_mission_item_int(chan, m, out),
-            MavMessage::MISSION_ITEM(m) => self.handle_mission_item(chan, m, out),
-            MavMessage::MISSION_REQUEST_LIST(_) => self.handle_mission_request_list(chan, out),
-            MavMessage::MISSION_REQUEST_INT(m) => self.handle_mission_request_int(chan, m, out),
-            MavMessage::MISSION_REQUEST(m) => self.handle_mission_request(chan, m, out),
-            MavMessage::MISSION_ACK(m) => self.handle_mission_ack(chan, m),
-            MavMessage::MISSION_CLEAR_ALL(_) => self.handle_mission_clear_all(chan, out),
+            MavMessage::MISSION_COUNT(_)
+            | MavMessage::MISSION_ITEM_INT(_)
+            | MavMessage::MISSION_ITEM(_)
+            | MavMessage::MISSION_REQUEST_LIST(_)
+            | MavMessage::MISSION_REQUEST_INT(_)
+            | MavMessage::MISSION_REQUEST(_)
+            | MavMessage::MISSION_ACK(_)
+            | MavMessage::MISSION_CLEAR_ALL(_) => {
+                self.handle_mission_msg(chan, Peer::of(header), msg, ext.mission_type, out)
+            }
             MavMessage::MISSION_SET_CURRENT(m) => self.handle_mission_set_current(m, out),
             MavMessage::PARAM_REQUEST_LIST(_) => self.handle_param_request_list(chan),
             MavMessage::PARAM_REQUEST_READ(m) => self.handle_param_request_read(chan, m, out),

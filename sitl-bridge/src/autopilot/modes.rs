@@ -1,14 +1,13 @@
 //! Flight modes: which ones exist, when a change is allowed, and the control
 //! target each one produces every step.
 
-use mavlink::dialects::ardupilotmega::{
-    COMMAND_ACK_DATA, MavCmd, MavResult, MavSeverity, SET_MODE_DATA,
-};
+use mavlink::MavHeader;
+use mavlink::dialects::ardupilotmega::{MavCmd, MavResult, MavSeverity, SET_MODE_DATA};
 use nalgebra::Vector3;
 
 use super::wpnav::{LandSpeeds, Lander, Limits, Track};
 use super::yaw::{AutoYawMode, WpYawBehavior};
-use super::{Autopilot, Chan, Dest, Outbox, statustext};
+use super::{Autopilot, Chan, Outbox, Peer, statustext};
 use crate::control::{ControlTarget, YawTarget};
 
 /// ArduCopter flight modes, numbered as ArduCopter's `custom_mode`.
@@ -414,17 +413,23 @@ impl Autopilot {
         }
     }
 
-    pub(super) fn handle_set_mode(&mut self, chan: Chan, m: &SET_MODE_DATA, out: &mut Outbox) {
+    pub(super) fn handle_set_mode(
+        &mut self,
+        chan: Chan,
+        header: &MavHeader,
+        m: &SET_MODE_DATA,
+        out: &mut Outbox,
+    ) {
         // ArduCopter acknowledges the SET_MODE message with COMMAND_ACK for
         // command 11 (the message's id), as GCSs expect.
         let result = self.change_mode_by_number(m.custom_mode, out);
-        out.push_ack_with_wire_id(
-            Dest::Chan(chan),
-            COMMAND_ACK_DATA {
-                command: MavCmd::MAV_CMD_DO_SET_MODE,
-                result,
-            },
+        super::commands::command_ack(
+            out,
+            chan,
+            Peer::of(header),
+            MavCmd::MAV_CMD_DO_SET_MODE,
             SET_MODE_ACK_COMMAND_ID,
+            result,
         );
     }
 

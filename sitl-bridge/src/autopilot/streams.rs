@@ -362,6 +362,12 @@ impl Autopilot {
                 if !self.armed && !self.position_ok() {
                     health.remove(Sensor::MAV_SYS_STATUS_PREARM_CHECK);
                 }
+                // No fence is kept (fence uploads are refused), so the geofence is
+                // neither present nor enabled, and healthy: ArduPilot sets the
+                // health bit whenever `AC_Fence::sys_status_failed()` is false, which
+                // it is without a fence. A GCS reads a cleared health bit as a
+                // breach (MAVProxy says "fence breach").
+                health |= Sensor::MAV_SYS_STATUS_GEOFENCE;
                 MavMessage::SYS_STATUS(SYS_STATUS_DATA {
                     onboard_control_sensors_present: present,
                     onboard_control_sensors_enabled: present,

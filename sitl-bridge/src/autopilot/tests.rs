@@ -155,6 +155,21 @@ impl Sim {
         r
     }
 
+    /// Sends `msg` from `from` with the extension fields `ext`; the replies with
+    /// their wire fields.
+    fn send_wire(
+        &mut self,
+        chan: Chan,
+        from: MavHeader,
+        ext: RxExt,
+        msg: MavMessage,
+    ) -> Vec<(Dest, MavMessage, Option<WireExt>)> {
+        let mut out = Outbox::new();
+        self.ap
+            .handle_msg_ext(chan, &from, &msg, ext, self.t, &mut out);
+        out.drain_for_wire()
+    }
+
     fn command(&mut self, command: MavCmd, p: [f32; 7]) -> Vec<(Dest, MavMessage)> {
         self.send(
             0,
@@ -1281,14 +1296,16 @@ fn set_mode_message_is_acknowledged_as_command_11_on_the_wire() {
     let sent = out.drain_for_wire();
     let acks: Vec<_> = sent
         .iter()
-        .filter_map(|(d, m, id)| match m {
-            MavMessage::COMMAND_ACK(a) => Some((*d, a.result, *id)),
+        .filter_map(|(d, m, ext)| match (m, ext) {
+            (MavMessage::COMMAND_ACK(a), Some(WireExt::CommandAck { command_id, .. })) => {
+                Some((*d, a.result, *command_id))
+            }
             _ => None,
         })
         .collect();
     assert_eq!(
         acks,
-        vec![(Dest::Chan(0), MavResult::MAV_RESULT_ACCEPTED, Some(11))],
+        vec![(Dest::Chan(0), MavResult::MAV_RESULT_ACCEPTED, 11)],
         "one ACK, to the requester, command 11 as ArduCopter sends it"
     );
 
@@ -1306,9 +1323,16 @@ fn set_mode_message_is_acknowledged_as_command_11_on_the_wire() {
     let ids: Vec<_> = out
         .drain_for_wire()
         .into_iter()
-        .map(|(_, _, id)| id)
+        .filter_map(|(_, _, ext)| match ext {
+            Some(WireExt::CommandAck { command_id, .. }) => Some(command_id),
+            _ => None,
+        })
         .collect();
-    assert!(ids.iter().all(Option::is_none), "{ids:?}");
+    assert_eq!(
+        ids,
+        vec![MavCmd::MAV_CMD_DO_SET_MODE as u16],
+        "one ACK under the command's own id"
+    );
 }
 
 fn global_positions(s: &Sim) -> Vec<(f64, GLOBAL_POSITION_INT_DATA)> {
@@ -1784,4 +1808,309 @@ fn guided_target_without_yaw_faces_its_direction_of_travel() {
         "{:?}",
         target_yaw(&s)
     );
+}
+
+/// A MAVProxy-like requester: system 255, component 190 is `gcs()`; this one
+/// differs so that a reply addressed to a constant cannot pass.
+fn requester() -> MavHeader {
+    MavHeader {
+        system_id: 245,
+        component_id: 158,
+        sequence: 0,
+    }
+}
+
+const MISSION: RxExt = RxExt { mission_type: 0 };
+const FENCE: RxExt = RxExt { mission_type: 1 };
+const RALLY: RxExt = RxExt { mission_type: 2 };
+
+/// Every reply of an upload, a download, a clear and a command is addressed to
+/// the requester's system and component, as ArduPilot sends them
+/// (`msg.sysid`, `msg.compid`), including the upload's retries.
+#[test]
+fn every_reply_is_addressed_to_the_requester() {
+    let mut s = Sim::new();
+    s.run(1.0);
+    let who = requester();
+    let (sys, comp) = (who.system_id as u8, who.component_id);
+    let mut replies = s.send_wire(
+        0,
+        who,
+        MISSION,
+        MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+            count: 4,
+            target_system: 1,
+            target_component: 1,
+        }),
+    );
+    // A retry after a silent second is addressed too.
+    s.run(1.5);
+    let retry: Vec<_> = s
+        .log
+        .iter()
+        .filter_map(|(_, _, m)| match m {
+            MavMessage::MISSION_REQUEST_INT(r) => {
+                Some((r.seq, r.target_system, r.target_component))
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(retry, vec![(0, sys, comp)], "the retried request");
+    for it in test_mission() {
+        replies.extend(s.send_wire(0, who, MISSION, it));
+    }
+    replies.extend(s.send_wire(
+        0,
+        who,
+        MISSION,
+        MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA::default()),
+    ));
+    for seq in 0..4 {
+        replies.extend(s.send_wire(
+            0,
+            who,
+            MISSION,
+            MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+                seq,
+                target_system: 1,
+                target_component: 1,
+            }),
+        ));
+    }
+    replies.extend(s.send_wire(
+        0,
+        who,
+        MISSION,
+        MavMessage::MISSION_REQUEST(MISSION_REQUEST_DATA {
+            seq: 1,
+            target_system: 1,
+            target_component: 1,
+        }),
+    ));
+    replies.extend(s.send_wire(
+        0,
+        who,
+        MISSION,
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            param1: 148.0,
+            target_system: 1,
+            target_component: 1,
+            ..COMMAND_LONG_DATA::DEFAULT
+        }),
+    ));
+    let mut kinds = std::collections::BTreeMap::<&str, usize>::new();
+    for (_, m, ext) in &replies {
+        let (name, target) = match (m, ext) {
+            (MavMessage::MISSION_REQUEST_INT(r), _) => {
+                ("MISSION_REQUEST_INT", (r.target_system, r.target_component))
+            }
+            (MavMessage::MISSION_ACK(r), _) => {
+                ("MISSION_ACK", (r.target_system, r.target_component))
+            }
+            (MavMessage::MISSION_COUNT(r), _) => {
+                ("MISSION_COUNT", (r.target_system, r.target_component))
+            }
+            (MavMessage::MISSION_ITEM_INT(r), _) => {
+                ("MISSION_ITEM_INT", (r.target_system, r.target_component))
+            }
+            (MavMessage::MISSION_ITEM(r), _) => {
+                ("MISSION_ITEM", (r.target_system, r.target_component))
+            }
+            (
+                MavMessage::COMMAND_ACK(_),
+                Some(WireExt::CommandAck {
+                    target_system,
+                    target_component,
+                    ..
+                }),
+            ) => ("COMMAND_ACK", (*target_system, *target_component)),
+            (MavMessage::COMMAND_ACK(a), None) => panic!("COMMAND_ACK without its target: {a:?}"),
+            _ => continue,
+        };
+        assert_eq!(target, (sys, comp), "{name} addressed to the requester");
+        *kinds.entry(name).or_default() += 1;
+    }
+    assert_eq!(kinds.get("MISSION_REQUEST_INT"), Some(&4));
+    assert_eq!(kinds.get("MISSION_ACK"), Some(&1));
+    assert_eq!(kinds.get("MISSION_COUNT"), Some(&1));
+    assert_eq!(kinds.get("MISSION_ITEM_INT"), Some(&4));
+    assert_eq!(kinds.get("MISSION_ITEM"), Some(&1));
+    assert_eq!(kinds.get("COMMAND_ACK"), Some(&1));
+}
+
+/// Items from someone other than the uploader are not taken into its upload.
+#[test]
+fn another_senders_items_do_not_join_an_upload() {
+    let mut s = Sim::new();
+    s.run(1.0);
+    let items = test_mission();
+    s.send_wire(
+        0,
+        requester(),
+        MISSION,
+        MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+            count: 4,
+            target_system: 1,
+            target_component: 1,
+        }),
+    );
+    let r = s.send_wire(0, gcs(), MISSION, items[0].clone());
+    assert!(r.is_empty(), "{r:?}");
+    for it in items {
+        s.send_wire(0, requester(), MISSION, it);
+    }
+    assert_eq!(s.ap.mission().num_items(), 4);
+}
+
+fn unsupported_ack(r: &[(Dest, MavMessage, Option<WireExt>)], mission_type: u8) -> bool {
+    matches!(r, [(Dest::Chan(0), MavMessage::MISSION_ACK(a), Some(WireExt::MissionType(t)))]
+        if a.mavtype == MavMissionResult::MAV_MISSION_UNSUPPORTED && *t == mission_type
+            && a.target_system == 245 && a.target_component == 158)
+}
+
+/// Fence and rally (mission_type 1, 2) are refused with MAV_MISSION_UNSUPPORTED
+/// for that type, and never touch the flight plan: `fence clear` leaves the
+/// mission, a fence upload does not replace it, a fence download does not
+/// return it.
+#[test]
+fn fence_and_rally_are_refused_without_touching_the_mission() {
+    let mut s = Sim::new();
+    s.run(1.0);
+    upload(&mut s, &test_mission());
+    assert_eq!(s.ap.mission().num_items(), 4);
+    let who = requester();
+    for ext in [FENCE, RALLY] {
+        let t = ext.mission_type;
+        let r = s.send_wire(
+            0,
+            who,
+            ext,
+            MavMessage::MISSION_CLEAR_ALL(MISSION_CLEAR_ALL_DATA::default()),
+        );
+        assert!(unsupported_ack(&r, t), "clear type {t}: {r:?}");
+        let r = s.send_wire(
+            0,
+            who,
+            ext,
+            MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+                count: 5,
+                target_system: 1,
+                target_component: 1,
+            }),
+        );
+        assert!(unsupported_ack(&r, t), "upload type {t}: {r:?}");
+        assert!(!s.ap.mission().upload_in_progress());
+        let r = s.send_wire(
+            0,
+            who,
+            ext,
+            MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+                seq: 0,
+                command: MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                frame: MavFrame::MAV_FRAME_GLOBAL,
+                param1: 4.0,
+                target_system: 1,
+                target_component: 1,
+                ..MISSION_ITEM_INT_DATA::DEFAULT
+            }),
+        );
+        assert!(unsupported_ack(&r, t), "item type {t}: {r:?}");
+        let r = s.send_wire(
+            0,
+            who,
+            ext,
+            MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA::default()),
+        );
+        assert!(unsupported_ack(&r, t), "download type {t}: {r:?}");
+        let r = s.send_wire(
+            0,
+            who,
+            ext,
+            MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+                seq: 1,
+                target_system: 1,
+                target_component: 1,
+            }),
+        );
+        assert!(unsupported_ack(&r, t), "item request type {t}: {r:?}");
+    }
+    assert_eq!(s.ap.mission().num_items(), 4, "the flight plan is intact");
+    assert_eq!(s.ap.mission().refused_other_types(), 10);
+    // The flight plan still answers under its own type.
+    let r = s.send_wire(
+        0,
+        who,
+        MISSION,
+        MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA::default()),
+    );
+    assert!(
+        matches!(&r[..], [(_, MavMessage::MISSION_COUNT(c), None)] if c.count == 4),
+        "{r:?}"
+    );
+}
+
+fn sys_status(s: &Sim) -> SYS_STATUS_DATA {
+    s.log
+        .iter()
+        .rev()
+        .find_map(|(_, _, m)| match m {
+            MavMessage::SYS_STATUS(st) => Some(st.clone()),
+            _ => None,
+        })
+        .expect("SYS_STATUS streamed")
+}
+
+/// Without a fence, SYS_STATUS says so as ArduCopter does: geofence not
+/// present, not enabled, healthy (a cleared health bit reads as a breach).
+#[test]
+fn sys_status_reports_no_fence_and_no_breach() {
+    let mut s = Sim::new();
+    s.run(2.0);
+    let st = sys_status(&s);
+    let fence = MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE;
+    assert!(!st.onboard_control_sensors_present.contains(fence));
+    assert!(!st.onboard_control_sensors_enabled.contains(fence));
+    assert!(st.onboard_control_sensors_health.contains(fence));
+}
+
+/// A STATUSTEXT longer than 50 bytes goes out in 50-byte chunks under one
+/// non-zero id, chunk_seq counting from 0, as ArduPilot's `send_textv`; a text
+/// of exactly 100 bytes ends with an empty chunk; a short one has no id.
+#[test]
+fn long_statustext_is_sent_in_chunks() {
+    let text: String = (0..120)
+        .map(|i| char::from(b'a' + (i % 26) as u8))
+        .collect();
+    let mut out = Outbox::new();
+    statustext(&mut out, MavSeverity::MAV_SEVERITY_INFO, &text);
+    statustext(&mut out, MavSeverity::MAV_SEVERITY_INFO, &text[..100]);
+    statustext(&mut out, MavSeverity::MAV_SEVERITY_INFO, "short");
+    let sent: Vec<(String, Option<WireExt>)> = out
+        .drain_for_wire()
+        .into_iter()
+        .map(|(d, m, ext)| {
+            assert_eq!(d, Dest::AllChans);
+            let MavMessage::STATUSTEXT(t) = m else {
+                panic!("{m:?}")
+            };
+            (t.text.to_str().unwrap_or_default().to_string(), ext)
+        })
+        .collect();
+    let chunk = |i: usize, e: &Option<WireExt>| match e {
+        Some(WireExt::StatusText { id, chunk_seq }) if usize::from(*chunk_seq) == i => *id,
+        other => panic!("chunk {i}: {other:?}"),
+    };
+    assert_eq!(sent.len(), 3 + 3 + 1);
+    let id1 = chunk(0, &sent[0].1);
+    assert_ne!(id1, 0);
+    assert_eq!(chunk(1, &sent[1].1), id1);
+    assert_eq!(chunk(2, &sent[2].1), id1);
+    let joined: String = sent[..3].iter().map(|(t, _)| t.as_str()).collect();
+    assert_eq!(joined, text);
+    let id2 = chunk(0, &sent[3].1);
+    assert_ne!(id2, id1, "each long text has its own id");
+    assert_eq!((sent[4].0.len(), chunk(1, &sent[4].1)), (50, id2));
+    assert_eq!((sent[5].0.as_str(), chunk(2, &sent[5].1)), ("", id2));
+    assert_eq!(sent[6], ("short".to_string(), None));
 }

@@ -40,7 +40,7 @@ use super::endpoint::{
     CHAN_COMPANION, CHAN_GCS, EndpointConfig, EndpointError, Endpoints, NUM_CHANS, PortEvent,
     VehiclePorts,
 };
-use super::frame::{Frame, encode_v2, encode_v2_command_ack};
+use super::frame::{Frame, encode_v2, encode_v2_ext};
 use super::radio::{RadioConfig, RadioError, RadioMedium, RadioStats}; // radio:
 use super::routing::Router;
 use super::tlog::{TlogError, TlogWriter};
@@ -737,11 +737,12 @@ impl Runner {
             }
         }
         if decision.local {
-            self.world.handle_msg(
+            self.world.handle_msg_ext(
                 vehicle,
                 chan,
                 &frame.header,
                 &frame.message,
+                frame.rx_ext(),
                 &mut self.outboxes[vehicle],
             );
             self.flush_outbox(vehicle)?;
@@ -963,8 +964,11 @@ impl Runner {
         }
     }
 
-    /// Encodes and sends what vehicle `v`'s autopilot emitted, logging each
-    /// message once (as sent on the lowest port it went to).
+    /// Encodes and sends what vehicle `v`'s autopilot emitted. The `.tlog` holds
+    /// the GCS port's copy only, the stream a ground station connected there
+    /// sees (as MAVProxy's own log would): the companion port's copies carry
+    /// their own sequence numbers under the same sender, and logging both made
+    /// pymavlink count the other port's frames as lost ones.
     fn flush_outbox(&mut self, v: usize) -> Result<(), BridgeError> {
         if self.outboxes[v].is_empty() {
             return Ok(());
@@ -972,13 +976,12 @@ impl Runner {
         let sysid = u32::from(self.world.sysid(v));
         let t = self.time_unix_us();
         let msgs = self.outboxes[v].drain_for_wire();
-        for (dest, msg, wire_ack_id) in msgs {
+        for (dest, msg, wire_ext) in msgs {
             let chans = match dest {
                 Dest::Chan(c) if c < NUM_CHANS => c..c + 1,
                 Dest::Chan(_) => continue,
                 Dest::AllChans => 0..NUM_CHANS,
             };
-            let mut logged = false;
             for c in chans {
                 let seq = &mut self.seq[v][c];
                 let header = MavHeader {
@@ -987,17 +990,11 @@ impl Runner {
                     sequence: *seq,
                 };
                 *seq = seq.wrapping_add(1);
-                let bytes = match (&msg, wire_ack_id) {
-                    (MavMessage::COMMAND_ACK(ack), Some(id)) => {
-                        encode_v2_command_ack(header, id, ack.result)
-                    }
-                    _ => encode_v2(header, &msg),
-                };
-                if !logged {
-                    if let Some(log) = self.tlogs.get_mut(v) {
-                        log.write_frame(t, &bytes)?;
-                    }
-                    logged = true;
+                let bytes = encode_v2_ext(header, &msg, wire_ext);
+                if c == CHAN_GCS
+                    && let Some(log) = self.tlogs.get_mut(v)
+                {
+                    log.write_frame(t, &bytes)?;
                 }
                 if c == CHAN_GCS
                     && let Some(hook) = self.hook.as_mut()

@@ -6,10 +6,22 @@
 //! garbage cannot hide the real frame behind it) and counted in
 //! [`DecodeStats`].
 
-use mavlink::dialects::ardupilotmega::{COMMAND_ACK_DATA, MavMessage, MavResult};
+// The mission protocol's superseded MISSION_ITEM / MISSION_REQUEST carry
+// mission_type too, and ground stations still send them.
+#![allow(deprecated)]
+
+use std::marker::PhantomData;
+
+use mavlink::dialects::ardupilotmega::{
+    COMMAND_ACK_DATA, MISSION_ACK_DATA, MISSION_CLEAR_ALL_DATA, MISSION_COUNT_DATA,
+    MISSION_ITEM_DATA, MISSION_ITEM_INT_DATA, MISSION_REQUEST_DATA, MISSION_REQUEST_INT_DATA,
+    MISSION_REQUEST_LIST_DATA, MavCmd, MavMessage, MavResult, STATUSTEXT_DATA,
+};
 use mavlink::{
     MAV_STX, MAV_STX_V2, MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message, MessageData,
 };
+
+use crate::autopilot::{RxExt, WireExt};
 
 /// MAVLink 1 header length after the marker: len, seq, sys, comp, msgid.
 const V1_HEADER_LEN: usize = 5;
@@ -268,54 +280,156 @@ pub fn encode_v2(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
 
 /// Encodes a COMMAND_ACK as a MAVLink 2 frame with a raw command id, for ids the
 /// typed `MavCmd` cannot hold (ArduCopter acknowledges the SET_MODE message with
-/// command 11).
+/// command 11), addressed to nobody in particular (target 0/0).
 pub fn encode_v2_command_ack(header: MavHeader, command_id: u16, result: MavResult) -> Vec<u8> {
+    let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+        command: MavCmd::MAV_CMD_DO_SET_MODE,
+        result,
+    });
+    encode_v2_ext(
+        header,
+        &ack,
+        Some(WireExt::CommandAck {
+            command_id,
+            target_system: 0,
+            target_component: 0,
+        }),
+    )
+}
+
+/// Encodes one message as an unsigned MAVLink 2 frame with the fields the typed
+/// dialect leaves out ([`WireExt`]: MAVLink 2 extension fields, a raw COMMAND_ACK
+/// command id). Without `ext` this is [`encode_v2`].
+pub fn encode_v2_ext(header: MavHeader, msg: &MavMessage, ext: Option<WireExt>) -> Vec<u8> {
+    let Some(ext) = ext else {
+        return encode_v2(header, msg);
+    };
+    // The base payload at full length (MAVLink 1 does not drop trailing zeros),
+    // then the extension fields in the XML's order.
+    let mut payload = vec![0u8; 255];
+    let base_len = msg.ser(MavlinkVersion::V1, &mut payload);
+    payload.truncate(base_len);
+    match (msg, ext) {
+        (
+            MavMessage::COMMAND_ACK(_),
+            WireExt::CommandAck {
+                command_id,
+                target_system,
+                target_component,
+            },
+        ) => {
+            payload[..2].copy_from_slice(&command_id.to_le_bytes());
+            // progress (u8), result_param2 (i32), target_system, target_component.
+            payload.extend_from_slice(&[0, 0, 0, 0, 0, target_system, target_component]);
+            raw_v2::<COMMAND_ACK_DATA>(header, payload)
+        }
+        (MavMessage::STATUSTEXT(_), WireExt::StatusText { id, chunk_seq }) => {
+            payload.extend_from_slice(&id.to_le_bytes());
+            payload.push(chunk_seq);
+            raw_v2::<STATUSTEXT_DATA>(header, payload)
+        }
+        (m, WireExt::MissionType(t)) => {
+            payload.push(t);
+            match m {
+                MavMessage::MISSION_ACK(_) => raw_v2::<MISSION_ACK_DATA>(header, payload),
+                MavMessage::MISSION_COUNT(_) => raw_v2::<MISSION_COUNT_DATA>(header, payload),
+                MavMessage::MISSION_REQUEST_INT(_) => {
+                    raw_v2::<MISSION_REQUEST_INT_DATA>(header, payload)
+                }
+                MavMessage::MISSION_REQUEST(_) => raw_v2::<MISSION_REQUEST_DATA>(header, payload),
+                MavMessage::MISSION_ITEM_INT(_) => raw_v2::<MISSION_ITEM_INT_DATA>(header, payload),
+                MavMessage::MISSION_ITEM(_) => raw_v2::<MISSION_ITEM_DATA>(header, payload),
+                // No mission_type field: the typed message as it is.
+                _ => encode_v2(header, msg),
+            }
+        }
+        // An extension that does not belong to this message: the typed message.
+        _ => encode_v2(header, msg),
+    }
+}
+
+fn raw_v2<M: MessageData>(header: MavHeader, payload: Vec<u8>) -> Vec<u8> {
     let mut raw = MAVLinkV2MessageRaw::new();
     raw.serialize_message_data(
         header,
-        &RawCommandAck {
-            command_id,
-            result: result as u8,
+        &RawPayload::<M> {
+            payload,
+            kind: PhantomData,
         },
     );
     raw.raw_bytes().to_vec()
 }
 
-/// COMMAND_ACK's wire form (id 77, CRC extra 143: command u16, result u8).
-struct RawCommandAck {
-    command_id: u16,
-    result: u8,
+/// A payload already laid out as on the wire, sent under message `M`'s id and
+/// CRC extra.
+struct RawPayload<M> {
+    payload: Vec<u8>,
+    kind: PhantomData<M>,
 }
 
-impl MessageData for RawCommandAck {
-    type Message = MavMessage;
-    const ID: u32 = COMMAND_ACK_DATA::ID;
-    const NAME: &'static str = "COMMAND_ACK";
-    const EXTRA_CRC: u8 = COMMAND_ACK_DATA::EXTRA_CRC;
-    const ENCODED_LEN: usize = 3;
+impl<M: MessageData> MessageData for RawPayload<M> {
+    type Message = M::Message;
+    const ID: u32 = M::ID;
+    const NAME: &'static str = M::NAME;
+    const EXTRA_CRC: u8 = M::EXTRA_CRC;
+    const ENCODED_LEN: usize = M::ENCODED_LEN;
 
     fn ser(&self, version: MavlinkVersion, payload: &mut [u8]) -> usize {
-        let [lo, hi] = self.command_id.to_le_bytes();
-        payload[..3].copy_from_slice(&[lo, hi, self.result]);
+        let n = self.payload.len().min(payload.len());
+        payload[..n].copy_from_slice(&self.payload[..n]);
         match version {
             // MAVLink 2 drops trailing zero bytes, keeping at least one.
-            MavlinkVersion::V2 => payload[..3]
+            MavlinkVersion::V2 => payload[..n]
                 .iter()
                 .rposition(|&b| b != 0)
                 .map_or(1, |i| i + 1),
-            MavlinkVersion::V1 => 3,
+            MavlinkVersion::V1 => n,
         }
     }
 
-    fn deser(version: MavlinkVersion, payload: &[u8]) -> Result<Self, mavlink::error::ParserError> {
-        let mut b = [0u8; 3];
-        let n = payload.len().min(3);
-        b[..n].copy_from_slice(&payload[..n]);
-        let _ = version;
+    fn deser(
+        _version: MavlinkVersion,
+        payload: &[u8],
+    ) -> Result<Self, mavlink::error::ParserError> {
         Ok(Self {
-            command_id: u16::from_le_bytes([b[0], b[1]]),
-            result: b[2],
+            payload: payload.to_vec(),
+            kind: PhantomData,
         })
+    }
+}
+
+/// The byte `offset` of a frame's payload, 0 past its end (MAVLink 2 drops
+/// trailing zeros; MAVLink 1 frames carry no extension fields).
+fn payload_byte(frame: &Frame, offset: usize) -> u8 {
+    let start = match frame.version {
+        MavlinkVersion::V1 => 1 + V1_HEADER_LEN,
+        MavlinkVersion::V2 => 1 + V2_HEADER_LEN,
+    };
+    let len = usize::from(frame.bytes.get(1).copied().unwrap_or(0));
+    if offset >= len {
+        return 0;
+    }
+    frame.bytes.get(start + offset).copied().unwrap_or(0)
+}
+
+impl Frame {
+    /// The MAVLink 2 extension fields of this frame that the typed message
+    /// leaves out and the autopilot reads: the mission protocol's mission_type.
+    pub fn rx_ext(&self) -> RxExt {
+        let base = match &self.message {
+            MavMessage::MISSION_COUNT(_) => MISSION_COUNT_DATA::ENCODED_LEN,
+            MavMessage::MISSION_REQUEST_LIST(_) => MISSION_REQUEST_LIST_DATA::ENCODED_LEN,
+            MavMessage::MISSION_CLEAR_ALL(_) => MISSION_CLEAR_ALL_DATA::ENCODED_LEN,
+            MavMessage::MISSION_ACK(_) => MISSION_ACK_DATA::ENCODED_LEN,
+            MavMessage::MISSION_REQUEST_INT(_) => MISSION_REQUEST_INT_DATA::ENCODED_LEN,
+            MavMessage::MISSION_REQUEST(_) => MISSION_REQUEST_DATA::ENCODED_LEN,
+            MavMessage::MISSION_ITEM_INT(_) => MISSION_ITEM_INT_DATA::ENCODED_LEN,
+            MavMessage::MISSION_ITEM(_) => MISSION_ITEM_DATA::ENCODED_LEN,
+            _ => return RxExt::default(),
+        };
+        RxExt {
+            mission_type: payload_byte(self, base),
+        }
     }
 }
 
