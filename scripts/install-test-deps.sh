@@ -1,9 +1,12 @@
 #!/usr/bin/env bash
-# Installs the tools the interop tests use: stock pymavlink (with its
-# mavlogdump.py script), pinned. Quick and silent when already installed.
+# Installs the tools the interop tests use, pinned: stock pymavlink (with its
+# mavlogdump.py and mavloss.py scripts), MAVProxy (mavproxy.py) and pexpect,
+# which drives MAVProxy's console. Quick and silent when already installed.
 set -euo pipefail
 
 PYMAVLINK_VERSION="2.4.50"
+MAVPROXY_VERSION="1.8.75"
+PEXPECT_VERSION="4.8.0"
 PYTHON="${PYTHON:-python3}"
 
 if ! command -v "$PYTHON" >/dev/null 2>&1; then
@@ -11,16 +14,24 @@ if ! command -v "$PYTHON" >/dev/null 2>&1; then
   exit 1
 fi
 
-installed="$("$PYTHON" -c 'import importlib.metadata as m; print(m.version("pymavlink"))' 2>/dev/null || true)"
-if [ "$installed" = "$PYMAVLINK_VERSION" ] && command -v mavlogdump.py >/dev/null 2>&1; then
-  exit 0
+version() {
+  "$PYTHON" -c "import importlib.metadata as m; print(m.version('$1'))" 2>/dev/null || true
+}
+
+want=()
+[ "$(version pymavlink)" = "$PYMAVLINK_VERSION" ] || want+=("pymavlink==$PYMAVLINK_VERSION")
+[ "$(version MAVProxy)" = "$MAVPROXY_VERSION" ] || want+=("MAVProxy==$MAVPROXY_VERSION")
+[ "$(version pexpect)" = "$PEXPECT_VERSION" ] || want+=("pexpect==$PEXPECT_VERSION")
+
+if [ "${#want[@]}" -gt 0 ]; then
+  echo "install-test-deps: installing ${want[*]}"
+  "$PYTHON" -m pip install --quiet --disable-pip-version-check "${want[@]}"
 fi
 
-echo "install-test-deps: installing pymavlink $PYMAVLINK_VERSION (found: ${installed:-none})"
-"$PYTHON" -m pip install --quiet --disable-pip-version-check "pymavlink==$PYMAVLINK_VERSION"
-
-if ! command -v mavlogdump.py >/dev/null 2>&1; then
-  echo "install-test-deps: mavlogdump.py is not on PATH after installing pymavlink" >&2
-  echo "  (pip put its scripts in: $("$PYTHON" -c 'import sysconfig; print(sysconfig.get_path("scripts"))'))" >&2
-  exit 1
-fi
+for tool in mavlogdump.py mavloss.py mavproxy.py; do
+  if ! command -v "$tool" >/dev/null 2>&1; then
+    echo "install-test-deps: $tool is not on PATH after installing" >&2
+    echo "  (pip put its scripts in: $("$PYTHON" -c 'import sysconfig; print(sysconfig.get_path("scripts"))'))" >&2
+    exit 1
+  fi
+done

@@ -195,6 +195,16 @@ def tlog(path):
           stamps and abs(stamps[0] - now) < 3600 * 24, f"first {stamps[:1]}")
     check("tlog timestamps never decrease",
           all(b >= a for a, b in zip(stamps, stamps[1:])), f"{len(stamps)} records")
+    # pymavlink's mavloss.py counts sequence gaps per sender: each message is in
+    # the log once per vehicle, so there are none (the GCS and companion ports'
+    # copies under one sender used to read as 92-94 % loss).
+    out = subprocess.run(["mavloss.py", path], capture_output=True, text=True, timeout=120)
+    total = re.search(r"Total: (\d+) packets, (\d+) lost ([\d.]+)%", out.stdout)
+    check("mavloss.py reads the tlog", out.returncode == 0 and total is not None,
+          out.stdout[-200:] + out.stderr[-200:])
+    if total:
+        check("mavloss.py reports no loss", int(total.group(2)) == 0,
+              f"{total.group(2)} of {total.group(1)} lost ({total.group(3)} %)")
     finish()
 
 

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Interop test: builds sitl-bridge, serves one vehicle on free ports, flies it
-# with stock pymavlink (tests/interop/interop_test.py), stops the bridge, and
-# reads the .tlog it wrote with pymavlink's mavlogdump.py. Exits non-zero if
+# Interop test: builds sitl-bridge, serves one vehicle on free ports, drives it
+# with stock MAVProxy through pexpect (tests/interop/mavproxy_test.py: mission
+# upload/download, fence and rally refused, no fence breach), flies it with stock
+# pymavlink (tests/interop/interop_test.py), stops the bridge, and reads the
+# .tlog it wrote with pymavlink's mavlogdump.py and mavloss.py. Exits non-zero if
 # anything failed. Needs scripts/install-test-deps.sh to have run.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -42,6 +44,12 @@ fi
 echo "interop: sitl-bridge serving vehicle 1 on tcp:127.0.0.1:$port"
 
 status=0
+# MAVProxy first (it expects a fresh vehicle in STABILIZE), then pymavlink.
+mkdir -p "$work/mavproxy"
+timeout 120 "$PYTHON" tests/interop/mavproxy_test.py --port "$port" --workdir "$work/mavproxy" || {
+  status=1
+  cat "$work/mavproxy/mavproxy.out" >&2 || true
+}
 timeout 300 "$PYTHON" tests/interop/interop_test.py flight --port "$port" || status=1
 
 # Ctrl-C as a user would: the bridge flushes its logs and exits 0.

@@ -590,6 +590,77 @@ mod tests {
         assert!(d.stats().bad_frames() > 0);
     }
 
+    /// The payload of a MAVLink 2 frame (after the 10-byte header).
+    fn payload_of(bytes: &[u8]) -> &[u8] {
+        &bytes[10..10 + usize::from(bytes[1])]
+    }
+
+    #[test]
+    fn extension_fields_go_on_the_wire_and_come_back() {
+        use mavlink::dialects::ardupilotmega::{MavMissionResult, MavSeverity};
+        let h = hdr(3);
+        // COMMAND_ACK: command, result, progress, result_param2, target sys/comp.
+        let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+            command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            result: MavResult::MAV_RESULT_ACCEPTED,
+        });
+        let ext = WireExt::CommandAck {
+            command_id: 400,
+            target_system: 245,
+            target_component: 158,
+        };
+        let bytes = encode_v2_ext(h, &ack, Some(ext));
+        assert_eq!(
+            payload_of(&bytes),
+            &[0x90, 0x01, 0, 0, 0, 0, 0, 0, 245, 158]
+        );
+        let mut d = FrameDecoder::new();
+        d.push(&bytes);
+        let f = d.next_frame().expect("a valid COMMAND_ACK frame");
+        assert_eq!(f.message, ack, "the checksum covers the extension");
+
+        // MISSION_ACK with mission_type 1 (fence): the decoder reads it back.
+        let mack = MavMessage::MISSION_ACK(MISSION_ACK_DATA {
+            target_system: 245,
+            target_component: 158,
+            mavtype: MavMissionResult::MAV_MISSION_UNSUPPORTED,
+        });
+        let bytes = encode_v2_ext(h, &mack, Some(WireExt::MissionType(1)));
+        assert_eq!(payload_of(&bytes), &[245, 158, 3, 1]);
+        d.push(&bytes);
+        let f = d.next_frame().expect("a valid MISSION_ACK frame");
+        assert_eq!(f.message, mack);
+        assert_eq!(f.rx_ext(), RxExt { mission_type: 1 });
+        // Without the extension (trailing zero dropped) the type is the mission.
+        d.push(&encode_v2(h, &mack));
+        assert_eq!(d.next_frame().map(|f| f.rx_ext()), Some(RxExt::default()));
+        // MAVLink 1 frames carry no extensions.
+        d.push(&encode_v1(h, &mack));
+        assert_eq!(d.next_frame().map(|f| f.rx_ext()), Some(RxExt::default()));
+
+        // STATUSTEXT: severity, text[50], id (u16), chunk_seq.
+        let st = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+            severity: MavSeverity::MAV_SEVERITY_INFO,
+            text: "abc".into(),
+        });
+        let bytes = encode_v2_ext(
+            h,
+            &st,
+            Some(WireExt::StatusText {
+                id: 0x0102,
+                chunk_seq: 3,
+            }),
+        );
+        let p = payload_of(&bytes);
+        assert_eq!(p.len(), 54);
+        assert_eq!(&p[1..4], b"abc");
+        assert_eq!(&p[51..], &[0x02, 0x01, 3]);
+        d.push(&bytes);
+        assert_eq!(d.next_frame().map(|f| f.message), Some(st.clone()));
+        // No extension: exactly the typed encoding.
+        assert_eq!(encode_v2_ext(h, &st, None), encode_v2(h, &st));
+    }
+
     #[test]
     fn raw_command_ack_carries_an_id_the_typed_enum_cannot() {
         let header = MavHeader {
