@@ -11,7 +11,8 @@
 //! `heartbeat` (HEARTBEAT), `modes` (flight modes and their targets), `commands`
 //! (COMMAND_LONG / COMMAND_INT), `guided` (SET_POSITION_TARGET_*), `mission`
 //! (mission protocol and AUTO), `params` (parameter table and protocol),
-//! `streams` (per-channel telemetry scheduling), `wpnav` (straight-line
+//! `streams` (per-channel telemetry scheduling), `ftp` (MAVLink FTP for the
+//! parameter file), `wpnav` (straight-line
 //! waypoint tracks), `ekf` (the EKF origin and home, set from GPS some seconds
 //! after boot, and the pre-arm report), `yaw` (ArduCopter's auto-yaw,
 //! WP_YAW_BEHAVIOR).
@@ -23,6 +24,7 @@
 
 mod commands;
 mod ekf;
+mod ftp;
 pub mod geo;
 mod guided;
 mod heartbeat;
@@ -395,6 +397,7 @@ pub struct Autopilot {
     modes: modes::ModeState,
     guided: guided::GuidedState,
     mission: mission::MissionState,
+    ftp: ftp::FtpState,
     param_proto: params::ParamProtocol,
     streams: streams::Streams,
     /// The target handed to the controller at the last update (reported in
@@ -428,6 +431,7 @@ impl Autopilot {
             modes: modes::ModeState::new(),
             guided: guided::GuidedState::new(),
             mission: mission::MissionState::new(),
+            ftp: ftp::FtpState::default(),
             param_proto: params::ParamProtocol::new(num_chans),
             streams: streams::Streams::new(num_chans),
             last_target: ControlTarget::Idle { armed: false },
@@ -541,6 +545,9 @@ impl Autopilot {
             MavMessage::PARAM_REQUEST_READ(m) => self.handle_param_request_read(chan, m, out),
             MavMessage::PARAM_SET(m) => self.handle_param_set(m, out),
             MavMessage::REQUEST_DATA_STREAM(m) => self.handle_request_data_stream(chan, m),
+            MavMessage::FILE_TRANSFER_PROTOCOL(m) => {
+                self.handle_file_transfer(chan, Peer::of(header), m, out)
+            }
             _ => {}
         }
     }
