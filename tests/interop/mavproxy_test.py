@@ -4,7 +4,8 @@ running sitl-bridge vehicle, as a user types it.
 
   mavproxy_test.py --port PORT --workdir DIR
 
-Checks: no "fence breach" on connect; `wp load` of a QGC WPL mission file
+Checks: MAVProxy gets the parameters by MAVLink FTP (@PARAM/param.pck) at
+connect; no "fence breach" on connect; `wp load` of a QGC WPL mission file
 succeeds (the bridge addresses MISSION_REQUEST_INT to MAVProxy, which answers
 only requests addressed to it) and `wp list` reads the same items back; `fence
 clear` and `fence list` (mission_type 1) leave the flight plan alone. Prints
@@ -16,6 +17,7 @@ import argparse
 import os
 import re
 import sys
+import time
 
 import pexpect
 
@@ -72,7 +74,7 @@ def main():
             f"--master=tcp:127.0.0.1:{args.port}",
             f"--state-basedir={work}",
             f"--logfile={os.path.join(work, 'mavproxy.tlog')}",
-            "--default-modules=link,signing,log,wp,rally,fence,param,cmdlong,mode,misc",
+            "--default-modules=link,signing,log,ftp,wp,rally,fence,param,cmdlong,mode,misc",
         ],
         encoding="utf-8",
         timeout=30,
@@ -82,9 +84,22 @@ def main():
     mp.logfile_read = transcript
     try:
         mp.expect("STABILIZE>", timeout=60)
+        prompt_s = time.time()
+        # MAVProxy fetches the parameters by MAVLink FTP (@PARAM/param.pck) about
+        # a second after it connects (its own fetch period); unanswered, it fell
+        # back to PARAM_REQUEST_LIST after 13 s.
+        i = mp.expect([r"Received (\d+) parameters \(ftp\)", "fence breach", pexpect.TIMEOUT],
+                      timeout=5)
+        got_s = time.time() - prompt_s
+        check("parameters by FTP within 3 s of connecting", i == 0 and got_s < 3.0,
+              f"{mp.match.group(0) if i == 0 else 'no'} after {got_s:.2f} s")
         # A few seconds of telemetry: SYS_STATUS at 2 Hz.
-        seen = mp.expect([pexpect.TIMEOUT, "fence breach"], timeout=4)
-        check("no 'fence breach' on connect", seen == 0)
+        seen = mp.expect([pexpect.TIMEOUT, "fence breach"], timeout=3)
+        check("no 'fence breach' on connect", seen == 0 and i != 1)
+        mp.sendline("param show WPNAV_SPEED")
+        i = mp.expect([r"WPNAV_SPEED\s+(\d+(\.\d*)?)", pexpect.TIMEOUT], timeout=5)
+        check("param show WPNAV_SPEED after the FTP download", i == 0,
+              mp.match.group(0) if i == 0 else "not shown")
 
         mp.sendline(f"wp load {mission_in}")
         i = mp.expect(["Loaded 5 waypoints in", "upload timeout", pexpect.TIMEOUT], timeout=20)
