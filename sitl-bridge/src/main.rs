@@ -85,6 +85,12 @@ struct ServeArgs {
     /// ArduCopter 4.7 SITL does for about 7.5 s. 0: at the first 3-D fix.
     #[arg(long, value_name = "SECONDS", default_value_t = sitl_bridge::autopilot::EKF_ORIGIN_DELAY_S, value_parser = parse_origin_delay)]
     ekf_origin_delay: f64,
+    /// Also send every vehicle's GCS-port traffic by UDP to this address, and
+    /// take the answers as GCS-port input (MAVSDK's default
+    /// `udpin://0.0.0.0:14540`: `--udp-out 127.0.0.1:14540`), as MAVProxy's
+    /// `--out` does for ArduPilot SITL; or `none`.
+    #[arg(long, value_name = "ADDR|none", default_value = "none", value_parser = parse_gcs_udp)]
+    udp_out: GcsUdp,
     #[command(flatten)]
     radio: RadioArgs, // radio:
     #[command(flatten)]
@@ -207,6 +213,7 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         duration_s: args.duration,
         radio: args.radio.config(args.bind), // radio:
         rf,
+        gcs_udp_out: args.udp_out.0,
         ..BridgeConfig::new(
             EndpointConfig {
                 bind: args.bind,
@@ -235,6 +242,9 @@ fn serve(args: ServeArgs) -> Result<(), String> {
     }
     if let (Some(local), Some(gcs)) = (bridge.radio_gcs_local_addr(), cfg.radio.gcs_udp) {
         println!("radio ground station udp:{gcs} from udp:{local}"); // radio:
+    }
+    if let Some(dest) = cfg.gcs_udp_out {
+        println!("gcs ports also on udp:{dest}");
     }
     println!(
         "serving; telemetry logs in {}; Ctrl-C to stop",
@@ -325,7 +335,7 @@ struct RadioArgs {
     no_radio: bool,
 }
 
-/// `--gcs-udp`: an address or `none`.
+/// `--gcs-udp`, `--udp-out`: an address or `none`.
 #[derive(Debug, Clone, Copy)]
 struct GcsUdp(Option<std::net::SocketAddr>);
 

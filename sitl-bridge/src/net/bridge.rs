@@ -165,6 +165,10 @@ pub struct BridgeConfig {
     // radio: the radio medium; with the endpoints' base_port 0 its modem
     // radio: ports are system-chosen too.
     pub radio: RadioConfig,
+    /// Also send every vehicle's GCS-port traffic to this UDP address and take
+    /// what comes back as GCS-port input (MAVSDK's `udpin://0.0.0.0:14540`), as
+    /// MAVProxy's `--out` gives ArduPilot SITL users; `None`: TCP only.
+    pub gcs_udp_out: Option<std::net::SocketAddr>,
 }
 
 impl BridgeConfig {
@@ -178,6 +182,7 @@ impl BridgeConfig {
             hook: None,
             rf: RfConfig::default(),
             radio: RadioConfig::default(), // radio:
+            gcs_udp_out: None,
         }
     }
 }
@@ -192,6 +197,7 @@ impl std::fmt::Debug for BridgeConfig {
             .field("hook", &self.hook.as_ref().map(|_| "WorldHook"))
             .field("rf", &self.rf)
             .field("radio", &self.radio) // radio:
+            .field("gcs_udp_out", &self.gcs_udp_out)
             .finish()
     }
 }
@@ -221,6 +227,7 @@ impl IntoBridgeConfig for &BridgeConfig {
             hook: None,
             rf: self.rf.clone(),
             radio: self.radio.clone(), // radio:
+            gcs_udp_out: self.gcs_udp_out,
         })
     }
 }
@@ -298,7 +305,10 @@ impl Bridge {
     /// [`BridgeConfig`] by value, or by reference when it holds no hook.
     pub fn start(world: World, cfg: impl IntoBridgeConfig) -> Result<Self, BridgeError> {
         let mut cfg = cfg.into_bridge_config()?;
-        let endpoints = Endpoints::bind(&cfg.endpoints)?;
+        let mut endpoints = Endpoints::bind(&cfg.endpoints)?;
+        if let Some(dest) = cfg.gcs_udp_out {
+            endpoints.mirror_gcs_udp(dest)?;
+        }
         if endpoints.ports().len() != world.num_vehicles() {
             return Err(BridgeError::VehicleCount {
                 world: world.num_vehicles(),

@@ -1,5 +1,6 @@
 //! The TCP side: one listener per vehicle port, each serving one client at a
-//! time and the next client once the last one left (as ArduPilot SITL does).
+//! time and the next client once the last one left (as ArduPilot SITL does);
+//! optionally a UDP mirror of each GCS port (`serve --udp-out`).
 //!
 //! Sockets run on a small tokio runtime of their own; the world thread talks
 //! to them through channels only: decoded frames and connection events come
@@ -9,12 +10,12 @@
 //! on a flight controller.
 
 use std::io;
-use std::net::{IpAddr, SocketAddr, TcpListener as StdListener};
+use std::net::{IpAddr, SocketAddr, TcpListener as StdListener, UdpSocket as StdUdpSocket};
 use std::sync::Arc;
 use std::sync::mpsc as std_mpsc;
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::net::{TcpListener, TcpStream};
+use tokio::net::{TcpListener, TcpStream, UdpSocket};
 use tokio::sync::{mpsc, watch};
 
 use super::frame::{DecodeStats, Frame, FrameDecoder};
@@ -114,6 +115,12 @@ pub enum EndpointError {
     },
     #[error("cannot start the network runtime: {0}")]
     Runtime(io::Error),
+    #[error("cannot open the UDP output to {dest} (vehicle {vehicle}): {source}")]
+    UdpOut {
+        dest: SocketAddr,
+        vehicle: usize,
+        source: io::Error,
+    },
 }
 
 /// All listening ports of a world.
@@ -121,7 +128,11 @@ pub enum EndpointError {
 pub struct Endpoints {
     ports: Vec<VehiclePorts>,
     senders: Vec<[mpsc::Sender<Arc<[u8]>>; NUM_CHANS]>,
+    /// Per vehicle, the UDP mirror of its GCS port (see [`Endpoints::mirror_gcs_udp`]).
+    udp_out: Vec<mpsc::Sender<Arc<[u8]>>>,
     events: std_mpsc::Receiver<PortEvent>,
+    event_tx: std_mpsc::Sender<PortEvent>,
+    shutdown_rx: watch::Receiver<bool>,
     shutdown: watch::Sender<bool>,
     runtime: Option<tokio::runtime::Runtime>,
 }
@@ -218,10 +229,50 @@ impl Endpoints {
         Ok(Self {
             ports,
             senders,
+            udp_out: Vec::new(),
             events,
+            event_tx,
+            shutdown_rx,
             shutdown,
             runtime: Some(runtime),
         })
+    }
+
+    /// Mirrors every vehicle's GCS port to UDP `dest`, as MAVProxy's `--out`
+    /// does for ArduPilot SITL: each vehicle sends what its GCS port sends, one
+    /// frame per datagram, from a socket of its own (so a GCS there tells the
+    /// vehicles apart and answers each), and what comes back to that socket is
+    /// GCS-port input. For MAVSDK's default `udpin://0.0.0.0:14540`.
+    pub fn mirror_gcs_udp(&mut self, dest: SocketAddr) -> Result<(), EndpointError> {
+        let Some(runtime) = self.runtime.as_ref() else {
+            return Ok(());
+        };
+        let local: SocketAddr = if dest.is_ipv4() {
+            (std::net::Ipv4Addr::UNSPECIFIED, 0).into()
+        } else {
+            (std::net::Ipv6Addr::UNSPECIFIED, 0).into()
+        };
+        for vehicle in 0..self.ports.len() {
+            let err = |source| EndpointError::UdpOut {
+                dest,
+                vehicle,
+                source,
+            };
+            let sock = StdUdpSocket::bind(local).map_err(err)?;
+            sock.set_nonblocking(true).map_err(err)?;
+            let _guard = runtime.enter();
+            let sock = UdpSocket::from_std(sock).map_err(err)?;
+            let (tx, rx) = mpsc::channel(SEND_QUEUE);
+            self.udp_out.push(tx);
+            let port = Port {
+                vehicle,
+                chan: CHAN_GCS,
+                events: self.event_tx.clone(),
+                shutdown: self.shutdown_rx.clone(),
+            };
+            runtime.spawn(port.run_udp(sock, dest, rx));
+        }
+        Ok(())
     }
 
     /// The bound addresses, by vehicle.
@@ -232,6 +283,12 @@ impl Endpoints {
     /// Queues one encoded frame for a port; false if it was dropped (queue full
     /// or port closed).
     pub fn send(&self, vehicle: usize, chan: Chan, frame: Arc<[u8]>) -> bool {
+        if chan == CHAN_GCS
+            && let Some(udp) = self.udp_out.get(vehicle)
+        {
+            // Best effort, as UDP itself: a full queue drops the frame.
+            let _ = udp.try_send(Arc::clone(&frame));
+        }
         self.senders
             .get(vehicle)
             .and_then(|s| s.get(chan))
@@ -301,6 +358,51 @@ impl Port {
                 // Nobody connected: what the vehicle sends is lost, as on an
                 // unplugged serial port.
                 out = rx.recv() => if out.is_none() { return },
+                _ = self.shutdown.changed() => return,
+            }
+        }
+    }
+
+    /// The UDP mirror of a GCS port: sends every queued frame to `dest` and
+    /// hands what arrives on the socket to the world as GCS-port frames.
+    async fn run_udp(
+        mut self,
+        sock: UdpSocket,
+        dest: SocketAddr,
+        mut rx: mpsc::Receiver<Arc<[u8]>>,
+    ) {
+        let mut decoder = FrameDecoder::new();
+        let mut buf = vec![0u8; 2048];
+        let mut undecodable = 0;
+        loop {
+            tokio::select! {
+                got = sock.recv_from(&mut buf) => match got {
+                    Ok((n, _from)) => {
+                        decoder.push(&buf[..n]);
+                        while let Some(frame) = decoder.next_frame() {
+                            let ev = PortEvent::Frame { vehicle: self.vehicle, chan: self.chan, frame: Box::new(frame) };
+                            if self.events.send(ev).is_err() {
+                                return;
+                            }
+                        }
+                        let bad = decoder.stats().bad_payload;
+                        if bad > undecodable {
+                            let _ = self.events.send(PortEvent::Undecodable {
+                                vehicle: self.vehicle,
+                                chan: self.chan,
+                                count: bad - undecodable,
+                            });
+                            undecodable = bad;
+                        }
+                    }
+                    // E.g. ICMP port unreachable while nobody listens at `dest`.
+                    Err(_) => {}
+                },
+                msg = rx.recv() => match msg {
+                    // Nobody listening is not an error: the datagram is lost.
+                    Some(frame) => { let _ = sock.send_to(&frame, dest).await; }
+                    None => return,
+                },
                 _ = self.shutdown.changed() => return,
             }
         }
