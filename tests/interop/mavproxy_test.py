@@ -141,6 +141,23 @@ def main():
         mp.expect([r"Saved (\d+) waypoints to", pexpect.TIMEOUT], timeout=20)
         check("wp list after fence and rally: still 5 items",
               isinstance(mp.match, re.Match) and mp.match.group(1) == "5")
+        # A refused upload: the bridge says why in a 53-byte STATUSTEXT, sent in
+        # two chunks (id/chunk_seq) that MAVProxy joins; the stored plan stays.
+        bad = os.path.join(work, "bad.txt")
+        with open(bad, "w") as f:
+            f.write("QGC WPL 110\n")
+            f.write("0\t1\t0\t16\t0\t0\t0\t0\t-35.363261\t149.165230\t584.0\t1\n")
+            f.write("1\t0\t1\t16\t0\t0\t0\t0\t10.0\t0.0\t-10.0\t1\n")  # MAV_FRAME_LOCAL_NED
+        mp.sendline(f"wp load {bad}")
+        text = "Mission item 1 refused: MAV_MISSION_UNSUPPORTED_FRAME"
+        i = mp.expect([re.escape("AP: " + text), r"AP: Mission item 1 refused: MAV_MISSION_UNSUPPO\S*",
+                       pexpect.TIMEOUT], timeout=10)
+        check("a STATUSTEXT over 50 bytes arrives whole", i == 0,
+              mp.after if i == 1 else ("timeout" if i == 2 else ""))
+        mp.sendline("wp list")
+        i = mp.expect([r"Saved (\d+) waypoints to", pexpect.TIMEOUT], timeout=20)
+        check("wp list after the refused upload: still 5 items",
+              i == 0 and mp.match.group(1) == "5")
     except (pexpect.EOF, pexpect.TIMEOUT) as e:
         check("MAVProxy session", False, type(e).__name__)
     finally:
