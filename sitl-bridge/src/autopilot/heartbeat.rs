@@ -15,17 +15,24 @@ impl Autopilot {
     /// them: CUSTOM_MODE_ENABLED, STABILIZE_ENABLED and MANUAL_INPUT_ENABLED
     /// always, GUIDED_ENABLED while the horizontal position controller is
     /// active, SAFETY_ARMED when armed.
+    /// The position controller runs (ArduCopter's `pos_control->is_active_NE()`
+    /// / `is_active_U()`): armed, with a position, velocity or acceleration
+    /// target.
+    pub(crate) fn position_control_active(&self) -> bool {
+        self.armed
+            && matches!(
+                self.last_target,
+                ControlTarget::Position { .. }
+                    | ControlTarget::Velocity { .. }
+                    | ControlTarget::Accel { .. }
+            )
+    }
+
     pub(crate) fn base_mode(&self) -> MavModeFlag {
         let mut f = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
             | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
             | MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED;
-        let position_control = matches!(
-            self.last_target,
-            ControlTarget::Position { .. }
-                | ControlTarget::Velocity { .. }
-                | ControlTarget::Accel { .. }
-        );
-        if self.armed && position_control {
+        if self.position_control_active() {
             f |= MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
         }
         if self.armed {

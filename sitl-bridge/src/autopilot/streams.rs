@@ -368,9 +368,19 @@ impl Autopilot {
                 // it is without a fence. A GCS reads a cleared health bit as a
                 // breach (MAVProxy says "fence breach").
                 health |= Sensor::MAV_SYS_STATUS_GEOFENCE;
+                // The position and altitude controllers are enabled and healthy
+                // while they run, as `GCS_Copter::update_vehicle_sensor_status_flags`
+                // (`pos_control->is_active_NE()` / `is_active_U()`).
+                let mut enabled = present;
+                if !self.position_control_active() {
+                    let pos = Sensor::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+                        | Sensor::MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL;
+                    enabled.remove(pos);
+                    health.remove(pos);
+                }
                 MavMessage::SYS_STATUS(SYS_STATUS_DATA {
                     onboard_control_sensors_present: present,
-                    onboard_control_sensors_enabled: present,
+                    onboard_control_sensors_enabled: enabled,
                     onboard_control_sensors_health: health,
                     load: 0,
                     voltage_battery: (s.battery.voltage_v * 1000.0).round().clamp(0.0, 65534.0)

@@ -2063,8 +2063,10 @@ fn sys_status(s: &Sim) -> SYS_STATUS_DATA {
 
 /// Without a fence, SYS_STATUS says so as ArduCopter does: geofence not
 /// present, not enabled, healthy (a cleared health bit reads as a breach).
+/// The position and altitude controllers are present always, enabled and
+/// healthy only while they run (`GCS_Copter::update_vehicle_sensor_status_flags`).
 #[test]
-fn sys_status_reports_no_fence_and_no_breach() {
+fn sys_status_reports_no_fence_and_the_controllers_in_use() {
     let mut s = Sim::new();
     s.run(2.0);
     let st = sys_status(&s);
@@ -2072,6 +2074,33 @@ fn sys_status_reports_no_fence_and_no_breach() {
     assert!(!st.onboard_control_sensors_present.contains(fence));
     assert!(!st.onboard_control_sensors_enabled.contains(fence));
     assert!(st.onboard_control_sensors_health.contains(fence));
+    let pos = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+        | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL;
+    let rate = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL;
+    assert!(st.onboard_control_sensors_present.contains(pos));
+    assert!(
+        !st.onboard_control_sensors_enabled.intersects(pos),
+        "disarmed"
+    );
+    assert!(!st.onboard_control_sensors_health.intersects(pos));
+    assert!(st.onboard_control_sensors_enabled.contains(rate));
+
+    assert_eq!(
+        ack_result(&s.set_mode(4)),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    assert_eq!(ack_result(&s.arm()), Some(MavResult::MAV_RESULT_ACCEPTED));
+    s.command(
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 5.0],
+    );
+    s.run(2.0);
+    let st = sys_status(&s);
+    assert!(
+        st.onboard_control_sensors_enabled.contains(pos),
+        "GUIDED takeoff"
+    );
+    assert!(st.onboard_control_sensors_health.contains(pos | fence));
 }
 
 /// A STATUSTEXT longer than 50 bytes goes out in 50-byte chunks under one
