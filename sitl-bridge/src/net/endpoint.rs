@@ -376,27 +376,25 @@ impl Port {
         let mut undecodable = 0;
         loop {
             tokio::select! {
-                got = sock.recv_from(&mut buf) => match got {
-                    Ok((n, _from)) => {
-                        decoder.push(&buf[..n]);
-                        while let Some(frame) = decoder.next_frame() {
-                            let ev = PortEvent::Frame { vehicle: self.vehicle, chan: self.chan, frame: Box::new(frame) };
-                            if self.events.send(ev).is_err() {
-                                return;
-                            }
-                        }
-                        let bad = decoder.stats().bad_payload;
-                        if bad > undecodable {
-                            let _ = self.events.send(PortEvent::Undecodable {
-                                vehicle: self.vehicle,
-                                chan: self.chan,
-                                count: bad - undecodable,
-                            });
-                            undecodable = bad;
+                // An error (e.g. ICMP port unreachable while nobody listens at
+                // `dest`) is no frame.
+                got = sock.recv_from(&mut buf) => if let Ok((n, _from)) = got {
+                    decoder.push(&buf[..n]);
+                    while let Some(frame) = decoder.next_frame() {
+                        let ev = PortEvent::Frame { vehicle: self.vehicle, chan: self.chan, frame: Box::new(frame) };
+                        if self.events.send(ev).is_err() {
+                            return;
                         }
                     }
-                    // E.g. ICMP port unreachable while nobody listens at `dest`.
-                    Err(_) => {}
+                    let bad = decoder.stats().bad_payload;
+                    if bad > undecodable {
+                        let _ = self.events.send(PortEvent::Undecodable {
+                            vehicle: self.vehicle,
+                            chan: self.chan,
+                            count: bad - undecodable,
+                        });
+                        undecodable = bad;
+                    }
                 },
                 msg = rx.recv() => match msg {
                     // Nobody listening is not an error: the datagram is lost.
