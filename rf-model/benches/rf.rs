@@ -1,9 +1,11 @@
 //! Costs the simulator and the tools pay per frame: synthesis of one 256-snapshot
-//! frame for the default array, the CRB of three sources, SigMF block reads.
+//! frame for the default array, the CRB of three sources, SigMF block reads, and the
+//! RF front-end decoder on a hostile stream (20 000 stacked headers, then a frame).
 //!
 //! `cargo bench -p rf-model`
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use rf_model::frontend::{Decoder, MAGIC, Message, VERSION, encode};
 use rf_model::sigmf::{SigmfMeta, SigmfReader, SigmfWriter};
 use rf_model::synth::{Synthesizer, synthesize};
 use rf_model::{
@@ -30,6 +32,39 @@ fn bench(c: &mut Criterion) {
     c.bench_function("synthesize 16 el × 256 snapshots, 3 IFC sources", |b| {
         b.iter(|| synthesize(black_box(&array), black_box(&src), &cfg, 256, 1))
     });
+
+    // 20 000 headers each claiming a 16 × 256 array frame, then one real frame.
+    let mut hostile = Vec::new();
+    for _ in 0..20_000 {
+        hostile.extend_from_slice(&MAGIC);
+        hostile.extend_from_slice(&[VERSION, 1, 0, 0]);
+        hostile.extend_from_slice(&((43 + 16 * 256 * 8) as u32).to_le_bytes());
+    }
+    let good = synthesize(&array, &src, &cfg, 256, 1).expect("synthesis");
+    let frame = rf_model::frontend::ArrayFrame {
+        seq: 1,
+        time_us: 20_000,
+        sample_rate_hz: 2.0e6,
+        freq_hz: array.freq_hz,
+        lockstep: false,
+        sent: Default::default(),
+        samples: good,
+    };
+    hostile.extend_from_slice(&encode(&Message::Array(frame)));
+    c.bench_function(
+        "decode 20 000 stacked headers then one 16 × 256 frame",
+        |b| {
+            b.iter(|| {
+                let mut d = Decoder::new();
+                d.push(black_box(&hostile));
+                let mut n = 0;
+                while let Some(r) = d.next_message() {
+                    n += usize::from(r.is_ok());
+                }
+                assert_eq!(n, 1);
+            })
+        },
+    );
 
     let crb_src: Vec<_> = src.iter().map(|s| (s.dir, 10.0)).collect();
     c.bench_function("stochastic CRB, 16 el, 3 sources", |b| {

@@ -55,6 +55,7 @@ const HEADER_LEN: usize = 12;
 const CRC_LEN: usize = 4;
 const ARRAY_HEADER_LEN: usize = 4 + 8 + 8 + 8 + 2 + 4 + 1 + 4 + 4;
 const ACK_LEN: usize = 4 + 4 + 4;
+const BEACON_LEN: usize = 8;
 
 /// One frame of array samples.
 #[derive(Debug, Clone, PartialEq)]
@@ -117,8 +118,8 @@ pub enum FrameError {
     Version { found: u8 },
     #[error("unknown frame kind {found}, expected 1 (array), 2 (beacon) or 3 (ack)")]
     Kind { found: u8 },
-    #[error("payload of {found} bytes, expected at most {MAX_PAYLOAD}")]
-    TooLong { found: usize },
+    #[error("payload of {found} bytes, expected at most {max}")]
+    TooLong { found: usize, max: usize },
     #[error("checksum {found:#010x}, computed {computed:#010x}")]
     Crc { found: u32, computed: u32 },
     #[error("{what}: payload of {found} bytes, expected {expected}")]
@@ -193,20 +194,73 @@ pub fn encode(msg: &Message) -> Vec<u8> {
     out
 }
 
+/// What a decoder accepts beyond the protocol's own ceiling: a receiver knows how
+/// many channels its array has and how long its frames are, so a header declaring
+/// more is refused from its first 46 bytes instead of being waited for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Limits {
+    /// Most channels (elements) in an array frame, 1 ..= 65535.
+    pub max_elements: usize,
+    /// Most snapshots in an array frame.
+    pub max_snapshots: usize,
+}
+
+impl Default for Limits {
+    /// The protocol's ceiling: 64 channels × 65536 snapshots ([`MAX_PAYLOAD`]).
+    fn default() -> Self {
+        Limits {
+            max_elements: 64,
+            max_snapshots: 65536,
+        }
+    }
+}
+
+impl Limits {
+    /// Largest array-frame payload these limits allow, bytes (never above
+    /// [`MAX_PAYLOAD`]).
+    pub fn max_payload(&self) -> usize {
+        self.max_elements
+            .saturating_mul(self.max_snapshots)
+            .saturating_mul(8)
+            .saturating_add(ARRAY_HEADER_LEN)
+            .min(MAX_PAYLOAD)
+    }
+}
+
 /// Incremental decoder: push bytes as they arrive, take messages out.
+///
+/// Work is linear in the bytes pushed: a refused frame advances a read position by
+/// one byte (the next search for the magic starts there), and the buffer is
+/// compacted only when the consumed part is large.
 #[derive(Debug, Default)]
 pub struct Decoder {
     buf: Vec<u8>,
+    /// Start of the bytes not yet consumed.
+    pos: usize,
+    limits: Limits,
     stats: DecodeStats,
 }
 
 impl Decoder {
+    /// A decoder with the protocol's own limits ([`Limits::default`]).
     pub fn new() -> Self {
         Self::default()
     }
 
+    /// A decoder that refuses array frames beyond `limits`.
+    pub fn with_limits(limits: Limits) -> Self {
+        Decoder {
+            limits,
+            ..Self::default()
+        }
+    }
+
     /// Append received bytes.
     pub fn push(&mut self, bytes: &[u8]) {
+        if self.pos > 0 && (self.pos >= self.buf.len() / 2 || self.pos >= 1 << 16) {
+            self.buf.drain(..self.pos);
+            self.pos = 0;
+        }
         self.buf.extend_from_slice(bytes);
     }
 
@@ -218,67 +272,115 @@ impl Decoder {
     /// Bytes received but not yet decoded (a frame still arriving, or the
     /// start of one a stream that ended cut short).
     pub fn buffered(&self) -> usize {
-        self.buf.len()
+        self.buf.len() - self.pos
     }
 
     /// The next complete frame: `Some(Ok(msg))`, `Some(Err(why))` for a refused
     /// frame (already counted; decoding goes on after it), or `None` when more bytes
     /// are needed.
     pub fn next_message(&mut self) -> Option<Result<Message, FrameError>> {
-        let start = find_magic(&self.buf);
-        if start > 0 {
-            self.stats.skipped_bytes += start as u64;
-            self.buf.drain(..start);
-        }
-        if self.buf.len() < HEADER_LEN {
+        let start = find_magic(&self.buf[self.pos..]);
+        self.stats.skipped_bytes += start as u64;
+        self.pos += start;
+        let b = &self.buf[self.pos..];
+        if b.len() < HEADER_LEN {
             return None;
         }
-        let version = self.buf[4];
-        let kind = self.buf[5];
-        let len =
-            u32::from_le_bytes([self.buf[8], self.buf[9], self.buf[10], self.buf[11]]) as usize;
-        let early = if version != VERSION {
-            Some(FrameError::Version { found: version })
-        } else if !(1..=3).contains(&kind) {
-            Some(FrameError::Kind { found: kind })
-        } else if len > MAX_PAYLOAD {
-            Some(FrameError::TooLong { found: len })
-        } else {
-            None
+        let version = b[4];
+        let kind = b[5];
+        let len = u32::from_le_bytes([b[8], b[9], b[10], b[11]]) as usize;
+        let early = match self.check_header(version, kind, len, &b[HEADER_LEN..]) {
+            Ok(()) => None,
+            Err(e) => Some(e),
         };
         if let Some(e) = early {
-            // The length cannot be trusted: drop the magic and resynchronise.
-            self.buf.drain(..1);
-            self.stats.skipped_bytes += 1;
-            self.stats.refused += 1;
-            return Some(Err(e));
+            // The length cannot be trusted: step past the magic and resynchronise.
+            return Some(Err(self.refuse(e)));
         }
         let total = HEADER_LEN + len + CRC_LEN;
-        if self.buf.len() < total {
+        if b.len() < total {
             return None;
         }
-        let body = &self.buf[..HEADER_LEN + len];
-        let found = u32::from_le_bytes([
-            self.buf[total - 4],
-            self.buf[total - 3],
-            self.buf[total - 2],
-            self.buf[total - 1],
-        ]);
-        let computed = crc32fast::hash(body);
+        let found = u32::from_le_bytes([b[total - 4], b[total - 3], b[total - 2], b[total - 1]]);
+        let computed = crc32fast::hash(&b[..HEADER_LEN + len]);
         if found != computed {
             // A corrupt length may point anywhere: resynchronise after the magic.
-            self.buf.drain(..1);
-            self.stats.skipped_bytes += 1;
-            self.stats.refused += 1;
-            return Some(Err(FrameError::Crc { found, computed }));
+            return Some(Err(self.refuse(FrameError::Crc { found, computed })));
         }
-        let result = parse_payload(kind, &self.buf[HEADER_LEN..HEADER_LEN + len]);
-        self.buf.drain(..total);
+        let result = parse_payload(kind, &b[HEADER_LEN..HEADER_LEN + len]);
+        self.pos += total;
         match &result {
             Ok(_) => self.stats.frames += 1,
             Err(_) => self.stats.refused += 1,
         }
         Some(result)
+    }
+
+    /// Count a refusal of the frame at the read position and step one byte on.
+    fn refuse(&mut self, e: FrameError) -> FrameError {
+        self.pos += 1;
+        self.stats.skipped_bytes += 1;
+        self.stats.refused += 1;
+        e
+    }
+
+    /// Whether a header (and, for an array frame, its first payload bytes when
+    /// they are in) can start a valid frame: known version and kind, a length the
+    /// kind allows, and for an array frame the length its channels × snapshots
+    /// declare, within the limits.
+    fn check_header(
+        &self,
+        version: u8,
+        kind: u8,
+        len: usize,
+        payload: &[u8],
+    ) -> Result<(), FrameError> {
+        if version != VERSION {
+            return Err(FrameError::Version { found: version });
+        }
+        let fixed = |what, expected| {
+            if len == expected {
+                Ok(())
+            } else {
+                Err(FrameError::Length {
+                    what,
+                    found: len,
+                    expected,
+                })
+            }
+        };
+        match kind {
+            1 => {
+                let max = self.limits.max_payload();
+                if len > max {
+                    return Err(FrameError::TooLong { found: len, max });
+                }
+                if len < ARRAY_HEADER_LEN {
+                    return Err(FrameError::Length {
+                        what: "array frame",
+                        found: len,
+                        expected: ARRAY_HEADER_LEN,
+                    });
+                }
+                if payload.len() < 34 {
+                    return Ok(()); // channels and snapshots not in yet
+                }
+                let m = u16::from_le_bytes([payload[28], payload[29]]) as usize;
+                let k = u32::from_le_bytes([payload[30], payload[31], payload[32], payload[33]])
+                    as usize;
+                let expected = m.saturating_mul(k).saturating_mul(8) + ARRAY_HEADER_LEN;
+                if m > self.limits.max_elements || k > self.limits.max_snapshots {
+                    return Err(FrameError::TooLong {
+                        found: expected,
+                        max,
+                    });
+                }
+                fixed("array frame", expected)
+            }
+            2 => fixed("beacon settings", BEACON_LEN),
+            3 => fixed("frame acknowledgement", ACK_LEN),
+            _ => Err(FrameError::Kind { found: kind }),
+        }
     }
 }
 
@@ -384,8 +486,8 @@ fn parse_payload(kind: u8, p: &[u8]) -> Result<Message, FrameError> {
             }))
         }
         2 => {
-            if p.len() != 8 {
-                return Err(len_err("beacon settings", 8));
+            if p.len() != BEACON_LEN {
+                return Err(len_err("beacon settings", BEACON_LEN));
             }
             let ifc = IfcId::new(p[0], p[1]).map_err(|_| FrameError::Field {
                 field: "tier.group",
