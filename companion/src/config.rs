@@ -28,6 +28,8 @@ use crate::roles::{BeaconMode, follow_tg_param, tg_param};
 /// Default IFC chip rate of the SITL RF feed, chips/s (v4 contracts: 2 samples/chip
 /// at 2.0e6 S/s).
 pub const DEFAULT_CHIP_RATE_HZ: f64 = 1.0e6;
+/// Most snapshots accepted in one RF front-end array frame (the SITL bridge sends 256).
+pub const DEFAULT_RF_MAX_SNAPSHOTS: usize = 4096;
 
 /// Default rate of the vehicle's position forwarded on the radio for ground stations,
 /// Hz: MAVProxy's default stream rate. Followers use the ATCC, not this; on a
@@ -156,6 +158,12 @@ pub struct RunArgs {
     /// IFC chip rate of the beacons, chips/s [rf.chip_rate_hz; default 1e6].
     #[arg(long, value_name = "HZ")]
     pub rf_chip_rate: Option<f64>,
+
+    /// Most snapshots in one array frame from the RF front-end: a frame header
+    /// declaring more is refused at once instead of being waited for
+    /// [rf.max_snapshots; default 4096; 1 ..= 65536].
+    #[arg(long, value_name = "N")]
+    pub rf_max_snapshots: Option<f64>,
 
     /// Log level: error, warn, info, debug or trace; RUST_LOG (e.g.
     /// `companion=debug`) wins when set [log.level; default info].
@@ -311,6 +319,8 @@ pub struct Config {
     pub spectrum_at_s: f64,
     /// IFC chip rate, chips/s.
     pub chip_rate_hz: f64,
+    /// Most snapshots accepted in one array frame.
+    pub rf_max_snapshots: usize,
     /// Expected one-way radio latency used to extrapolate the leader's ATCC, s.
     pub link_latency_s: f64,
     /// Rate of the autopilot's GLOBAL_POSITION_INT forwarded on the radio for ground
@@ -411,6 +421,7 @@ struct RfSection {
     address: Option<Spanned<String>>,
     airframe: Option<PathBuf>,
     chip_rate_hz: Option<Num>,
+    max_snapshots: Option<Num>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -856,6 +867,18 @@ impl Config {
                 )?
                 .unwrap_or(DEFAULT_CHIP_RATE_HZ),
         };
+        let rf_max_snapshots = match args.rf_max_snapshots {
+            Some(x) => cli_num("rf-max-snapshots", x, 1.0, 65536.0, "snapshots")?,
+            None => cx
+                .num(
+                    "rf.max_snapshots",
+                    &file.rf.max_snapshots,
+                    1.0,
+                    65536.0,
+                    "snapshots",
+                )?
+                .unwrap_or(DEFAULT_RF_MAX_SNAPSHOTS as f64),
+        } as usize;
 
         // [follow]
         let f = &file.follow;
@@ -1125,6 +1148,7 @@ impl Config {
             telemetry_dir,
             spectrum_at_s,
             chip_rate_hz,
+            rf_max_snapshots,
             link_latency_s,
             radio_position_rate_hz,
             log_level,

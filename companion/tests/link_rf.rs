@@ -91,7 +91,7 @@ async fn frames_in_beacon_and_acks_out_beacon_again_after_reconnect() {
     let mut bytes = encode(&Message::Array(array_frame(0)));
     bytes.extend_from_slice(b"noise");
     let mut bad = encode(&Message::Array(array_frame(1)));
-    bad[40] ^= 0xFF;
+    bad[100] ^= 0xFF; // a sample byte (byte 40 is the channel count, refused from the header)
     bytes.extend(&bad);
     bytes.extend(encode(&Message::Array(array_frame(2))));
     for c in bytes.chunks(100) {

@@ -11,6 +11,21 @@
 //! start until the first frame arrives (at most [`FIRST_FRAME_GRACE`]), so a
 //! lockstep run starts from the same state whenever its processes happened to
 //! start.
+//!
+//! Frame time comes from outside, so it is checked before it moves anything
+//! (issue 12 §2). Each RF connection's frame times are mapped onto mission time by
+//! an offset fixed at its first frame: none when that frame is at most
+//! [`MAX_FRAME_SKEW_S`] ahead of the mission clock (a lockstep simulator, whose time
+//! the clock takes exactly), otherwise the offset that makes the mapping continuous
+//! (a receiver counting from its own boot, or a restarted simulator). After that a
+//! frame is refused — and the clock left alone — when its mapped time is more than
+//! [`MAX_FRAME_SKEW_S`] off the local monotonic clock's continuation of the last
+//! accepted frame (free-running frames come at wall-clock pace), or, in lockstep
+//! (simulated time may run faster or slower than the wall), more than
+//! [`MAX_LOCKSTEP_STEP_S`] ahead of or [`MAX_FRAME_SKEW_S`] behind the last
+//! accepted frame. Two consecutive refused frames that agree with each other
+//! re-anchor the mapping (the receiver's clock stepped), so one bad stamp costs one
+//! frame and a clock step two, and the mission clock never jumps.
 
 use std::time::{Duration, Instant};
 
@@ -19,6 +34,35 @@ pub const FRAMES_FLOWING_WINDOW: Duration = Duration::from_secs(1);
 /// How long a companion with an RF front-end holds its clock at 0 waiting for the
 /// first array frame, wall.
 pub const FIRST_FRAME_GRACE: Duration = Duration::from_secs(5);
+/// How far a frame's time may be off where the local monotonic clock says it
+/// should be, s.
+pub const MAX_FRAME_SKEW_S: f64 = 2.0;
+/// How far one lockstep frame may move frame time past the last accepted one, s
+/// (a frame period is 1/frame_hz; the SITL bridge sends 50 frames/s).
+pub const MAX_LOCKSTEP_STEP_S: f64 = 60.0;
+
+/// A frame whose time was refused.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error(
+    "array frame time {frame_s:.6} s refused: expected about {expected_s:.3} s on this link (± {MAX_FRAME_SKEW_S} s{})",
+    if *lockstep { ", lockstep: up to 60 s ahead" } else { "" }
+)]
+pub struct FrameTimeRefused {
+    /// The frame's own time, s.
+    pub frame_s: f64,
+    /// Where it should have been, on the frame's clock, s.
+    pub expected_s: f64,
+    pub lockstep: bool,
+}
+
+/// How one RF connection's frame times map onto mission time.
+#[derive(Debug, Clone, Copy)]
+struct Anchor {
+    /// Frame time − mission time, s.
+    offset_s: f64,
+    /// (frame time s, wall instant) of the last accepted frame.
+    last: (f64, Instant),
+}
 
 /// Mission time in seconds.
 #[derive(Debug, Clone)]
@@ -34,6 +78,11 @@ pub struct MissionClock {
     lockstep: bool,
     /// Held at 0 until the first frame or this wall instant.
     hold_until: Option<Instant>,
+    /// The current RF connection's mapping (None until its first frame).
+    anchor: Option<Anchor>,
+    /// The last refused frame (frame time s, wall, lockstep), a candidate for
+    /// re-anchoring.
+    refused: Option<(f64, Instant, bool)>,
 }
 
 impl MissionClock {
@@ -46,6 +95,8 @@ impl MissionClock {
             last_s: 0.0,
             lockstep: false,
             hold_until: None,
+            anchor: None,
+            refused: None,
         }
     }
 
@@ -59,19 +110,84 @@ impl MissionClock {
         }
     }
 
-    /// An array frame of time `frame_s` arrived at `wall`; `lockstep` as the
-    /// frame's flag.
-    pub fn on_frame(&mut self, frame_s: f64, wall: Instant, lockstep: bool) {
-        if frame_s.is_finite() {
-            self.last_frame = Some((frame_s, wall));
-            self.lockstep = lockstep;
-            self.hold_until = None;
+    /// An array frame of time `frame_s` (the frame's own clock) arrived at `wall`;
+    /// `lockstep` as the frame's flag. A time that cannot be right (see the module
+    /// documentation) is refused and moves nothing.
+    pub fn on_frame(
+        &mut self,
+        frame_s: f64,
+        wall: Instant,
+        lockstep: bool,
+    ) -> Result<(), FrameTimeRefused> {
+        let refuse = |expected_s: f64| FrameTimeRefused {
+            frame_s,
+            expected_s,
+            lockstep,
+        };
+        if !frame_s.is_finite() {
+            return Err(refuse(f64::NAN));
         }
+        let offset_s = match self.anchor {
+            None => {
+                let now = self.now_s(wall);
+                let ahead = frame_s - now;
+                if (0.0..=MAX_FRAME_SKEW_S).contains(&ahead) {
+                    0.0
+                } else {
+                    ahead
+                }
+            }
+            Some(a) => {
+                let (last_s, last_wall) = a.last;
+                let expected_s = if lockstep {
+                    last_s
+                } else {
+                    last_s + wall.saturating_duration_since(last_wall).as_secs_f64()
+                };
+                let ok = if lockstep {
+                    (-MAX_FRAME_SKEW_S..=MAX_LOCKSTEP_STEP_S).contains(&(frame_s - expected_s))
+                } else {
+                    (frame_s - expected_s).abs() <= MAX_FRAME_SKEW_S
+                };
+                if ok {
+                    a.offset_s
+                } else if self
+                    .refused
+                    .is_some_and(|(s, w, l)| l == lockstep && agrees(s, w, frame_s, wall, lockstep))
+                {
+                    // The sender's clock stepped: map it on from the last accepted
+                    // frame, by the step between the two agreeing frames (lockstep)
+                    // or the wall time since (free-running).
+                    let (cand_s, _, _) = self.refused.unwrap_or((frame_s, wall, lockstep));
+                    let step = if lockstep {
+                        frame_s - cand_s
+                    } else {
+                        wall.saturating_duration_since(last_wall).as_secs_f64()
+                    };
+                    frame_s - (last_s - a.offset_s + step)
+                } else {
+                    self.refused = Some((frame_s, wall, lockstep));
+                    return Err(refuse(expected_s));
+                }
+            }
+        };
+        self.refused = None;
+        self.anchor = Some(Anchor {
+            offset_s,
+            last: (frame_s, wall),
+        });
+        self.last_frame = Some((frame_s - offset_s, wall));
+        self.lockstep = lockstep;
+        self.hold_until = None;
+        Ok(())
     }
 
     /// The RF connection ended: a lockstep simulator is gone, so the wall clock
     /// takes over (after [`FRAMES_FLOWING_WINDOW`], from the last frame's time).
     pub fn on_frames_lost(&mut self, wall: Instant) {
+        // The next connection's frames get their own mapping.
+        self.anchor = None;
+        self.refused = None;
         if self.lockstep {
             self.lockstep = false;
             if let Some((frame_s, _)) = self.last_frame {
@@ -137,6 +253,18 @@ impl MissionClock {
     /// The last time returned.
     pub fn last_s(&self) -> f64 {
         self.last_s
+    }
+}
+
+/// Whether a frame at (`s`, `w`) and the next at (`s2`, `w2`) are consistent with
+/// each other: free-running frames advance with the wall clock, lockstep ones
+/// forward by at most a lockstep step.
+fn agrees(s: f64, w: Instant, s2: f64, w2: Instant, lockstep: bool) -> bool {
+    let d = s2 - s;
+    if lockstep {
+        (0.0..=MAX_LOCKSTEP_STEP_S).contains(&d)
+    } else {
+        (d - w2.saturating_duration_since(w).as_secs_f64()).abs() <= MAX_FRAME_SKEW_S
     }
 }
 
@@ -212,37 +340,98 @@ mod tests {
         let t0 = Instant::now();
         let mut c = MissionClock::new(t0);
         assert_eq!(c.now_s(t0), 0.0);
-        // Frames at simulated 100 s arriving 0.1 s into the run.
+        // Frames 1.5 s ahead of the clock (within the skew) arriving 0.1 s into
+        // the run: the clock takes their time.
         let w1 = t0 + Duration::from_millis(100);
-        c.on_frame(100.0, w1, false);
+        c.on_frame(1.6, w1, false).expect("accepted");
         assert!(c.frames_flowing(w1));
-        assert_eq!(c.now_s(w1 + Duration::from_millis(500)), 100.0);
-        // Frames stop: 2 s later the wall clock runs on from 100 s.
+        assert_eq!(c.now_s(w1 + Duration::from_millis(500)), 1.6);
+        // Frames stop: 2 s after the last reading the wall clock runs on from 1.6 s.
         let w2 = w1 + Duration::from_millis(2500);
         assert!(!c.frames_flowing(w2));
         let t = c.now_s(w2);
-        assert!((t - 102.0).abs() < 1e-6, "{t}");
+        assert!((t - 3.6).abs() < 1e-6, "{t}");
         // A frame from an earlier time (a restarted simulator) never turns it back.
-        c.on_frame(5.0, w2, false);
+        assert!(c.on_frame(0.1, w2, false).is_err());
         assert!(c.now_s(w2) >= t);
+    }
+
+    #[test]
+    fn a_receiver_counting_from_its_boot_is_mapped_on_without_a_jump() {
+        let t0 = Instant::now();
+        let mut c = MissionClock::new(t0);
+        let w1 = t0 + Duration::from_millis(100);
+        // Receiver up for a day.
+        c.on_frame(86_400.0, w1, false).expect("accepted");
+        assert!((c.now_s(w1) - 0.1).abs() < 1e-9);
+        let w2 = w1 + Duration::from_millis(20);
+        c.on_frame(86_400.02, w2, false).expect("accepted");
+        assert!((c.now_s(w2) - 0.12).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_frame_stamped_2_pow_62_us_is_refused_and_the_clock_runs_on() {
+        let t0 = Instant::now();
+        for lockstep in [false, true] {
+            let mut c = MissionClock::awaiting_first_frame(t0, FIRST_FRAME_GRACE);
+            let mut hb = Every::hz(1.0);
+            let mut beats = 0;
+            let mut refused = 0;
+            for i in 1..=500u32 {
+                let wall = t0 + Duration::from_millis(20 * u64::from(i));
+                let frame_s = if i == 100 {
+                    (1u64 << 62) as f64 / 1e6
+                } else {
+                    f64::from(i) * 0.02
+                };
+                if c.on_frame(frame_s, wall, lockstep).is_err() {
+                    refused += 1;
+                }
+                let now = c.now_s(wall);
+                assert!(now <= 10.0 + 1e-9, "clock moved to {now} s");
+                beats += usize::from(hb.due(now));
+            }
+            assert_eq!(refused, 1, "lockstep {lockstep}");
+            // 10 s of frames: heartbeats at 0, 1, …, 9 s (and 10 s).
+            assert!(beats >= 10, "{beats} heartbeats, lockstep {lockstep}");
+        }
+    }
+
+    #[test]
+    fn a_stepped_sender_clock_costs_two_frames_and_no_jump() {
+        let t0 = Instant::now();
+        let mut c = MissionClock::new(t0);
+        c.on_frame(0.0, t0, false).expect("first");
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        c.on_frame(0.02, at(20), false).expect("next");
+        // The receiver's clock steps 1000 s forward.
+        let e = c.on_frame(1000.04, at(40), false).expect_err("refused");
+        assert!(e.to_string().contains("refused"), "{e}");
+        c.on_frame(1000.06, at(60), false).expect("re-anchored");
+        assert!((c.now_s(at(60)) - 0.06).abs() < 1e-9);
+        c.on_frame(1000.08, at(80), false)
+            .expect("on the new mapping");
+        assert!((c.now_s(at(80)) - 0.08).abs() < 1e-9);
+        // Not finite: refused.
+        assert!(c.on_frame(f64::NAN, at(100), false).is_err());
     }
 
     #[test]
     fn lockstep_frame_time_rules_however_late_the_next_frame_until_the_link_ends() {
         let t0 = Instant::now();
         let mut c = MissionClock::new(t0);
-        c.on_frame(3.0, t0, true);
+        c.on_frame(1.5, t0, true).expect("accepted");
         // The simulator is busy for 10 s of wall time: still frame time.
         let late = t0 + Duration::from_secs(10);
         assert!(c.frames_flowing(late) && c.follows_frames(late));
-        assert_eq!(c.now_s(late), 3.0);
+        assert_eq!(c.now_s(late), 1.5);
         // The RF connection ends: the wall clock takes over a second later.
         c.on_frames_lost(late);
         assert!(!c.follows_frames(late));
         let after = late + Duration::from_millis(1500);
         assert!(!c.frames_flowing(after));
         let t = c.now_s(after);
-        assert!((t - 4.5).abs() < 1e-6, "{t}");
+        assert!((t - 3.0).abs() < 1e-6, "{t}");
     }
 
     #[test]
@@ -253,7 +442,7 @@ mod tests {
         let w = t0 + Duration::from_millis(1500);
         assert!(c.frames_flowing(w) && c.follows_frames(w));
         assert_eq!(c.now_s(w), 0.0);
-        c.on_frame(0.02, w, true);
+        c.on_frame(0.02, w, true).expect("accepted");
         assert_eq!(c.now_s(w), 0.02);
 
         // No frame at all: the wall clock runs on from 0 once the grace is over.

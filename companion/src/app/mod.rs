@@ -47,7 +47,8 @@ use crate::guidance::{
     GuidanceOutput, OwnState, SetpointFrame, setpoint_message, setpoint_message_local_ned,
 };
 use crate::link::{
-    Inbound, LinkConfig, LinkEvent, MavLink, RfEvent, RfLink, Signer, SigningConfig, encode_v2,
+    Inbound, LinkConfig, LinkEvent, MavLink, RfEvent, RfLink, SignatureCheck, Signer,
+    SigningConfig, encode_v2,
 };
 use crate::params::Params;
 use crate::roles::{BeaconMode, beacon_wanted, leader_of};
@@ -178,6 +179,11 @@ pub struct App {
     target_warned_s: Option<f64>,
     clash_warned_s: Option<f64>,
     links_warned_s: Option<f64>,
+    /// Wall instant of the last "frame time refused" warning.
+    time_refused_warned: Option<Instant>,
+    /// The leader's code bound to its system id.
+    leader_binding: radio::LeaderBinding,
+    spoof_warned_s: Option<f64>,
 }
 
 /// What the select loop woke up for.
@@ -334,7 +340,11 @@ impl App {
                 signing: signing.clone(),
             })
         });
-        let rf = cfg.rf.clone().map(RfLink::spawn);
+        let rf_limits = rf_model::frontend::Limits {
+            max_elements: geometry.len(),
+            max_snapshots: cfg.rf_max_snapshots,
+        };
+        let rf = cfg.rf.clone().map(|a| RfLink::spawn_with(a, rf_limits));
         info!(
             "companion {} (sysid {sysid}) follows {}; autopilot {}, radio {}, rf {}, guidance {}, parameters in {}",
             role.own,
@@ -410,6 +420,9 @@ impl App {
             target_warned_s: None,
             clash_warned_s: None,
             links_warned_s: None,
+            time_refused_warned: None,
+            leader_binding: radio::LeaderBinding::default(),
+            spoof_warned_s: None,
             cfg,
         };
         app.update_beacon(0.0);
@@ -678,7 +691,9 @@ impl App {
         if radio::for_companion(&inb.msg, self.sysid, COMPANION_COMPID) {
             handled = self.handle_for_companion(&inb, Via::Radio, now);
         }
-        if radio::radio_to_autopilot(&inb.msg, self.sysid, COMPANION_COMPID) {
+        // On a keyed radio only validly signed frames reach the autopilot.
+        let may_forward = !self.policy.keyed || inb.signature == SignatureCheck::Valid;
+        if may_forward && radio::radio_to_autopilot(&inb.msg, self.sysid, COMPANION_COMPID) {
             if let MavMessage::COMMAND_LONG(c) = &inb.msg {
                 self.takeoff.on_command(c, now);
             }
@@ -782,11 +797,26 @@ impl App {
         let (sender_s, _) =
             self.timebase
                 .sender_time_s(sysid, atcc.time_ms, atcc.flags.unix_time, now);
-        let leader_sysid = self.leader_sysid();
-        if Some(atcc.ifc) == self.role.leader
-            && sysid != self.sysid
-            && leader_sysid.is_none_or(|s| s == sysid)
-        {
+        let is_leader = match self.leader_binding.check(
+            atcc.ifc,
+            sysid,
+            self.role.leader,
+            self.leader_sysid(),
+        ) {
+            Ok(l) => l,
+            Err(owner) => {
+                self.drops.leader_spoof = self.leader_binding.spoofs;
+                if self.spoof_warned_s.is_none_or(|t| now - t >= WARN_REPEAT_S) {
+                    self.spoof_warned_s = Some(now);
+                    warn!(
+                        "radio: refused an ATCC claiming the leader's code {} from system {sysid}: the leader is system {owner} (FOLL_SYSID, or the first heard); {} refused so far",
+                        atcc.ifc, self.leader_binding.spoofs
+                    );
+                }
+                return;
+            }
+        };
+        if is_leader && sysid != self.sysid {
             let mut track = atcc.leader_track(now);
             track.sender_time_s = sender_s;
             self.guidance.on_atcc(&track, now);
@@ -909,7 +939,10 @@ impl App {
 
     fn process_frame(&mut self, frame: ArrayFrame, decoded: Instant) {
         let frame_s = frame.time_us as f64 / 1e6;
-        self.clock.on_frame(frame_s, decoded, frame.lockstep);
+        if let Err(e) = self.clock.on_frame(frame_s, decoded, frame.lockstep) {
+            self.refuse_frame_time(&frame, e);
+            return;
+        }
         let now = self.clock.now_s(decoded);
         // What arrived since the last frame, at this frame's time (and, in
         // lockstep, answered before this frame's acknowledgement).
@@ -955,6 +988,36 @@ impl App {
                 now,
                 latency_us,
                 sent_setpoint,
+            );
+        }
+        if frame.lockstep
+            && let Some(rf) = &self.rf
+        {
+            let sent = LinkCounts {
+                autopilot: self.ap.stats().written_this_epoch,
+                radio: self
+                    .radio
+                    .as_ref()
+                    .map_or(0, |r| r.stats().written_this_epoch),
+            };
+            rf.send_ack(frame.seq, sent);
+        }
+    }
+
+    /// An array frame whose time cannot be right: counted (drops line: "rf frame
+    /// times refused"), warned about at most once per [`WARN_REPEAT_S`] of wall
+    /// time, not processed, but acknowledged in lockstep so the simulator goes on.
+    fn refuse_frame_time(&mut self, frame: &ArrayFrame, e: clock::FrameTimeRefused) {
+        self.drops.rf_time_refused += 1;
+        let wall = Instant::now();
+        if self
+            .time_refused_warned
+            .is_none_or(|t| wall.saturating_duration_since(t).as_secs_f64() >= WARN_REPEAT_S)
+        {
+            self.time_refused_warned = Some(wall);
+            warn!(
+                "RF frame {}: {e} ({} refused so far)",
+                frame.seq, self.drops.rf_time_refused
             );
         }
         if frame.lockstep

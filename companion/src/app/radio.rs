@@ -7,45 +7,42 @@ use std::collections::HashMap;
 use mavlink::Message;
 use mavlink::dialects::ardupilotmega::MavMessage;
 
+use rf_model::IfcId;
+
 use crate::link::SignatureCheck;
 
 /// What kind of frame this is, for the signing policy.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FrameClass {
-    /// Changes state somewhere (parameters, commands, modes, setpoints, missions,
-    /// RC overrides): needs a valid signature on a keyed radio.
+    /// Anything not on [`UNSIGNED_TELEMETRY`]: commands, parameter and mission
+    /// traffic, modes, setpoints, RC, signing setup, device writes, stream
+    /// requests, tunes, mounts, … Needs a valid signature on a keyed radio and is
+    /// never forwarded unsigned.
     Command,
-    /// Everything else (ATCC, heartbeats, positions, parameter reads).
+    /// On [`UNSIGNED_TELEMETRY`]: taken unsigned with `--accept-unsigned-telemetry`.
     Telemetry,
 }
 
-/// Class of a message.
+/// The only messages a keyed radio takes unsigned (with
+/// `--accept-unsigned-telemetry`): what the companion reads from other vehicles
+/// on the radio (FOLLOW_TARGET, the ATCC; HEARTBEAT, who is on the radio) and the
+/// position telemetry vehicles forward there for ground stations. None of them
+/// carries a target, so none is ever forwarded to the autopilot.
+pub const UNSIGNED_TELEMETRY: [&str; 5] = [
+    "HEARTBEAT",
+    "FOLLOW_TARGET",
+    "GLOBAL_POSITION_INT",
+    "ATTITUDE",
+    "SYSTEM_TIME",
+];
+
+/// Class of a message: an allow-list, so a message this code has never heard of
+/// needs a signature.
 pub fn classify(msg: &MavMessage) -> FrameClass {
-    let name = msg.message_name();
-    let command = name.starts_with("SET_")
-        || name.starts_with("COMMAND_")
-        || name.starts_with("PARAM_SET")
-        || name.starts_with("PARAM_EXT_SET")
-        || matches!(
-            name,
-            "MISSION_COUNT"
-                | "MISSION_ITEM"
-                | "MISSION_ITEM_INT"
-                | "MISSION_CLEAR_ALL"
-                | "MISSION_SET_CURRENT"
-                | "MISSION_WRITE_PARTIAL_LIST"
-                | "RC_CHANNELS_OVERRIDE"
-                | "MANUAL_CONTROL"
-                | "FENCE_POINT"
-                | "RALLY_POINT"
-                | "LOG_ERASE"
-                | "FILE_TRANSFER_PROTOCOL"
-        );
-    // COMMAND_ACK only answers a command; it changes nothing.
-    if command && name != "COMMAND_ACK" {
-        FrameClass::Command
-    } else {
+    if UNSIGNED_TELEMETRY.contains(&msg.message_name()) {
         FrameClass::Telemetry
+    } else {
+        FrameClass::Command
     }
 }
 
@@ -69,7 +66,9 @@ pub enum Refusal {
 impl Refusal {
     pub fn describe(self) -> &'static str {
         match self {
-            Refusal::UnsignedCommand => "unsigned command",
+            Refusal::UnsignedCommand => {
+                "unsigned command (not on the unsigned telemetry allow-list)"
+            }
             Refusal::InvalidSignature => "wrongly signed frame",
             Refusal::UnsignedTelemetry => "unsigned telemetry",
         }
@@ -128,6 +127,48 @@ impl RefusalLog {
     }
 }
 
+/// Binds the leader's code to one system id: FOLL_SYSID when it is set, else the
+/// first system heard claiming the code (for the session). An ATCC claiming the
+/// leader's code from any other system is a spoof: refused and counted.
+#[derive(Debug, Default, Clone)]
+pub struct LeaderBinding {
+    bound: Option<(IfcId, u8)>,
+    /// ATCCs refused for claiming the leader's code from another system.
+    pub spoofs: u64,
+}
+
+impl LeaderBinding {
+    /// An ATCC of code `ifc` from `sysid`, the leader's code being `leader` and
+    /// FOLL_SYSID `configured`: `Ok(true)` it is the leader's, `Ok(false)` it is
+    /// another code's, `Err(s)` a claim of the leader's code from the wrong system
+    /// (`s` the leader's).
+    pub fn check(
+        &mut self,
+        ifc: IfcId,
+        sysid: u8,
+        leader: Option<IfcId>,
+        configured: Option<u8>,
+    ) -> Result<bool, u8> {
+        if Some(ifc) != leader {
+            return Ok(false);
+        }
+        let owner = match (configured, self.bound) {
+            (Some(s), _) => s,
+            (None, Some((code, s))) if code == ifc => s,
+            (None, _) => {
+                self.bound = Some((ifc, sysid));
+                sysid
+            }
+        };
+        if owner == sysid {
+            Ok(true)
+        } else {
+            self.spoofs += 1;
+            Err(owner)
+        }
+    }
+}
+
 /// Radio → autopilot: a frame addressed to our system but not to the companion
 /// (component 191) goes to the autopilot unchanged. Broadcasts (target 0) do not:
 /// they would flood TELEM2 with the whole swarm's traffic.
@@ -169,19 +210,84 @@ mod tests {
             FrameClass::Command
         );
         assert_eq!(
-            classify(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA::default())),
-            FrameClass::Telemetry
-        );
-        assert_eq!(
             classify(&MavMessage::FOLLOW_TARGET(FOLLOW_TARGET_DATA::default())),
             FrameClass::Telemetry
+        );
+        // Requests and answers are not telemetry the companion needs.
+        assert_eq!(
+            classify(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA::default())),
+            FrameClass::Command
         );
         assert_eq!(
             classify(&MavMessage::PARAM_REQUEST_LIST(
                 PARAM_REQUEST_LIST_DATA::default()
             )),
-            FrameClass::Telemetry
+            FrameClass::Command
         );
+    }
+
+    #[test]
+    // REQUEST_DATA_STREAM, PLAY_TUNE and SET_MODE are deprecated, but MAVProxy and
+    // QGroundControl still send them, so they must be refused unsigned.
+    #[allow(deprecated)]
+    fn state_changing_messages_are_refused_unsigned_even_with_accept_unsigned_telemetry() {
+        use mavlink::dialects::ardupilotmega::*;
+        let lax = SigningPolicy {
+            keyed: true,
+            accept_unsigned_telemetry: true,
+        };
+        let refused = [
+            MavMessage::SETUP_SIGNING(SETUP_SIGNING_DATA::default()),
+            MavMessage::DEVICE_OP_WRITE(DEVICE_OP_WRITE_DATA::default()),
+            MavMessage::PARAM_MAP_RC(PARAM_MAP_RC_DATA::default()),
+            MavMessage::REQUEST_DATA_STREAM(REQUEST_DATA_STREAM_DATA::default()),
+            MavMessage::PLAY_TUNE(PLAY_TUNE_DATA::default()),
+            MavMessage::MOUNT_CONTROL(MOUNT_CONTROL_DATA::default()),
+            MavMessage::COMMAND_LONG(COMMAND_LONG_DATA::default()),
+            MavMessage::COMMAND_INT(COMMAND_INT_DATA::default()),
+            MavMessage::SET_MODE(SET_MODE_DATA::default()),
+            MavMessage::PARAM_SET(PARAM_SET_DATA::default()),
+            MavMessage::MISSION_COUNT(MISSION_COUNT_DATA::default()),
+            MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA::default()),
+            MavMessage::MISSION_CLEAR_ALL(MISSION_CLEAR_ALL_DATA::default()),
+            MavMessage::RC_CHANNELS_OVERRIDE(RC_CHANNELS_OVERRIDE_DATA::default()),
+        ];
+        let mut log = RefusalLog::default();
+        for (i, m) in refused.iter().enumerate() {
+            let why = lax.check(m, SignatureCheck::Unsigned);
+            assert_eq!(why, Some(Refusal::UnsignedCommand), "{}", m.message_name());
+            log.record((9, 1), why.expect("refused"), i as f64);
+            // Signed, each is taken.
+            assert_eq!(lax.check(m, SignatureCheck::Valid), None);
+        }
+        assert_eq!(log.unsigned_commands, refused.len() as u64);
+        for m in [
+            MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
+            MavMessage::FOLLOW_TARGET(FOLLOW_TARGET_DATA::default()),
+            MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA::default()),
+        ] {
+            assert_eq!(lax.check(&m, SignatureCheck::Unsigned), None);
+            // Nothing on the allow-list is addressed to anyone: never forwarded.
+            assert!(!radio_to_autopilot(&m, 2, 191));
+        }
+    }
+
+    #[test]
+    fn the_leaders_code_is_bound_to_its_system_and_a_spoof_is_counted() {
+        let leader = Some(IfcId::SWARM_LEADER);
+        let other = IfcId::new(2, 2).expect("valid");
+        // FOLL_SYSID 1: the leader's code from system 9 is refused.
+        let mut b = LeaderBinding::default();
+        assert_eq!(b.check(IfcId::SWARM_LEADER, 1, leader, Some(1)), Ok(true));
+        assert_eq!(b.check(IfcId::SWARM_LEADER, 9, leader, Some(1)), Err(1));
+        assert_eq!(b.check(other, 9, leader, Some(1)), Ok(false));
+        assert_eq!(b.spoofs, 1);
+        // No FOLL_SYSID: the first system heard owns the code.
+        let mut b = LeaderBinding::default();
+        assert_eq!(b.check(IfcId::SWARM_LEADER, 3, leader, None), Ok(true));
+        assert_eq!(b.check(IfcId::SWARM_LEADER, 9, leader, None), Err(3));
+        assert_eq!(b.check(IfcId::SWARM_LEADER, 3, leader, None), Ok(true));
+        assert_eq!(b.spoofs, 1);
     }
 
     #[test]

@@ -7,6 +7,8 @@ use std::fmt::Write;
 pub struct Drops {
     /// RF frames the decoder refused (bad CRC, truncated, NaN samples, …).
     pub rf_refused: u64,
+    /// Array frames whose time was refused (off the local clock; see clock.rs).
+    pub rf_time_refused: u64,
     /// Array frames direction finding refused (singular covariance, …).
     pub df_refused: u64,
     /// MAVLink frames the links dropped (bad CRC, unknown id, truncated) on the
@@ -28,6 +30,8 @@ pub struct Drops {
     pub target_position_off: u64,
     /// Radio ATCCs of another vehicle under this vehicle's system id.
     pub sysid_clash: u64,
+    /// Radio ATCCs claiming the leader's code from another system id.
+    pub leader_spoof: u64,
     /// Lockstep frames processed after the 1 s wait for link counts.
     pub sync_timeouts: u64,
 }
@@ -41,6 +45,7 @@ impl Drops {
     pub fn line(&self) -> String {
         let items = [
             ("rf frames refused", self.rf_refused),
+            ("rf frame times refused", self.rf_time_refused),
             ("df refused", self.df_refused),
             ("autopilot bad frames", self.autopilot_bad),
             ("radio bad frames", self.radio_bad),
@@ -57,6 +62,7 @@ impl Drops {
                 self.target_position_off,
             ),
             ("ATCCs under our system id", self.sysid_clash),
+            ("leader ATCCs from another system id", self.leader_spoof),
             ("lockstep sync timeouts", self.sync_timeouts),
         ];
         let mut s = String::from("drops:");

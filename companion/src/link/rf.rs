@@ -8,7 +8,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use rf_model::frontend::{
-    ArrayFrame, BeaconSettings, DecodeStats, Decoder, FrameError, LinkCounts, Message, encode,
+    ArrayFrame, BeaconSettings, DecodeStats, Decoder, FrameError, Limits, LinkCounts, Message,
+    encode,
 };
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::sync::mpsc;
@@ -22,6 +23,9 @@ use super::transport::{BACKOFF_MIN, Backoff, BoxRead, BoxWrite, open_stream};
 const OUT_QUEUE: usize = 64;
 /// Array frames buffered before the client stops reading.
 const EVENT_QUEUE: usize = 16;
+/// At most one "refused frame" warning per this interval; the others are counted
+/// and the count is in the next warning.
+const REFUSED_WARN_INTERVAL: Duration = Duration::from_secs(1);
 
 /// What the RF client reports.
 #[derive(Debug, Clone)]
@@ -120,10 +124,17 @@ pub struct RfLink {
 }
 
 impl RfLink {
+    /// Spawns the client on the current tokio runtime with the protocol's own
+    /// limits; see [`RfLink::spawn_with`].
+    pub fn spawn(address: Address) -> RfLink {
+        Self::spawn_with(address, Limits::default())
+    }
+
     /// Spawns the client on the current tokio runtime. `address` must be `tcp:` or
     /// `serial:` (a byte stream); with a UDP address the client logs an error and
-    /// `recv` returns `None`.
-    pub fn spawn(address: Address) -> RfLink {
+    /// `recv` returns `None`. Array frames beyond `limits` (channels, snapshots)
+    /// are refused from their header.
+    pub fn spawn_with(address: Address, limits: Limits) -> RfLink {
         let shared = Arc::new(RfShared {
             state: Mutex::new(State {
                 connected: false,
@@ -134,7 +145,7 @@ impl RfLink {
         });
         let (tx, rx) = mpsc::channel(OUT_QUEUE);
         let (ev_tx, events) = mpsc::channel(EVENT_QUEUE);
-        let task = tokio::spawn(run(address, shared.clone(), rx, ev_tx));
+        let task = tokio::spawn(run(address, limits, shared.clone(), rx, ev_tx));
         RfLink {
             sender: RfSender { shared, tx },
             events,
@@ -181,6 +192,7 @@ struct Closed;
 
 async fn run(
     address: Address,
+    limits: Limits,
     shared: Arc<RfShared>,
     mut rx: mpsc::Receiver<(u32, Vec<u8>)>,
     events: mpsc::Sender<RfEvent>,
@@ -194,7 +206,7 @@ async fn run(
         match open_stream(&address).await {
             Ok((r, w)) => {
                 backoff.reset();
-                if connection(&address, r, w, &shared, &mut rx, &events)
+                if connection(&address, limits, r, w, &shared, &mut rx, &events)
                     .await
                     .is_err()
                 {
@@ -213,6 +225,7 @@ async fn run(
 
 async fn connection(
     address: &Address,
+    limits: Limits,
     mut rd: BoxRead,
     mut wr: BoxWrite,
     shared: &RfShared,
@@ -234,7 +247,8 @@ async fn connection(
         .await
         .map_err(|_| Closed)?;
     let base = shared.lock().stats.decode;
-    let mut decoder = Decoder::new();
+    let mut decoder = Decoder::with_limits(limits);
+    let mut refused_warn = RateLimit::new(REFUSED_WARN_INTERVAL);
     let mut buf = vec![0u8; 64 * 1024];
     let mut reason = None;
     if let Some(b) = beacon {
@@ -267,7 +281,13 @@ async fn connection(
                                     None
                                 }
                                 Err(e) => {
-                                    warn!(link = "rf", %address, "refused frame: {e}");
+                                    if let Some(suppressed) = refused_warn.due(std::time::Instant::now()) {
+                                        if suppressed > 0 {
+                                            warn!(link = "rf", %address, "refused frame: {e} ({suppressed} more refused since the last warning)");
+                                        } else {
+                                            warn!(link = "rf", %address, "refused frame: {e}");
+                                        }
+                                    }
                                     Some(RfEvent::Refused(e))
                                 }
                             };
@@ -306,6 +326,39 @@ async fn connection(
         .send(RfEvent::Disconnected { epoch, reason })
         .await
         .map_err(|_| Closed)
+}
+
+/// One warning per interval; counts the ones it held back.
+#[derive(Debug, Clone)]
+pub struct RateLimit {
+    interval: Duration,
+    last: Option<std::time::Instant>,
+    suppressed: u64,
+}
+
+impl RateLimit {
+    pub fn new(interval: Duration) -> Self {
+        RateLimit {
+            interval,
+            last: None,
+            suppressed: 0,
+        }
+    }
+
+    /// `Some(n)` when a warning is due at `now`, `n` being how many were held back
+    /// since the last one; `None` (and counted) otherwise.
+    pub fn due(&mut self, now: std::time::Instant) -> Option<u64> {
+        match self.last {
+            Some(t) if now.saturating_duration_since(t) < self.interval => {
+                self.suppressed += 1;
+                None
+            }
+            _ => {
+                self.last = Some(now);
+                Some(std::mem::take(&mut self.suppressed))
+            }
+        }
+    }
 }
 
 fn add(a: DecodeStats, b: DecodeStats) -> DecodeStats {

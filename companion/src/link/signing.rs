@@ -17,6 +17,10 @@ const SIGNING_EPOCH_UNIX_S: u64 = 1_420_070_400;
 /// A new stream's first timestamp may lag the local clock by at most one minute
 /// (10 µs units), as the MAVLink specification asks.
 const NEW_STREAM_MAX_LAG: u64 = 60 * 100_000;
+/// A timestamp more than a minute ahead of the local clock is refused and does not
+/// move its stream (10 µs units): one signed frame stamped days ahead would
+/// otherwise lock the legitimate sender out until then.
+const MAX_AHEAD: u64 = 60 * 100_000;
 /// Timestamps are 48 bits on the wire.
 const TIMESTAMP_MASK: u64 = (1 << 48) - 1;
 
@@ -218,7 +222,11 @@ impl Verifier {
         if signature_of(&self.key, &frame[..n - 6]) != frame[n - 6..] {
             return SignatureCheck::Invalid;
         }
-        self.local_timestamp = self.local_timestamp.max(signing_timestamp_now());
+        let wall = signing_timestamp_now();
+        self.local_timestamp = self.local_timestamp.max(wall);
+        if ts > wall + MAX_AHEAD {
+            return SignatureCheck::Invalid;
+        }
         let stream = (link_id, frame[5], frame[6]);
         let fresh = match self.streams.get(&stream) {
             Some(&last) => ts > last,
@@ -266,6 +274,45 @@ mod tests {
         assert_eq!(
             SigningKey::from_passphrase("abc").to_hex(),
             "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+        );
+    }
+
+    /// A signed HEARTBEAT from 5.1 whose timestamp is `ts`.
+    fn signed_at(key: &SigningKey, ts: u64) -> Vec<u8> {
+        use mavlink::MavHeader;
+        use mavlink::dialects::ardupilotmega::{HEARTBEAT_DATA, MavMessage};
+        let mut signer = Signer::new(key.clone(), 0);
+        let h = MavHeader {
+            system_id: 5,
+            component_id: 1,
+            sequence: 0,
+        };
+        let mut f = super::super::encode_v2(
+            h,
+            &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
+            Some(&mut signer),
+        );
+        let n = f.len();
+        f[n - 12..n - 6].copy_from_slice(&ts.to_le_bytes()[..6]);
+        let sig = signature_of(key, &f[..n - 6]);
+        f[n - 6..].copy_from_slice(&sig);
+        f
+    }
+
+    #[test]
+    fn a_timestamp_more_than_a_minute_ahead_is_refused_and_does_not_move_the_stream() {
+        let key = SigningKey::from_passphrase("swarm");
+        let mut v = Verifier::new(key.clone());
+        let now = signing_timestamp_now();
+        // 1.2 days ahead: refused.
+        let ahead = now + 120 * 864 * 100_000;
+        assert_eq!(v.check(&signed_at(&key, ahead)), SignatureCheck::Invalid);
+        // The legitimate sender, stamping now, is still taken.
+        assert_eq!(v.check(&signed_at(&key, now + 1)), SignatureCheck::Valid);
+        // Half a minute ahead is within the bound.
+        assert_eq!(
+            v.check(&signed_at(&key, now + 30 * 100_000)),
+            SignatureCheck::Valid
         );
     }
 

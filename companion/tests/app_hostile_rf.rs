@@ -1,0 +1,246 @@
+//! `companion run` against a fake RF front-end and a fake autopilot fed a hostile
+//! RF stream (issue 12 §1, §2): a header with a huge length, a frame cut after 7
+//! bytes, 20 000 stacked headers, a flipped payload byte and a frame stamped
+//! 2^62 µs, between good lockstep frames. The first good frame after them is
+//! processed (acknowledged) within 1 s of being sent, and the companion's
+//! heartbeats go on at 1 Hz of frame time.
+
+use std::io::{Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use companion::link::encode_v2;
+use mavlink::MavHeader;
+use mavlink::dialects::ardupilotmega::{
+    HEARTBEAT_DATA, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType,
+};
+use rf_model::frontend::{self, ArrayFrame, Decoder, LinkCounts, MAGIC, Message, VERSION};
+use rf_model::{ArrayGeometry, Direction, IfcId, Noise, Source, SynthConfig, Waveform, synthesize};
+
+struct Kill(Child);
+impl Drop for Kill {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn accept(l: &TcpListener, within: Duration) -> TcpStream {
+    l.set_nonblocking(true).expect("nonblocking");
+    let deadline = Instant::now() + within;
+    loop {
+        match l.accept() {
+            Ok((s, _)) => {
+                s.set_nonblocking(false).expect("blocking");
+                return s;
+            }
+            Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
+            Err(e) => panic!("the companion did not connect: {e}"),
+        }
+    }
+}
+
+/// A lockstep frame of the default array, 20 ms of frame time per seq.
+fn array_frame(seq: u32, time_us: u64) -> Vec<u8> {
+    let array = ArrayGeometry::default_airframe();
+    let src = [Source::new(
+        Direction::new(135.0, 0.0),
+        -50.0,
+        Waveform::Ifc {
+            id: IfcId::SWARM_LEADER,
+        },
+    )];
+    let cfg = SynthConfig::new(2.0e6, 1.0e6, Noise::PowerDbm(-105.0));
+    let samples = synthesize(&array, &src, &cfg, 256, u64::from(seq)).expect("synthesis");
+    frontend::encode(&Message::Array(ArrayFrame {
+        seq,
+        time_us,
+        sample_rate_hz: 2.0e6,
+        freq_hz: array.freq_hz,
+        lockstep: true,
+        sent: LinkCounts::default(),
+        samples,
+    }))
+}
+
+fn header(kind: u8, len: u32) -> Vec<u8> {
+    let mut h = MAGIC.to_vec();
+    h.extend_from_slice(&[VERSION, kind, 0, 0]);
+    h.extend_from_slice(&len.to_le_bytes());
+    h
+}
+
+fn autopilot_heartbeat() -> Vec<u8> {
+    encode_v2(
+        MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 0,
+        },
+        &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 4,
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_STANDBY,
+            mavlink_version: 3,
+        }),
+        None,
+    )
+}
+
+/// Sends frame `seq` and waits for its acknowledgement; the wall time it took.
+fn send_and_ack(
+    rf: &mut TcpStream,
+    dec: &mut Decoder,
+    seq: u32,
+    log: &std::path::Path,
+) -> Duration {
+    let t0 = Instant::now();
+    rf.write_all(&array_frame(seq, u64::from(seq) * 20_000))
+        .expect("write");
+    wait_ack(rf, dec, seq, t0, log)
+}
+
+fn wait_ack(
+    rf: &mut TcpStream,
+    dec: &mut Decoder,
+    seq: u32,
+    t0: Instant,
+    log: &std::path::Path,
+) -> Duration {
+    let mut buf = [0u8; 4096];
+    loop {
+        while let Some(m) = dec.next_message() {
+            if let Ok(Message::Ack { seq: s, .. }) = m
+                && s == seq
+            {
+                return t0.elapsed();
+            }
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "no ack for frame {seq}; log:\n{}",
+            std::fs::read_to_string(log).unwrap_or_default()
+        );
+        if let Ok(n) = rf.read(&mut buf) {
+            dec.push(&buf[..n]);
+        }
+    }
+}
+
+/// Counts the companion's HEARTBEATs (sysid 1, component 191) on the autopilot link.
+fn count_heartbeats(mut s: TcpStream, count: Arc<AtomicUsize>) {
+    let mut buf = [0u8; 4096];
+    let mut acc: Vec<u8> = Vec::new();
+    while let Ok(n) = s.read(&mut buf) {
+        if n == 0 {
+            return;
+        }
+        acc.extend_from_slice(&buf[..n]);
+        // MAVLink 2: FD len incompat compat seq sysid compid msgid(3).
+        let mut i = 0;
+        while i + 10 <= acc.len() {
+            if acc[i] == 0xFD
+                && acc[i + 1] == 9
+                && acc[i + 5] == 1
+                && acc[i + 6] == 191
+                && acc[i + 7..i + 10] == [0, 0, 0]
+            {
+                count.fetch_add(1, Ordering::SeqCst);
+                i += 10;
+            } else {
+                i += 1;
+            }
+        }
+        let keep = acc.len().saturating_sub(9);
+        acc.drain(..keep);
+    }
+}
+
+#[test]
+fn hostile_rf_bytes_cost_only_themselves_and_heartbeats_go_on() {
+    let ap = TcpListener::bind("127.0.0.1:0").expect("bind");
+    let rf = TcpListener::bind("127.0.0.1:0").expect("bind");
+    let dir = std::env::temp_dir().join(format!("companion-hostile-rf-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let log_path = dir.join("companion.log");
+    let child = Command::new(env!("CARGO_BIN_EXE_companion"))
+        .args(["run", "--sysid", "1", "--ifc", "2.1", "--radio", "none"])
+        .arg("--autopilot")
+        .arg(format!("tcp:{}", ap.local_addr().expect("addr")))
+        .arg("--rf")
+        .arg(format!("tcp:{}", rf.local_addr().expect("addr")))
+        .arg("--params-file")
+        .arg(dir.join("p.toml"))
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log_path).expect("log"))
+        .spawn()
+        .expect("start companion");
+    let mut child = Kill(child);
+    let mut ap_sock = accept(&ap, Duration::from_secs(10));
+    let mut rf_sock = accept(&rf, Duration::from_secs(10));
+    ap_sock.write_all(&autopilot_heartbeat()).expect("write");
+    let beats = Arc::new(AtomicUsize::new(0));
+    {
+        let s = ap_sock.try_clone().expect("clone");
+        let beats = beats.clone();
+        std::thread::spawn(move || count_heartbeats(s, beats));
+    }
+    rf_sock
+        .set_read_timeout(Some(Duration::from_millis(100)))
+        .expect("timeout");
+    let mut dec = Decoder::new();
+
+    // 1 s of good frames.
+    for seq in 1..=50 {
+        send_and_ack(&mut rf_sock, &mut dec, seq, &log_path);
+    }
+
+    // The hostile bytes: a huge length, a frame cut after 7 bytes, 20 000 stacked
+    // headers, a flipped payload byte, then a good-looking frame stamped 2^62 µs.
+    let mut hostile = header(1, 20_000_000);
+    hostile.extend_from_slice(&array_frame(51, 51 * 20_000)[..7]);
+    for _ in 0..20_000 {
+        hostile.extend_from_slice(&header(1, 43 + 16 * 256 * 8));
+    }
+    let mut flipped = array_frame(52, 52 * 20_000);
+    flipped[12 + 43 + 100] ^= 0x01;
+    hostile.extend_from_slice(&flipped);
+    rf_sock.write_all(&hostile).expect("write");
+    let t0 = Instant::now();
+    rf_sock
+        .write_all(&array_frame(53, 1u64 << 62))
+        .expect("write");
+    // Refused for its time, but acknowledged so that a simulator goes on.
+    wait_ack(&mut rf_sock, &mut dec, 53, t0, &log_path);
+
+    // The next good frame is processed within 1 s of being sent.
+    let took = send_and_ack(&mut rf_sock, &mut dec, 54, &log_path);
+    assert!(
+        took < Duration::from_secs(1),
+        "frame 54 acknowledged after {took:?}"
+    );
+
+    // 3 s of frame time on: heartbeats at 1 Hz of frame time go on.
+    let before = beats.load(Ordering::SeqCst);
+    for seq in 55..=205 {
+        send_and_ack(&mut rf_sock, &mut dec, seq, &log_path);
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let after = beats.load(Ordering::SeqCst);
+    let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+    assert!(
+        after - before >= 2,
+        "{} heartbeats in 3 s of frame time after the bad frames; log:\n{log}",
+        after - before
+    );
+    assert!(child.0.try_wait().expect("try_wait").is_none(), "exited");
+    assert!(log.contains("refused frame"), "{log}");
+    assert!(log.contains("RF frame 53") && log.contains("time"), "{log}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
