@@ -289,11 +289,7 @@ impl Decoder {
         let version = b[4];
         let kind = b[5];
         let len = u32::from_le_bytes([b[8], b[9], b[10], b[11]]) as usize;
-        let early = match self.check_header(version, kind, len, &b[HEADER_LEN..]) {
-            Ok(()) => None,
-            Err(e) => Some(e),
-        };
-        if let Some(e) = early {
+        if let Err(e) = self.check_header(version, kind, len, &b[HEADER_LEN..]) {
             // The length cannot be trusted: step past the magic and resynchronise.
             return Some(Err(self.refuse(e)));
         }
