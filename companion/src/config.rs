@@ -130,8 +130,10 @@ pub struct RunArgs {
     #[arg(long, value_name = "doa|gps-only", value_parser = parse_guidance)]
     pub guidance: Option<GuidanceMode>,
 
-    /// MAVLink 2 signing key for the radio: 64 hex digits, or passphrase:TEXT
-    /// (SHA-256 of TEXT, as MAVProxy's `signing setup`) [radio.signing_key].
+    /// MAVLink 2 signing key for the radio: 64 hex digits, passphrase:TEXT
+    /// (SHA-256 of TEXT, as MAVProxy's `signing setup`), or file:PATH (a file
+    /// holding either; it must be private, chmod 600) [radio.signing_key; a
+    /// config file holding the key must be private too].
     #[arg(long, value_name = "HEX|passphrase:TEXT")]
     pub signing_key: Option<String>,
 
@@ -358,6 +360,11 @@ pub enum ConfigError {
         value: String,
         expected: String,
     },
+    /// A file holding the signing key that others can read.
+    #[error(
+        "{path} holds the signing key but group or others can read it (mode {mode:03o}); make it private: chmod 600 {path}"
+    )]
+    KeyFilePermissions { path: String, mode: u32 },
     /// A command-line value out of range or of the wrong form.
     #[error("--{option} {value}: expected {expected}")]
     Option {
@@ -607,6 +614,56 @@ impl FromStr for Endpoint {
 }
 
 /// A signing key: 64 hex digits or passphrase:TEXT.
+/// Refuses a file holding a signing key that group or others can read (Unix
+/// permission bits `mode & 0o077`), as ssh does for private keys.
+pub fn check_key_file_private(path: &std::path::Path) -> Result<(), ConfigError> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let meta = std::fs::metadata(path).map_err(|e| ConfigError::Read {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        let mode = meta.permissions().mode() & 0o777;
+        if mode & 0o077 != 0 {
+            return Err(ConfigError::KeyFilePermissions {
+                path: path.display().to_string(),
+                mode,
+            });
+        }
+    }
+    #[cfg(not(unix))]
+    let _ = path;
+    Ok(())
+}
+
+/// `--signing-key file:PATH`: the key file's first line that is not blank or a
+/// `#` comment, in either form (64 hex digits or passphrase:TEXT); the file must be
+/// private.
+fn read_key_file(path: &str) -> Result<SigningKey, ConfigError> {
+    let p = std::path::Path::new(path);
+    check_key_file_private(p)?;
+    let text = std::fs::read_to_string(p).map_err(|e| ConfigError::Read {
+        path: path.to_string(),
+        reason: e.to_string(),
+    })?;
+    let line = text
+        .lines()
+        .map(str::trim)
+        .find(|l| !l.is_empty() && !l.starts_with('#'))
+        .unwrap_or("");
+    if line.starts_with("file:") {
+        return Err(ConfigError::Read {
+            path: path.to_string(),
+            reason: "a key file holds the key itself, not file:PATH".into(),
+        });
+    }
+    parse_key(line).map_err(|e| ConfigError::Read {
+        path: path.to_string(),
+        reason: e,
+    })
+}
+
 fn parse_key(s: &str) -> Result<SigningKey, String> {
     match s.strip_prefix("passphrase:") {
         Some("") => Err("passphrase: is empty; expected passphrase:TEXT".into()),
@@ -713,7 +770,14 @@ impl Config {
             }
             None => (String::new(), String::from("(no config file)")),
         };
-        Self::from_text_and_args(&text, &path, args)
+        let cfg = Self::from_text_and_args(&text, &path, args)?;
+        if let Some(p) = &args.config
+            && args.signing_key.is_none()
+            && cfg.signing_key.is_some()
+        {
+            check_key_file_private(p)?;
+        }
+        Ok(cfg)
     }
 
     /// Resolve from TOML text (named `path` in errors) and the command line.
@@ -817,9 +881,12 @@ impl Config {
 
         // [radio]
         let signing_key = match &args.signing_key {
-            Some(s) => {
-                Some(parse_key(s).map_err(|e| opt_err("signing-key", "(key not shown)", e))?)
-            }
+            Some(s) => match s.strip_prefix("file:") {
+                Some(path) => Some(read_key_file(path)?),
+                None => {
+                    Some(parse_key(s).map_err(|e| opt_err("signing-key", "(key not shown)", e))?)
+                }
+            },
             None => match &file.radio.signing_key {
                 Some(v) => Some(parse_key(v.get_ref()).map_err(|e| {
                     cx.err(

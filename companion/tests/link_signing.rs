@@ -211,6 +211,7 @@ async fn a_signed_link_reports_each_frames_check_and_signs_what_it_sends() {
         link_id: 2,
         sign_outgoing: true,
         accept_unsigned: false,
+        streams: None,
     };
     let mut link = MavLink::spawn(LinkConfig {
         name: "radio",

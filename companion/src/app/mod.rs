@@ -48,7 +48,7 @@ use crate::guidance::{
 };
 use crate::link::{
     Inbound, LinkConfig, LinkEvent, MavLink, RfEvent, RfLink, SignatureCheck, Signer,
-    SigningConfig, encode_v2,
+    SigningConfig, StreamStore, encode_v2,
 };
 use crate::params::Params;
 use crate::roles::{BeaconMode, beacon_wanted, leader_of};
@@ -95,6 +95,16 @@ pub enum AppError {
     Df(#[from] crate::df::DfError),
     #[error(transparent)]
     Telemetry(#[from] telemetry::TelemetryError),
+    #[error("signing: {0}")]
+    Signing(String),
+}
+
+/// The file beside the parameter file where the radio's incoming signing streams'
+/// last timestamps are kept: `<params file>.signing`.
+pub fn signing_streams_path(params_file: &std::path::Path) -> std::path::PathBuf {
+    let mut p = params_file.as_os_str().to_owned();
+    p.push(".signing");
+    p.into()
 }
 
 /// Which MAVLink link.
@@ -311,11 +321,19 @@ impl App {
         };
         let gcfg = params.guidance_config(&guidance_base);
         let role = role_of(&params);
+        let streams = match &cfg.signing_key {
+            Some(_) => Some(
+                StreamStore::load(&signing_streams_path(&cfg.params_file))
+                    .map_err(AppError::Signing)?,
+            ),
+            None => None,
+        };
         let signing = cfg.signing_key.clone().map(|key| SigningConfig {
             key,
             link_id: RADIO_LINK_ID,
             sign_outgoing: true,
             accept_unsigned: cfg.accept_unsigned_telemetry,
+            streams,
         });
         let policy = SigningPolicy {
             keyed: signing.is_some(),

@@ -29,7 +29,7 @@ pub use address::{ADDRESS_FORMS, Address, AddressError};
 pub use frame::{BadFrame, Frame, ParseStats, Parser, encode_v2};
 pub use rf::{RfEvent, RfLink, RfLinkStats};
 pub use signing::{
-    SignatureCheck, Signer, SigningConfig, SigningKey, SigningKeyError, Verifier,
+    SignatureCheck, Signer, SigningConfig, SigningKey, SigningKeyError, StreamStore, Verifier,
     signing_timestamp_now,
 };
 
@@ -312,7 +312,10 @@ impl MavLink {
             .as_ref()
             .filter(|s| s.sign_outgoing)
             .map(|s| Signer::new(s.key.clone(), s.link_id));
-        let verifier = cfg.signing.as_ref().map(|s| Verifier::new(s.key.clone()));
+        let verifier = cfg.signing.as_ref().map(|s| match &s.streams {
+            Some(store) => Verifier::with_store(s.key.clone(), store.clone()),
+            None => Verifier::new(s.key.clone()),
+        });
         let shared = Arc::new(Shared {
             name: cfg.name,
             sysid: cfg.sysid,

@@ -5,8 +5,10 @@
 
 use std::collections::HashMap;
 use std::fmt;
+use std::io::Write;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
-use std::time::{SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use sha2::{Digest, Sha256};
 
@@ -100,6 +102,9 @@ pub struct SigningConfig {
     /// Policy for the application: whether unsigned frames are acceptable. The link
     /// reports every frame's [`SignatureCheck`] and refuses nothing itself.
     pub accept_unsigned: bool,
+    /// Where each incoming stream's last timestamp is persisted (None: in memory
+    /// only), loaded with [`StreamStore::load`].
+    pub streams: Option<StreamStore>,
 }
 
 impl SigningConfig {
@@ -188,6 +193,100 @@ impl Signer {
     }
 }
 
+/// Each incoming stream's last timestamp, persisted in a file so that replay
+/// protection survives a restart (the MAVLink signing rules: "the current timestamp
+/// must be stored regularly in persistent storage (at least once a minute)", and
+/// on start the local timestamp is the larger of the system clock and the stored one).
+///
+/// The file is text, one stream a line: `LINK SYSID COMPID TIMESTAMP` (timestamp in
+/// 10 µs units since 2015-01-01), `#` comments. It is written to a temporary file
+/// beside it and renamed over it, so a crash leaves the old or the new file, never
+/// half of one.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StreamStore {
+    path: PathBuf,
+    streams: HashMap<(u8, u8, u8), u64>,
+}
+
+/// How often, at most, the stream file is rewritten while frames arrive.
+const PERSIST_INTERVAL: Duration = Duration::from_secs(1);
+
+impl StreamStore {
+    /// Reads `path` (a missing file is an empty store). A line that does not parse
+    /// is an error naming the file and line: replay protection must not silently
+    /// start from nothing.
+    pub fn load(path: &Path) -> Result<StreamStore, String> {
+        let text = match std::fs::read_to_string(path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+            Err(e) => return Err(format!("{}: {e}", path.display())),
+        };
+        let mut streams = HashMap::new();
+        for (i, line) in text.lines().enumerate() {
+            let line = line.trim();
+            if line.is_empty() || line.starts_with('#') {
+                continue;
+            }
+            let f: Vec<&str> = line.split_whitespace().collect();
+            let parsed = (f.len() == 4)
+                .then(|| {
+                    Some((
+                        (f[0].parse().ok()?, f[1].parse().ok()?, f[2].parse().ok()?),
+                        f[3].parse::<u64>().ok().filter(|t| *t <= TIMESTAMP_MASK)?,
+                    ))
+                })
+                .flatten();
+            match parsed {
+                Some((k, ts)) => {
+                    streams.insert(k, ts);
+                }
+                None => {
+                    return Err(format!(
+                        "{} line {}: `{line}`: expected LINK SYSID COMPID TIMESTAMP (delete the file to start replay protection afresh)",
+                        path.display(),
+                        i + 1
+                    ));
+                }
+            }
+        }
+        Ok(StreamStore {
+            path: path.to_path_buf(),
+            streams,
+        })
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The newest timestamp of any stream, 0 if none.
+    pub fn newest(&self) -> u64 {
+        self.streams.values().copied().max().unwrap_or(0)
+    }
+
+    /// Writes the streams atomically (temporary file + rename).
+    fn save(&self, streams: &HashMap<(u8, u8, u8), u64>) -> std::io::Result<()> {
+        let mut tmp = self.path.clone().into_os_string();
+        tmp.push(".tmp");
+        let tmp = PathBuf::from(tmp);
+        let mut keys: Vec<_> = streams.iter().collect();
+        keys.sort();
+        let mut text = String::from(
+            "# MAVLink signing: each incoming stream's last timestamp (companion replay protection)\n# LINK SYSID COMPID TIMESTAMP(10 us since 2015-01-01)\n",
+        );
+        for ((l, s, c), ts) in keys {
+            text.push_str(&format!("{l} {s} {c} {ts}\n"));
+        }
+        {
+            let mut f = std::fs::File::create(&tmp)?;
+            f.write_all(text.as_bytes())?;
+            f.sync_all()?;
+        }
+        std::fs::rename(&tmp, &self.path)
+    }
+}
+
 /// Checks incoming signatures, with replay protection per stream
 /// (link id, system, component).
 #[derive(Debug)]
@@ -195,6 +294,14 @@ pub struct Verifier {
     key: SigningKey,
     local_timestamp: u64,
     streams: HashMap<(u8, u8, u8), u64>,
+    /// A new stream's first timestamp must not be older than this (the newest
+    /// persisted at start).
+    new_stream_floor: u64,
+    store: Option<StreamStore>,
+    /// Streams changed since the last write, and when that was.
+    dirty: bool,
+    saved_at: Option<Instant>,
+    save_failed: bool,
 }
 
 impl Verifier {
@@ -203,7 +310,23 @@ impl Verifier {
             key,
             local_timestamp: 0,
             streams: HashMap::new(),
+            new_stream_floor: 0,
+            store: None,
+            dirty: false,
+            saved_at: None,
+            save_failed: false,
         }
+    }
+
+    /// A verifier that starts from the persisted streams and keeps them persisted.
+    pub fn with_store(key: SigningKey, store: StreamStore) -> Self {
+        let newest = store.newest();
+        let mut v = Self::new(key);
+        v.local_timestamp = newest;
+        v.streams = store.streams.clone();
+        v.new_stream_floor = newest;
+        v.store = Some(store);
+        v
     }
 
     /// The check of one complete frame (CRC already verified).
@@ -230,14 +353,51 @@ impl Verifier {
         let stream = (link_id, frame[5], frame[6]);
         let fresh = match self.streams.get(&stream) {
             Some(&last) => ts > last,
-            None => ts + NEW_STREAM_MAX_LAG >= self.local_timestamp,
+            None => ts + NEW_STREAM_MAX_LAG >= self.local_timestamp && ts >= self.new_stream_floor,
         };
         if !fresh {
             return SignatureCheck::Invalid;
         }
         self.streams.insert(stream, ts);
         self.local_timestamp = self.local_timestamp.max(ts);
+        self.dirty = true;
+        if self
+            .saved_at
+            .is_none_or(|t| t.elapsed() >= PERSIST_INTERVAL)
+        {
+            self.persist();
+        }
         SignatureCheck::Valid
+    }
+
+    /// Writes the streams to the store now, if any changed (also on drop).
+    pub fn persist(&mut self) {
+        let Some(store) = &self.store else { return };
+        if !self.dirty {
+            return;
+        }
+        self.saved_at = Some(Instant::now());
+        match store.save(&self.streams) {
+            Ok(()) => {
+                self.dirty = false;
+                self.save_failed = false;
+            }
+            Err(e) => {
+                if !self.save_failed {
+                    tracing::warn!(
+                        "cannot persist signing timestamps to {}: {e}; replay protection will not survive a restart",
+                        store.path.display()
+                    );
+                }
+                self.save_failed = true;
+            }
+        }
+    }
+}
+
+impl Drop for Verifier {
+    fn drop(&mut self) {
+        self.persist();
     }
 }
 
@@ -314,6 +474,58 @@ mod tests {
             v.check(&signed_at(&key, now + 30 * 100_000)),
             SignatureCheck::Valid
         );
+    }
+
+    #[test]
+    fn persisted_streams_refuse_a_replay_after_a_restart() {
+        let dir = std::env::temp_dir().join(format!("signing-store-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("p.toml.signing");
+        let _ = std::fs::remove_file(&path);
+        let key = SigningKey::from_passphrase("swarm");
+        let now = signing_timestamp_now();
+        let captured = signed_at(&key, now);
+        {
+            let mut v = Verifier::with_store(key.clone(), StreamStore::load(&path).unwrap());
+            assert_eq!(v.check(&captured), SignatureCheck::Valid);
+            assert_eq!(v.check(&signed_at(&key, now + 5)), SignatureCheck::Valid);
+        } // dropped: persisted
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains(&format!("0 5 1 {}", now + 5)), "{text}");
+        assert!(!dir.join("p.toml.signing.tmp").exists());
+        // Restarted: the captured frame is a replay.
+        let mut v = Verifier::with_store(key.clone(), StreamStore::load(&path).unwrap());
+        assert_eq!(v.check(&captured), SignatureCheck::Invalid);
+        assert_eq!(v.check(&signed_at(&key, now + 6)), SignatureCheck::Valid);
+        // In memory only, the same replay was taken: what the store is for.
+        assert_eq!(
+            Verifier::new(key.clone()).check(&captured),
+            SignatureCheck::Valid
+        );
+        // A corrupt file is an error naming it and the line.
+        std::fs::write(&path, "0 5 1 12\nnot a stream\n").unwrap();
+        let e = StreamStore::load(&path).unwrap_err();
+        assert!(e.contains("line 2") && e.contains("p.toml.signing"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_new_stream_older_than_the_newest_persisted_timestamp_is_refused() {
+        let dir = std::env::temp_dir().join(format!("signing-floor-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("streams");
+        let key = SigningKey::from_passphrase("swarm");
+        let now = signing_timestamp_now();
+        std::fs::write(&path, format!("0 7 1 {now}\n")).unwrap();
+        let mut v = Verifier::with_store(key.clone(), StreamStore::load(&path).unwrap());
+        // System 5 is a new stream: 10 s older than what system 7 last sent.
+        assert_eq!(
+            v.check(&signed_at(&key, now - 10 * 100_000)),
+            SignatureCheck::Invalid
+        );
+        assert_eq!(v.check(&signed_at(&key, now + 1)), SignatureCheck::Valid);
+        drop(v);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
