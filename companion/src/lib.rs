@@ -21,3 +21,4 @@ pub mod link;
 pub mod offline;
 pub mod params;
 pub mod roles;
+pub mod warn_limit;

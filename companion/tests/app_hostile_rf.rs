@@ -2,8 +2,9 @@
 //! RF stream (issue 12 §1, §2): a header with a huge length, a frame cut after 7
 //! bytes, 20 000 stacked headers, a flipped payload byte and a frame stamped
 //! 2^62 µs, between good lockstep frames. The first good frame after them is
-//! processed (acknowledged) within 1 s of being sent, and the companion's
-//! heartbeats go on at 1 Hz of frame time.
+//! processed (acknowledged) within 1 s of being sent, the companion's heartbeats
+//! go on at 1 Hz of frame time, and the refusals are warned about at most once a
+//! second (§6).
 
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
@@ -240,7 +241,13 @@ fn hostile_rf_bytes_cost_only_themselves_and_heartbeats_go_on() {
         after - before
     );
     assert!(child.0.try_wait().expect("try_wait").is_none(), "exited");
-    assert!(log.contains("refused frame"), "{log}");
+    // 20 000+ refusals, warned about at most once a second (the count held back
+    // goes into the next warning; all are in the drops line).
+    let warnings = log.lines().filter(|l| l.contains("refused frame")).count();
+    assert!(
+        (1..=5).contains(&warnings),
+        "{warnings} refused-frame warnings:\n{log}"
+    );
     assert!(log.contains("RF frame 53") && log.contains("time"), "{log}");
     let _ = std::fs::remove_dir_all(&dir);
 }

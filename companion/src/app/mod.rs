@@ -194,6 +194,8 @@ pub struct App {
     /// The leader's code bound to its system id.
     leader_binding: radio::LeaderBinding,
     spoof_warned_s: Option<f64>,
+    /// Per-kind limits of warnings about per-frame input.
+    warn_limit: crate::warn_limit::WarnLimiter,
 }
 
 /// What the select loop woke up for.
@@ -441,6 +443,7 @@ impl App {
             time_refused_warned: None,
             leader_binding: radio::LeaderBinding::default(),
             spoof_warned_s: None,
+            warn_limit: crate::warn_limit::WarnLimiter::default(),
             cfg,
         };
         app.update_beacon(0.0);
@@ -583,10 +586,13 @@ impl App {
             && vehicle::is_autopilot_heartbeat(hb)
             && self.vehicle.heartbeat.is_none()
             && h.component_id == 1
+            && let Some(n) = self.warn_limit.due("foreign heartbeat", Instant::now())
         {
             warn!(
-                "autopilot heartbeat from system {} but this companion is --sysid {}; ignored",
-                h.system_id, self.sysid
+                "autopilot heartbeat from system {} but this companion is --sysid {}; ignored{}",
+                h.system_id,
+                self.sysid,
+                crate::warn_limit::held_back(n)
             );
         }
         match &inb.msg {
@@ -772,11 +778,14 @@ impl App {
                 );
             }
         }
-        if let Some(why) = replies.refused {
+        if let Some(why) = replies.refused
+            && let Some(n) = self.warn_limit.due("parameter set refused", Instant::now())
+        {
             warn!(
-                "parameter set refused (from {} via {}): {why}",
+                "parameter set refused (from {} via {}): {why}{}",
                 inb.header.system_id,
-                via.name()
+                via.name(),
+                crate::warn_limit::held_back(n)
             );
         }
         true
@@ -893,10 +902,17 @@ impl App {
         }
         if !ready {
             self.drops.sync_timeouts += 1;
-            warn!(
-                "lockstep frame {}: {} of {} autopilot and {} of {} radio frames after 1 s; processing anyway",
-                frame.seq, ap_read, frame.sent.autopilot, radio_read, frame.sent.radio
-            );
+            if let Some(n) = self.warn_limit.due("lockstep sync timeout", wall) {
+                warn!(
+                    "lockstep frame {}: {} of {} autopilot and {} of {} radio frames after 1 s; processing anyway{}",
+                    frame.seq,
+                    ap_read,
+                    frame.sent.autopilot,
+                    radio_read,
+                    frame.sent.radio,
+                    crate::warn_limit::held_back(n)
+                );
+            }
         }
         if let Some((frame, decoded, _)) = self.pending.take() {
             self.process_frame(frame, decoded);

@@ -112,7 +112,10 @@ pub struct Telemetry {
 }
 
 impl Telemetry {
-    /// Create DIR (and parents) and frames.jsonl (truncated).
+    /// Create DIR (and parents) and a new frames.jsonl. A frames.jsonl left by an
+    /// earlier run is never truncated: it is renamed to `frames.jsonl.N`, N the
+    /// first number not taken (so `frames.jsonl` is always this run's, and every
+    /// earlier run is kept).
     pub fn create(dir: &Path, spectrum_at_s: f64) -> Result<Self, TelemetryError> {
         let io = |path: &Path| {
             let path = path.to_path_buf();
@@ -120,7 +123,22 @@ impl Telemetry {
         };
         std::fs::create_dir_all(dir).map_err(io(dir))?;
         let path = dir.join("frames.jsonl");
-        let f = File::create(&path).map_err(io(&path))?;
+        if std::fs::metadata(&path).is_ok_and(|m| m.len() > 0) {
+            let kept = (1u32..)
+                .map(|n| dir.join(format!("frames.jsonl.{n}")))
+                .find(|p| !p.exists())
+                .unwrap_or_else(|| dir.join("frames.jsonl.old"));
+            std::fs::rename(&path, &kept).map_err(io(&path))?;
+            tracing::info!(
+                "telemetry: the earlier run's frames.jsonl kept as {}",
+                kept.display()
+            );
+        }
+        let f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(io(&path))?;
         Ok(Self {
             dir: dir.to_path_buf(),
             frames: LineWriter::new(f),

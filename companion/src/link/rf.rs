@@ -23,9 +23,6 @@ use super::transport::{BACKOFF_MIN, Backoff, BoxRead, BoxWrite, open_stream};
 const OUT_QUEUE: usize = 64;
 /// Array frames buffered before the client stops reading.
 const EVENT_QUEUE: usize = 16;
-/// At most one "refused frame" warning per this interval; the others are counted
-/// and the count is in the next warning.
-const REFUSED_WARN_INTERVAL: Duration = Duration::from_secs(1);
 
 /// What the RF client reports.
 #[derive(Debug, Clone)]
@@ -248,7 +245,8 @@ async fn connection(
         .map_err(|_| Closed)?;
     let base = shared.lock().stats.decode;
     let mut decoder = Decoder::with_limits(limits);
-    let mut refused_warn = RateLimit::new(REFUSED_WARN_INTERVAL);
+    // At most one "refused frame" warning a second, with the count held back.
+    let mut warn_limit = crate::warn_limit::WarnLimiter::default();
     let mut buf = vec![0u8; 64 * 1024];
     let mut reason = None;
     if let Some(b) = beacon {
@@ -281,12 +279,8 @@ async fn connection(
                                     None
                                 }
                                 Err(e) => {
-                                    if let Some(suppressed) = refused_warn.due(std::time::Instant::now()) {
-                                        if suppressed > 0 {
-                                            warn!(link = "rf", %address, "refused frame: {e} ({suppressed} more refused since the last warning)");
-                                        } else {
-                                            warn!(link = "rf", %address, "refused frame: {e}");
-                                        }
+                                    if let Some(n) = warn_limit.due("refused", std::time::Instant::now()) {
+                                        warn!(link = "rf", %address, "refused frame: {e}{}", crate::warn_limit::held_back(n));
                                     }
                                     Some(RfEvent::Refused(e))
                                 }
@@ -326,39 +320,6 @@ async fn connection(
         .send(RfEvent::Disconnected { epoch, reason })
         .await
         .map_err(|_| Closed)
-}
-
-/// One warning per interval; counts the ones it held back.
-#[derive(Debug, Clone)]
-pub struct RateLimit {
-    interval: Duration,
-    last: Option<std::time::Instant>,
-    suppressed: u64,
-}
-
-impl RateLimit {
-    pub fn new(interval: Duration) -> Self {
-        RateLimit {
-            interval,
-            last: None,
-            suppressed: 0,
-        }
-    }
-
-    /// `Some(n)` when a warning is due at `now`, `n` being how many were held back
-    /// since the last one; `None` (and counted) otherwise.
-    pub fn due(&mut self, now: std::time::Instant) -> Option<u64> {
-        match self.last {
-            Some(t) if now.saturating_duration_since(t) < self.interval => {
-                self.suppressed += 1;
-                None
-            }
-            _ => {
-                self.last = Some(now);
-                Some(std::mem::take(&mut self.suppressed))
-            }
-        }
-    }
 }
 
 fn add(a: DecodeStats, b: DecodeStats) -> DecodeStats {
