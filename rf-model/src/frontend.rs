@@ -134,6 +134,12 @@ pub enum FrameError {
         value: String,
         expected: &'static str,
     },
+    #[error("array frame: {field} = {value}, this receiver takes at most {max}")]
+    Exceeds {
+        field: &'static str,
+        value: usize,
+        max: usize,
+    },
     #[error("array frame: sample at element {element}, snapshot {snapshot} is not finite")]
     NonFinite { element: usize, snapshot: usize },
 }
@@ -347,10 +353,6 @@ impl Decoder {
         };
         match kind {
             1 => {
-                let max = self.limits.max_payload();
-                if len > max {
-                    return Err(FrameError::TooLong { found: len, max });
-                }
                 if len < ARRAY_HEADER_LEN {
                     return Err(FrameError::Length {
                         what: "array frame",
@@ -359,13 +361,33 @@ impl Decoder {
                     });
                 }
                 if payload.len() < 34 {
-                    return Ok(()); // channels and snapshots not in yet
+                    // Channels and snapshots not in yet: the length alone.
+                    let max = self.limits.max_payload();
+                    if len > max {
+                        return Err(FrameError::TooLong { found: len, max });
+                    }
+                    return Ok(());
                 }
                 let m = u16::from_le_bytes([payload[28], payload[29]]) as usize;
                 let k = u32::from_le_bytes([payload[30], payload[31], payload[32], payload[33]])
                     as usize;
                 let expected = m.saturating_mul(k).saturating_mul(8) + ARRAY_HEADER_LEN;
-                if m > self.limits.max_elements || k > self.limits.max_snapshots {
+                if m > self.limits.max_elements {
+                    return Err(FrameError::Exceeds {
+                        field: "num_elements",
+                        value: m,
+                        max: self.limits.max_elements,
+                    });
+                }
+                if k > self.limits.max_snapshots {
+                    return Err(FrameError::Exceeds {
+                        field: "num_snapshots",
+                        value: k,
+                        max: self.limits.max_snapshots,
+                    });
+                }
+                let max = self.limits.max_payload();
+                if expected > max {
                     return Err(FrameError::TooLong {
                         found: expected,
                         max,

@@ -87,8 +87,12 @@ fn a_consistent_header_beyond_the_configured_maximum_is_refused() {
     good_frames(&mut d, 1..3);
     let (good, bad) = drain(&mut d);
     assert_eq!(good, vec![1, 2], "refused: {bad:?}");
-    assert!(matches!(bad[0], FrameError::TooLong { .. }), "{bad:?}");
-    assert!(bad[0].to_string().contains("at most"), "{}", bad[0]);
+    // The length is within the protocol's ceiling; the channel count is not this
+    // receiver's.
+    assert_eq!(
+        bad[0].to_string(),
+        "array frame: num_elements = 64, this receiver takes at most 16"
+    );
 }
 
 #[test]
