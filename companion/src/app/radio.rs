@@ -66,9 +66,8 @@ pub enum Refusal {
 impl Refusal {
     pub fn describe(self) -> &'static str {
         match self {
-            Refusal::UnsignedCommand => {
-                "unsigned command (not on the unsigned telemetry allow-list)"
-            }
+            // Anything not on UNSIGNED_TELEMETRY.
+            Refusal::UnsignedCommand => "unsigned command",
             Refusal::InvalidSignature => "wrongly signed frame",
             Refusal::UnsignedTelemetry => "unsigned telemetry",
         }
