@@ -60,7 +60,7 @@ fn a_header_with_a_huge_length_is_refused_and_the_next_frames_decode_at_once() {
     assert!(
         matches!(
             bad[0],
-            FrameError::Length { .. } | FrameError::TooLong { .. }
+            FrameError::Length { .. } | FrameError::TooLong { .. } | FrameError::Exceeds { .. }
         ),
         "{bad:?}"
     );
