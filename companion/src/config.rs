@@ -28,6 +28,8 @@ use crate::roles::{BeaconMode, follow_tg_param, tg_param};
 /// Default IFC chip rate of the SITL RF feed, chips/s (v4 contracts: 2 samples/chip
 /// at 2.0e6 S/s).
 pub const DEFAULT_CHIP_RATE_HZ: f64 = 1.0e6;
+/// Most snapshots accepted in one RF front-end array frame (the SITL bridge sends 256).
+pub const DEFAULT_RF_MAX_SNAPSHOTS: usize = 4096;
 
 /// Default rate of the vehicle's position forwarded on the radio for ground stations,
 /// Hz: MAVProxy's default stream rate. Followers use the ATCC, not this; on a
@@ -134,8 +136,10 @@ pub struct RunArgs {
     #[arg(long, value_name = "doa|gps-only", value_parser = parse_guidance)]
     pub guidance: Option<GuidanceMode>,
 
-    /// MAVLink 2 signing key for the radio: 64 hex digits, or passphrase:TEXT
-    /// (SHA-256 of TEXT, as MAVProxy's `signing setup`) [radio.signing_key].
+    /// MAVLink 2 signing key for the radio: 64 hex digits, passphrase:TEXT
+    /// (SHA-256 of TEXT, as MAVProxy's `signing setup`), or file:PATH (a file
+    /// holding either; it must be private, chmod 600) [radio.signing_key; a
+    /// config file holding the key must be private too].
     #[arg(long, value_name = "HEX|passphrase:TEXT")]
     pub signing_key: Option<String>,
 
@@ -162,6 +166,12 @@ pub struct RunArgs {
     /// IFC chip rate of the beacons, chips/s [rf.chip_rate_hz; default 1e6].
     #[arg(long, value_name = "HZ")]
     pub rf_chip_rate: Option<f64>,
+
+    /// Most snapshots in one array frame from the RF front-end: a frame header
+    /// declaring more is refused at once instead of being waited for
+    /// [rf.max_snapshots; default 4096; 1 ..= 65536].
+    #[arg(long, value_name = "N")]
+    pub rf_max_snapshots: Option<f64>,
 
     /// Log level: error, warn, info, debug or trace; RUST_LOG (e.g.
     /// `companion=debug`) wins when set [log.level; default info].
@@ -323,6 +333,8 @@ pub struct Config {
     pub spectrum_at_s: f64,
     /// IFC chip rate, chips/s.
     pub chip_rate_hz: f64,
+    /// Most snapshots accepted in one array frame.
+    pub rf_max_snapshots: usize,
     /// Expected one-way radio latency used to extrapolate the leader's ATCC, s.
     pub link_latency_s: f64,
     /// Rate of the autopilot's GLOBAL_POSITION_INT forwarded on the radio for ground
@@ -360,6 +372,11 @@ pub enum ConfigError {
         value: String,
         expected: String,
     },
+    /// A file holding the signing key that others can read.
+    #[error(
+        "{path} holds the signing key but group or others can read it (mode {mode:03o}); make it private: chmod 600 {path}"
+    )]
+    KeyFilePermissions { path: String, mode: u32 },
     /// A command-line value out of range or of the wrong form.
     #[error("--{option} {value}: expected {expected}")]
     Option {
@@ -423,6 +440,7 @@ struct RfSection {
     address: Option<Spanned<String>>,
     airframe: Option<PathBuf>,
     chip_rate_hz: Option<Num>,
+    max_snapshots: Option<Num>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -610,6 +628,56 @@ impl FromStr for Endpoint {
 }
 
 /// A signing key: 64 hex digits or passphrase:TEXT.
+/// Refuses a file holding a signing key that group or others can read (Unix
+/// permission bits `mode & 0o077`), as ssh does for private keys.
+pub fn check_key_file_private(path: &std::path::Path) -> Result<(), ConfigError> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let meta = std::fs::metadata(path).map_err(|e| ConfigError::Read {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        let mode = meta.permissions().mode() & 0o777;
+        if mode & 0o077 != 0 {
+            return Err(ConfigError::KeyFilePermissions {
+                path: path.display().to_string(),
+                mode,
+            });
+        }
+    }
+    #[cfg(not(unix))]
+    let _ = path;
+    Ok(())
+}
+
+/// `--signing-key file:PATH`: the key file's first line that is not blank or a
+/// `#` comment, in either form (64 hex digits or passphrase:TEXT); the file must be
+/// private.
+fn read_key_file(path: &str) -> Result<SigningKey, ConfigError> {
+    let p = std::path::Path::new(path);
+    check_key_file_private(p)?;
+    let text = std::fs::read_to_string(p).map_err(|e| ConfigError::Read {
+        path: path.to_string(),
+        reason: e.to_string(),
+    })?;
+    let line = text
+        .lines()
+        .map(str::trim)
+        .find(|l| !l.is_empty() && !l.starts_with('#'))
+        .unwrap_or("");
+    if line.starts_with("file:") {
+        return Err(ConfigError::Read {
+            path: path.to_string(),
+            reason: "a key file holds the key itself, not file:PATH".into(),
+        });
+    }
+    parse_key(line).map_err(|e| ConfigError::Read {
+        path: path.to_string(),
+        reason: e,
+    })
+}
+
 fn parse_key(s: &str) -> Result<SigningKey, String> {
     match s.strip_prefix("passphrase:") {
         Some("") => Err("passphrase: is empty; expected passphrase:TEXT".into()),
@@ -716,7 +784,14 @@ impl Config {
             }
             None => (String::new(), String::from("(no config file)")),
         };
-        Self::from_text_and_args(&text, &path, args)
+        let cfg = Self::from_text_and_args(&text, &path, args)?;
+        if let Some(p) = &args.config
+            && args.signing_key.is_none()
+            && cfg.signing_key.is_some()
+        {
+            check_key_file_private(p)?;
+        }
+        Ok(cfg)
     }
 
     /// Resolve from TOML text (named `path` in errors) and the command line.
@@ -820,9 +895,12 @@ impl Config {
 
         // [radio]
         let signing_key = match &args.signing_key {
-            Some(s) => {
-                Some(parse_key(s).map_err(|e| opt_err("signing-key", "(key not shown)", e))?)
-            }
+            Some(s) => match s.strip_prefix("file:") {
+                Some(path) => Some(read_key_file(path)?),
+                None => {
+                    Some(parse_key(s).map_err(|e| opt_err("signing-key", "(key not shown)", e))?)
+                }
+            },
             None => match &file.radio.signing_key {
                 Some(v) => Some(parse_key(v.get_ref()).map_err(|e| {
                     cx.err(
@@ -870,6 +948,18 @@ impl Config {
                 )?
                 .unwrap_or(DEFAULT_CHIP_RATE_HZ),
         };
+        let rf_max_snapshots = match args.rf_max_snapshots {
+            Some(x) => cli_num("rf-max-snapshots", x, 1.0, 65536.0, "snapshots")?,
+            None => cx
+                .num(
+                    "rf.max_snapshots",
+                    &file.rf.max_snapshots,
+                    1.0,
+                    65536.0,
+                    "snapshots",
+                )?
+                .unwrap_or(DEFAULT_RF_MAX_SNAPSHOTS as f64),
+        } as usize;
 
         // [follow]
         let f = &file.follow;
@@ -1159,6 +1249,7 @@ impl Config {
             telemetry_dir,
             spectrum_at_s,
             chip_rate_hz,
+            rf_max_snapshots,
             link_latency_s,
             radio_position_rate_hz,
             log_level,

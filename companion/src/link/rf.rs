@@ -8,7 +8,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use rf_model::frontend::{
-    ArrayFrame, BeaconSettings, DecodeStats, Decoder, FrameError, LinkCounts, Message, encode,
+    ArrayFrame, BeaconSettings, DecodeStats, Decoder, FrameError, Limits, LinkCounts, Message,
+    encode,
 };
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::sync::mpsc;
@@ -120,10 +121,17 @@ pub struct RfLink {
 }
 
 impl RfLink {
+    /// Spawns the client on the current tokio runtime with the protocol's own
+    /// limits; see [`RfLink::spawn_with`].
+    pub fn spawn(address: Address) -> RfLink {
+        Self::spawn_with(address, Limits::default())
+    }
+
     /// Spawns the client on the current tokio runtime. `address` must be `tcp:` or
     /// `serial:` (a byte stream); with a UDP address the client logs an error and
-    /// `recv` returns `None`.
-    pub fn spawn(address: Address) -> RfLink {
+    /// `recv` returns `None`. Array frames beyond `limits` (channels, snapshots)
+    /// are refused from their header.
+    pub fn spawn_with(address: Address, limits: Limits) -> RfLink {
         let shared = Arc::new(RfShared {
             state: Mutex::new(State {
                 connected: false,
@@ -134,7 +142,7 @@ impl RfLink {
         });
         let (tx, rx) = mpsc::channel(OUT_QUEUE);
         let (ev_tx, events) = mpsc::channel(EVENT_QUEUE);
-        let task = tokio::spawn(run(address, shared.clone(), rx, ev_tx));
+        let task = tokio::spawn(run(address, limits, shared.clone(), rx, ev_tx));
         RfLink {
             sender: RfSender { shared, tx },
             events,
@@ -181,6 +189,7 @@ struct Closed;
 
 async fn run(
     address: Address,
+    limits: Limits,
     shared: Arc<RfShared>,
     mut rx: mpsc::Receiver<(u32, Vec<u8>)>,
     events: mpsc::Sender<RfEvent>,
@@ -194,7 +203,7 @@ async fn run(
         match open_stream(&address).await {
             Ok((r, w)) => {
                 backoff.reset();
-                if connection(&address, r, w, &shared, &mut rx, &events)
+                if connection(&address, limits, r, w, &shared, &mut rx, &events)
                     .await
                     .is_err()
                 {
@@ -213,6 +222,7 @@ async fn run(
 
 async fn connection(
     address: &Address,
+    limits: Limits,
     mut rd: BoxRead,
     mut wr: BoxWrite,
     shared: &RfShared,
@@ -234,7 +244,9 @@ async fn connection(
         .await
         .map_err(|_| Closed)?;
     let base = shared.lock().stats.decode;
-    let mut decoder = Decoder::new();
+    let mut decoder = Decoder::with_limits(limits);
+    // At most one "refused frame" warning a second, with the count held back.
+    let mut warn_limit = crate::warn_limit::WarnLimiter::default();
     let mut buf = vec![0u8; 64 * 1024];
     let mut reason = None;
     if let Some(b) = beacon {
@@ -267,7 +279,9 @@ async fn connection(
                                     None
                                 }
                                 Err(e) => {
-                                    warn!(link = "rf", %address, "refused frame: {e}");
+                                    if let Some(n) = warn_limit.due("refused", std::time::Instant::now()) {
+                                        warn!(link = "rf", %address, "refused frame: {e}{}", crate::warn_limit::held_back(n));
+                                    }
                                     Some(RfEvent::Refused(e))
                                 }
                             };
