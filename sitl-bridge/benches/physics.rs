@@ -55,6 +55,7 @@ fn world(af: &Airframe, realistic: bool) -> World {
                 vel_ff_ned_mps: Vector3::zeros(),
                 accel_ff_ned_mss: Vector3::zeros(),
                 yaw: YawTarget::Hold,
+                limit_total: true,
             };
             (v, fc, target)
         })
