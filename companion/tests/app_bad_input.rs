@@ -3,43 +3,18 @@
 //! and dropped, never fatal; a good lockstep frame is still processed and
 //! acknowledged with the companion's MAVLink frame counts.
 
+mod app_common;
+
 use std::io::{Read, Write};
-use std::net::{TcpListener, TcpStream};
-use std::process::{Child, Command, Stdio};
+use std::net::TcpListener;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use companion::link::encode_v2;
-use mavlink::MavHeader;
-use mavlink::dialects::ardupilotmega::{
-    HEARTBEAT_DATA, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType,
-};
+use app_common::{Kill, accept, autopilot_heartbeat};
 use rf_model::frontend::{self, ArrayFrame, Decoder, LinkCounts, Message};
 use rf_model::{
     ArrayGeometry, Cf32, Direction, IfcId, Noise, Source, SynthConfig, Waveform, synthesize,
 };
-
-struct Kill(Child);
-impl Drop for Kill {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn accept(l: &TcpListener, within: Duration) -> TcpStream {
-    l.set_nonblocking(true).expect("nonblocking");
-    let deadline = Instant::now() + within;
-    loop {
-        match l.accept() {
-            Ok((s, _)) => {
-                s.set_nonblocking(false).expect("blocking");
-                return s;
-            }
-            Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
-            Err(e) => panic!("the companion did not connect: {e}"),
-        }
-    }
-}
 
 fn array_frame(seq: u32, lockstep: bool, nan: bool) -> Vec<u8> {
     let array = ArrayGeometry::default_airframe();
@@ -64,26 +39,6 @@ fn array_frame(seq: u32, lockstep: bool, nan: bool) -> Vec<u8> {
         sent: LinkCounts::default(),
         samples,
     }))
-}
-
-fn autopilot_heartbeat(seq: u8) -> Vec<u8> {
-    let h = MavHeader {
-        system_id: 1,
-        component_id: 1,
-        sequence: seq,
-    };
-    encode_v2(
-        h,
-        &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: 4,
-            mavtype: MavType::MAV_TYPE_QUADROTOR,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-            base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-            system_status: MavState::MAV_STATE_STANDBY,
-            mavlink_version: 3,
-        }),
-        None,
-    )
 }
 
 #[test]

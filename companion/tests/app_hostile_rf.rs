@@ -6,43 +6,18 @@
 //! go on at 1 Hz of frame time, and the refusals are warned about at most once a
 //! second (§6).
 
+mod app_common;
+
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
-use companion::link::encode_v2;
-use mavlink::MavHeader;
-use mavlink::dialects::ardupilotmega::{
-    HEARTBEAT_DATA, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType,
-};
+use app_common::{Kill, accept, autopilot_heartbeat};
 use rf_model::frontend::{self, ArrayFrame, Decoder, LinkCounts, MAGIC, Message, VERSION};
 use rf_model::{ArrayGeometry, Direction, IfcId, Noise, Source, SynthConfig, Waveform, synthesize};
-
-struct Kill(Child);
-impl Drop for Kill {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn accept(l: &TcpListener, within: Duration) -> TcpStream {
-    l.set_nonblocking(true).expect("nonblocking");
-    let deadline = Instant::now() + within;
-    loop {
-        match l.accept() {
-            Ok((s, _)) => {
-                s.set_nonblocking(false).expect("blocking");
-                return s;
-            }
-            Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
-            Err(e) => panic!("the companion did not connect: {e}"),
-        }
-    }
-}
 
 /// A lockstep frame of the default array, 20 ms of frame time per seq.
 fn array_frame(seq: u32, time_us: u64) -> Vec<u8> {
@@ -72,25 +47,6 @@ fn header(kind: u8, len: u32) -> Vec<u8> {
     h.extend_from_slice(&[VERSION, kind, 0, 0]);
     h.extend_from_slice(&len.to_le_bytes());
     h
-}
-
-fn autopilot_heartbeat() -> Vec<u8> {
-    encode_v2(
-        MavHeader {
-            system_id: 1,
-            component_id: 1,
-            sequence: 0,
-        },
-        &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: 4,
-            mavtype: MavType::MAV_TYPE_QUADROTOR,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-            base_mode: MavModeFlag::empty(),
-            system_status: MavState::MAV_STATE_STANDBY,
-            mavlink_version: 3,
-        }),
-        None,
-    )
 }
 
 /// Sends frame `seq` and waits for its acknowledgement; the wall time it took.
@@ -185,7 +141,7 @@ fn hostile_rf_bytes_cost_only_themselves_and_heartbeats_go_on() {
     let mut child = Kill(child);
     let mut ap_sock = accept(&ap, Duration::from_secs(10));
     let mut rf_sock = accept(&rf, Duration::from_secs(10));
-    ap_sock.write_all(&autopilot_heartbeat()).expect("write");
+    ap_sock.write_all(&autopilot_heartbeat(0)).expect("write");
     let beats = Arc::new(AtomicUsize::new(0));
     {
         let s = ap_sock.try_clone().expect("clone");

@@ -3,41 +3,20 @@
 //! the restarted companion is refused, because each stream's last timestamp was
 //! persisted beside the params file (issue 12 §3).
 
+mod app_common;
+
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use app_common::{Kill, accept, autopilot_heartbeat};
 use companion::link::{Parser, Signer, SigningKey, encode_v2};
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{
-    HEARTBEAT_DATA, MavAutopilot, MavMessage, MavModeFlag, MavParamType, MavState, MavType,
-    PARAM_REQUEST_READ_DATA, PARAM_SET_DATA,
+    MavMessage, MavParamType, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA,
 };
-
-struct Kill(Child);
-impl Drop for Kill {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn accept(l: &TcpListener, within: Duration) -> TcpStream {
-    l.set_nonblocking(true).expect("nonblocking");
-    let deadline = Instant::now() + within;
-    loop {
-        match l.accept() {
-            Ok((s, _)) => {
-                s.set_nonblocking(false).expect("blocking");
-                return s;
-            }
-            Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
-            Err(e) => panic!("the companion did not connect: {e}"),
-        }
-    }
-}
 
 fn key() -> SigningKey {
     SigningKey::from_passphrase("replay-test")
@@ -84,25 +63,6 @@ fn read_ofs_x(signer: &mut Signer, seq: u8) -> Vec<u8> {
     )
 }
 
-fn autopilot_heartbeat() -> Vec<u8> {
-    encode_v2(
-        MavHeader {
-            system_id: 1,
-            component_id: 1,
-            sequence: 0,
-        },
-        &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: 4,
-            mavtype: MavType::MAV_TYPE_QUADROTOR,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-            base_mode: MavModeFlag::empty(),
-            system_status: MavState::MAV_STATE_STANDBY,
-            mavlink_version: 3,
-        }),
-        None,
-    )
-}
-
 struct Run {
     _child: Kill,
     _ap: TcpStream,
@@ -129,7 +89,7 @@ fn start(dir: &Path, log: &str) -> Run {
         .expect("start companion");
     let child = Kill(child);
     let mut ap_sock = accept(&ap, Duration::from_secs(10));
-    ap_sock.write_all(&autopilot_heartbeat()).expect("write");
+    ap_sock.write_all(&autopilot_heartbeat(0)).expect("write");
     let radio = accept(&radio, Duration::from_secs(10));
     radio
         .set_read_timeout(Some(Duration::from_millis(100)))
