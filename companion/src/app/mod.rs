@@ -1024,6 +1024,12 @@ impl App {
                 sent_setpoint,
             );
         }
+        self.ack_lockstep(&frame);
+    }
+
+    /// Acknowledges a lockstep frame with the MAVLink frames written since the
+    /// connection began, so the simulator can go on.
+    fn ack_lockstep(&self, frame: &ArrayFrame) {
         if frame.lockstep
             && let Some(rf) = &self.rf
         {
@@ -1054,18 +1060,7 @@ impl App {
                 frame.seq, self.drops.rf_time_refused
             );
         }
-        if frame.lockstep
-            && let Some(rf) = &self.rf
-        {
-            let sent = LinkCounts {
-                autopilot: self.ap.stats().written_this_epoch,
-                radio: self
-                    .radio
-                    .as_ref()
-                    .map_or(0, |r| r.stats().written_this_epoch),
-            };
-            rf.send_ack(frame.seq, sent);
-        }
+        self.ack_lockstep(frame);
     }
 
     fn write_telemetry(

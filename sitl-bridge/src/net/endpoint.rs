@@ -378,23 +378,10 @@ impl Port {
             tokio::select! {
                 // An error (e.g. ICMP port unreachable while nobody listens at
                 // `dest`) is no frame.
-                got = sock.recv_from(&mut buf) => if let Ok((n, _from)) = got {
-                    decoder.push(&buf[..n]);
-                    while let Some(frame) = decoder.next_frame() {
-                        let ev = PortEvent::Frame { vehicle: self.vehicle, chan: self.chan, frame: Box::new(frame) };
-                        if self.events.send(ev).is_err() {
-                            return;
-                        }
-                    }
-                    let bad = decoder.stats().bad_payload;
-                    if bad > undecodable {
-                        let _ = self.events.send(PortEvent::Undecodable {
-                            vehicle: self.vehicle,
-                            chan: self.chan,
-                            count: bad - undecodable,
-                        });
-                        undecodable = bad;
-                    }
+                got = sock.recv_from(&mut buf) => if let Ok((n, _from)) = got
+                    && !self.forward(&mut decoder, &buf[..n], &mut undecodable)
+                {
+                    return;
                 },
                 msg = rx.recv() => match msg {
                     // Nobody listening is not an error: the datagram is lost.
@@ -404,6 +391,33 @@ impl Port {
                 _ = self.shutdown.changed() => return,
             }
         }
+    }
+
+    /// Decodes received `bytes` and hands every frame to the world, then reports
+    /// frames that framed but did not decode since the last report
+    /// (`undecodable`: the count reported so far). False once the world is gone.
+    fn forward(&self, decoder: &mut FrameDecoder, bytes: &[u8], undecodable: &mut u64) -> bool {
+        decoder.push(bytes);
+        while let Some(frame) = decoder.next_frame() {
+            let ev = PortEvent::Frame {
+                vehicle: self.vehicle,
+                chan: self.chan,
+                frame: Box::new(frame),
+            };
+            if self.events.send(ev).is_err() {
+                return false;
+            }
+        }
+        let bad = decoder.stats().bad_payload;
+        if bad > *undecodable {
+            let _ = self.events.send(PortEvent::Undecodable {
+                vehicle: self.vehicle,
+                chan: self.chan,
+                count: bad - *undecodable,
+            });
+            *undecodable = bad;
+        }
+        true
     }
 
     async fn session(
@@ -431,22 +445,7 @@ impl Port {
                 n = rd.read(&mut buf) => match n {
                     Ok(0) | Err(_) => break SessionEnd::ClientGone,
                     Ok(n) => {
-                        decoder.push(&buf[..n]);
-                        while let Some(frame) = decoder.next_frame() {
-                            let ev = PortEvent::Frame { vehicle: self.vehicle, chan: self.chan, frame: Box::new(frame) };
-                            if self.events.send(ev).is_err() {
-                                break;
-                            }
-                        }
-                        let bad = decoder.stats().bad_payload;
-                        if bad > undecodable {
-                            let _ = self.events.send(PortEvent::Undecodable {
-                                vehicle: self.vehicle,
-                                chan: self.chan,
-                                count: bad - undecodable,
-                            });
-                            undecodable = bad;
-                        }
+                        self.forward(&mut decoder, &buf[..n], &mut undecodable);
                     }
                 },
                 msg = rx.recv() => match msg {
