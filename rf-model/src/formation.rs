@@ -82,7 +82,8 @@ impl SlotHeading {
 
     /// The formation heading (deg, unwrapped like the input) and its rate (deg/s)
     /// after `dt_s`, for a leader at unwrapped heading `leader_deg` turning at
-    /// `leader_rate_dps`. Non-finite input leaves the state as it was.
+    /// `leader_rate_dps`. A non-finite heading leaves the state as it was; a
+    /// non-finite rate counts as 0 (no feed-forward).
     pub fn step(&mut self, leader_deg: f64, leader_rate_dps: f64, dt_s: f64) -> (f64, f64) {
         let leader_rate = if leader_rate_dps.is_finite() {
             leader_rate_dps
