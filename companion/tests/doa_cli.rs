@@ -49,6 +49,20 @@ fn companion() -> Command {
     Command::new(env!("CARGO_BIN_EXE_companion"))
 }
 
+/// The JSON lines of a `companion doa --json` that succeeded.
+fn json_lines(out: &std::process::Output) -> Vec<serde_json::Value> {
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    std::str::from_utf8(&out.stdout)
+        .expect("utf-8")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("each line is one JSON object"))
+        .collect()
+}
+
 fn airframe() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/airframes/default.toml")
 }
@@ -74,16 +88,7 @@ fn doa_json_finds_case1_and_names_the_leader() {
         ])
         .output()
         .expect("run companion");
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8(out.stdout).expect("utf-8");
-    let lines: Vec<serde_json::Value> = text
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("each line is one JSON object"))
-        .collect();
+    let lines = json_lines(&out);
     assert_eq!(lines.len(), 8, "one line per block of 256 snapshots");
     let truth = [45.0, 60.0, 150.0];
     for (i, line) in lines.iter().enumerate() {
@@ -269,16 +274,7 @@ fn doa_json_names_the_leader_among_twenty_beacons() {
         .args(["--block", "256", "--ifc", "2.6", "--json"])
         .output()
         .expect("run companion");
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8(out.stdout).expect("utf-8");
-    let lines: Vec<serde_json::Value> = text
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("each line is one JSON object"))
-        .collect();
+    let lines = json_lines(&out);
     assert_eq!(lines.len(), 8);
     for (i, line) in lines.iter().enumerate() {
         let l = &line["leader"];

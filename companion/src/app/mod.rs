@@ -818,7 +818,8 @@ impl App {
                 return;
             }
         };
-        if atcc.follow == Some(self.role.own) {
+        let follows_us = atcc.follow == Some(self.role.own);
+        if follows_us {
             self.followers.insert(sysid, now);
         }
         let (sender_s, _) =
@@ -849,7 +850,7 @@ impl App {
             self.guidance.on_atcc(&track, now);
             self.leader_heard_s = Some(now);
             self.leader_airborne = atcc.flags.airborne;
-        } else if atcc.follow == Some(self.role.own) {
+        } else if follows_us {
             self.guidance
                 .on_follower(sysid, atcc.pos, atcc.vel_ned_mps, now);
         } else {

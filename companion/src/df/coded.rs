@@ -574,13 +574,7 @@ impl Manifold {
 
     /// Steering vector and derivatives at (az, el), radians.
     pub fn derivs(&self, az: f64, el: f64) -> SteeringDerivs {
-        let (sa, ca, se, ce) = (az.sin(), az.cos(), el.sin(), el.cos());
-        let u = Vector3::new(ce * ca, ce * sa, -se);
-        let u_a = Vector3::new(-ce * sa, ce * ca, 0.0);
-        let u_e = Vector3::new(-se * ca, -se * sa, -ce);
-        let u_aa = Vector3::new(-ce * ca, -ce * sa, 0.0);
-        let u_ae = Vector3::new(se * sa, -se * ca, 0.0);
-        let u_ee = Vector3::new(-ce * ca, -ce * sa, se);
+        let [u, u_a, u_e, u_aa, u_ae, u_ee] = super::music::unit_derivatives(az, el);
         let m = self.pos.len();
         let j = C64::new(0.0, 1.0);
         let mut out = SteeringDerivs {

@@ -368,13 +368,7 @@ impl Music2d {
 
     /// Fit `h = ‖Esᴴa‖²` with its gradient and Hessian in (az, el) radians.
     fn fit_derivatives(&self, es: &CMatrix, az: f64, el: f64) -> (f64, Vector2<f64>, Matrix2<f64>) {
-        let (sa, ca, se, ce) = (az.sin(), az.cos(), el.sin(), el.cos());
-        let u = Vector3::new(ce * ca, ce * sa, -se);
-        let u_a = Vector3::new(-ce * sa, ce * ca, 0.0);
-        let u_e = Vector3::new(-se * ca, -se * sa, -ce);
-        let u_aa = Vector3::new(-ce * ca, -ce * sa, 0.0);
-        let u_ae = Vector3::new(se * sa, -se * ca, 0.0);
-        let u_ee = Vector3::new(-ce * ca, -ce * sa, se);
+        let [u, u_a, u_e, u_aa, u_ae, u_ee] = unit_derivatives(az, el);
         let k = self.wavenumber;
         let j = C64::new(0.0, 1.0);
         let (mut h, mut g, mut hess) = (0.0, Vector2::zeros(), Matrix2::zeros());
@@ -602,6 +596,21 @@ fn to_direction(x: Vector2<f64>) -> Direction {
 /// `fit = ‖Esᴴa‖²/‖a‖²` in [0, 1] → pseudo-spectrum `1/(1 − fit)` in dB.
 fn fit_to_db(fit: f64) -> f64 {
     -10.0 * (1.0 - fit).max(1e-15).log10()
+}
+
+/// The direction's unit vector (body FRD, docs/conventions.md) at (az, el) radians
+/// and its derivatives: `[u, ∂u/∂az, ∂u/∂el, ∂²u/∂az², ∂²u/∂az∂el, ∂²u/∂el²]`, for
+/// the Newton steps of the MUSIC peak and of the code-aided ML refinement.
+pub(crate) fn unit_derivatives(az: f64, el: f64) -> [Vector3<f64>; 6] {
+    let (sa, ca, se, ce) = (az.sin(), az.cos(), el.sin(), el.cos());
+    [
+        Vector3::new(ce * ca, ce * sa, -se),
+        Vector3::new(-ce * sa, ce * ca, 0.0),
+        Vector3::new(-se * ca, -se * sa, -ce),
+        Vector3::new(-ce * ca, -ce * sa, 0.0),
+        Vector3::new(se * sa, -se * ca, 0.0),
+        Vector3::new(-ce * ca, -ce * sa, se),
+    ]
 }
 
 #[cfg(test)]

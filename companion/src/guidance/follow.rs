@@ -247,6 +247,7 @@ impl Guidance {
             self.consistency = None;
             self.rejected_s = None;
         }
+        self.slot.retune(cfg.offset.as_array(), cfg.slot_accel_mss);
         self.cfg = cfg;
     }
 
@@ -973,8 +974,6 @@ impl Guidance {
     /// the leader's (unwrapped) heading `target_deg` through the slot's limiter
     /// (rf_model::formation), which the bridge's report judges against too.
     fn slot_heading(&mut self, target_deg: f64, leader_rate_dps: f64, now_s: f64) -> (f64, f64) {
-        self.slot
-            .retune(self.cfg.offset.as_array(), self.cfg.slot_accel_mss);
         let dt = self.slot_t_s.map_or(0.0, |t| now_s - t);
         self.slot_t_s = Some(now_s);
         self.slot.step(target_deg, leader_rate_dps, dt)
