@@ -7,8 +7,10 @@
 //! beacon power in dBm as an i8; bits 48–63 are zero (ignored on reception, for
 //! later additions).
 
-use mavlink::dialects::ardupilotmega::FOLLOW_TARGET_DATA;
-use nalgebra::Vector3;
+use mavlink::dialects::ardupilotmega::{
+    FOLLOW_TARGET_DATA, LOCAL_POSITION_NED_COV_DATA, MavEstimatorType,
+};
+use nalgebra::{Matrix3, Vector3};
 use rf_model::geo::GeoPoint;
 use rf_model::{IfcError, IfcId};
 
@@ -308,6 +310,141 @@ impl Atcc {
     }
 }
 
+/// A follower's position relative to its leader as its array measured it (the
+/// fused relative vector of docs/guidance.md §A), broadcast after each ATCC in a
+/// stock LOCAL_POSITION_NED_COV (id 64) whose local frame has its origin at the
+/// sender's leader (the one its ATCC names) and NED axes: x, y, z the sender's
+/// position from the leader, vx, vy, vz its velocity relative to the leader's, the
+/// covariance's position block (indices 0, 1, 2, 9, 10, 17 of the upper triangle)
+/// the position's covariance; the other covariance entries are 0 (not
+/// estimated), acceleration NaN (unknown), estimator type UNKNOWN.
+///
+/// Two followers of one leader hold their relative position this way to the
+/// array's accuracy (centimetres across the line of sight), not to the GPS's
+/// (both receivers' private errors, 0.6 m per axis): that is what keeps 2 m slots
+/// apart in truth (docs/guidance.md §B).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LeaderRelative {
+    /// The sender's position from its leader, NED, m.
+    pub pos_ned_m: Vector3<f64>,
+    /// The sender's velocity relative to its leader's, NED, m/s.
+    pub vel_ned_mps: Vector3<f64>,
+    /// Covariance of `pos_ned_m`, NED, m².
+    pub cov_ned_m2: Matrix3<f64>,
+    /// The stamp of the ATCC it goes with (same time base), ms.
+    pub time_ms: u64,
+}
+
+/// Why a LOCAL_POSITION_NED_COV is not a usable [`LeaderRelative`].
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LeaderRelativeError {
+    /// Position, velocity or covariance not finite.
+    #[error("LOCAL_POSITION_NED_COV from system {sysid}: {field} is not finite")]
+    NotFinite { sysid: u8, field: &'static str },
+    /// Farther than any formation slot, or faster than any vehicle.
+    #[error("LOCAL_POSITION_NED_COV from system {sysid}: {field} {value:.1} is out of range")]
+    OutOfRange {
+        sysid: u8,
+        field: &'static str,
+        value: f64,
+    },
+    /// The covariance is not symmetric positive semi-definite.
+    #[error("LOCAL_POSITION_NED_COV from system {sysid}: the position covariance is not positive")]
+    BadCovariance { sysid: u8 },
+}
+
+/// Farthest a follower's reported position from its leader may be, m.
+const MAX_LEADER_RELATIVE_M: f64 = 1000.0;
+/// Fastest relative velocity taken, m/s.
+const MAX_RELATIVE_SPEED_MPS: f64 = 100.0;
+/// Position-block indices of the 9 × 9 upper triangle, row-major: xx, xy, xz, yy,
+/// yz, zz.
+const COV_INDEX: [usize; 6] = [0, 1, 2, 9, 10, 17];
+
+impl LeaderRelative {
+    /// The LOCAL_POSITION_NED_COV carrying it.
+    pub fn to_local_position_ned_cov(&self) -> LOCAL_POSITION_NED_COV_DATA {
+        let f = |v: f64| if v.is_finite() { v as f32 } else { 0.0 };
+        let c = &self.cov_ned_m2;
+        let mut covariance = [0.0f32; 45];
+        let entries = [
+            c[(0, 0)],
+            c[(0, 1)],
+            c[(0, 2)],
+            c[(1, 1)],
+            c[(1, 2)],
+            c[(2, 2)],
+        ];
+        for (i, v) in COV_INDEX.iter().zip(entries) {
+            covariance[*i] = f(v);
+        }
+        LOCAL_POSITION_NED_COV_DATA {
+            time_usec: self.time_ms.saturating_mul(1000),
+            x: f(self.pos_ned_m.x),
+            y: f(self.pos_ned_m.y),
+            z: f(self.pos_ned_m.z),
+            vx: f(self.vel_ned_mps.x),
+            vy: f(self.vel_ned_mps.y),
+            vz: f(self.vel_ned_mps.z),
+            ax: f32::NAN,
+            ay: f32::NAN,
+            az: f32::NAN,
+            covariance,
+            estimator_type: MavEstimatorType::MAV_ESTIMATOR_TYPE_UNKNOWN,
+        }
+    }
+
+    /// From a LOCAL_POSITION_NED_COV of system `sysid`, checked.
+    pub fn from_local_position_ned_cov(
+        sysid: u8,
+        m: &LOCAL_POSITION_NED_COV_DATA,
+    ) -> Result<Self, LeaderRelativeError> {
+        let v3 = |a: f32, b: f32, c: f32| Vector3::new(f64::from(a), f64::from(b), f64::from(c));
+        let pos = v3(m.x, m.y, m.z);
+        let vel = v3(m.vx, m.vy, m.vz);
+        let cov_at = |i: usize| f64::from(m.covariance[COV_INDEX[i]]);
+        #[rustfmt::skip]
+        let cov = Matrix3::new(
+            cov_at(0), cov_at(1), cov_at(2),
+            cov_at(1), cov_at(3), cov_at(4),
+            cov_at(2), cov_at(4), cov_at(5),
+        );
+        for (field, ok) in [
+            ("position", pos.iter().all(|v| v.is_finite())),
+            ("velocity", vel.iter().all(|v| v.is_finite())),
+            ("covariance", cov.iter().all(|v| v.is_finite())),
+        ] {
+            if !ok {
+                return Err(LeaderRelativeError::NotFinite { sysid, field });
+            }
+        }
+        if pos.norm() > MAX_LEADER_RELATIVE_M {
+            return Err(LeaderRelativeError::OutOfRange {
+                sysid,
+                field: "position",
+                value: pos.norm(),
+            });
+        }
+        if vel.norm() > MAX_RELATIVE_SPEED_MPS {
+            return Err(LeaderRelativeError::OutOfRange {
+                sysid,
+                field: "velocity",
+                value: vel.norm(),
+            });
+        }
+        // Positive definite (a zero covariance claims certainty no array has).
+        if cov.cholesky().is_none() {
+            return Err(LeaderRelativeError::BadCovariance { sysid });
+        }
+        Ok(Self {
+            pos_ned_m: pos,
+            vel_ned_mps: vel,
+            cov_ned_m2: cov,
+            time_ms: m.time_usec / 1000,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -466,5 +603,52 @@ mod tests {
         let a = Atcc::from_follow_target(3, &m).expect("valid");
         assert_eq!(a.yaw_deg(), None);
         assert!((a.leader_track(0.0).yaw_deg - 270.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_leader_relative_position_round_trips_and_bad_ones_are_refused() {
+        #[rustfmt::skip]
+        let cov = Matrix3::new(
+            0.09, 0.01, 0.0,
+            0.01, 0.04, 0.002,
+            0.0, 0.002, 0.25,
+        );
+        let rel = LeaderRelative {
+            pos_ned_m: Vector3::new(-3.0, 1.0, 0.25),
+            vel_ned_mps: Vector3::new(0.5, -0.25, 0.0),
+            cov_ned_m2: cov,
+            time_ms: 123_456,
+        };
+        let m = rel.to_local_position_ned_cov();
+        assert_eq!(m.time_usec, 123_456_000);
+        assert!(m.ax.is_nan(), "acceleration goes out unknown");
+        let back = LeaderRelative::from_local_position_ned_cov(4, &m).expect("valid");
+        assert_eq!(back.time_ms, rel.time_ms);
+        assert!((back.pos_ned_m - rel.pos_ned_m).norm() < 1e-6);
+        assert!((back.vel_ned_mps - rel.vel_ned_mps).norm() < 1e-6);
+        assert!((back.cov_ned_m2 - cov).norm() < 1e-7);
+
+        let mut bad = m.clone();
+        bad.y = f32::NAN;
+        assert_eq!(
+            LeaderRelative::from_local_position_ned_cov(4, &bad),
+            Err(LeaderRelativeError::NotFinite {
+                sysid: 4,
+                field: "position"
+            })
+        );
+        let mut bad = m.clone();
+        bad.x = 5000.0;
+        let e = LeaderRelative::from_local_position_ned_cov(4, &bad).unwrap_err();
+        assert!(
+            e.to_string().contains("position 5000.0 is out of range"),
+            "{e}"
+        );
+        let mut bad = m.clone();
+        bad.covariance = [0.0; 45];
+        assert_eq!(
+            LeaderRelative::from_local_position_ned_cov(4, &bad),
+            Err(LeaderRelativeError::BadCovariance { sysid: 4 })
+        );
     }
 }

@@ -181,6 +181,7 @@ pub fn run(
 fn estimator_name(e: Estimator) -> &'static str {
     match e {
         Estimator::CodeAided => "code-aided",
+        Estimator::CodeAidedTwoRay => "code-aided-two-ray",
         Estimator::Music => "music",
     }
 }

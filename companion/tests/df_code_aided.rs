@@ -249,3 +249,89 @@ fn paper_ula_with_six_beacons_measures_the_leaders_cone_angle() {
     );
     assert!(frac >= 0.90, "{:.1} %", 100.0 * frac);
 }
+
+/// Over flat ground every beacon arrives twice (rf_model::synth's two-ray model):
+/// the leader at the follower's height 10–50 m away, 15 m above average ground
+/// (ε_r 15, σ 0.005 S/m, vertical elements), with five other beacons at random
+/// directions and ranges. One plane wave fitted to the leader's signature put its
+/// elevation 1–8° off, the sign and size set by the two paths' phase difference
+/// (the default array has 6 cm of vertical aperture), while its Fisher σ said
+/// 0.04°; the two-path fit (df::ground) must find it within 0.5° RMS and say how
+/// well it did (reported σ within 0.5–2× the error's RMS over the frames).
+/// 40 frames per range, seeds 50 000 + frame.
+#[test]
+fn the_ground_reflection_is_fitted_as_a_second_path() {
+    use rf_model::synth::{GroundReflection, Polarization, Reflectivity};
+    let array = ArrayGeometry::default_airframe();
+    let ground = GroundReflection {
+        array_height_m: 15.0,
+        reflectivity: Reflectivity::Fresnel {
+            rel_permittivity: 15.0,
+            conductivity_s_per_m: 0.005,
+            polarization: Polarization::Vertical,
+        },
+    };
+    let leader_id = IfcId::new(1, 0).expect("valid");
+    for range_m in [10.0, 20.0, 30.0, 40.0, 50.0] {
+        let (mut sq_el, mut sq_az, mut sq_std, mut two_ray) = (0.0, 0.0, 0.0, 0);
+        let frames = 40;
+        for f in 0..frames {
+            let mut rng = ChaCha8Rng::seed_from_u64(50_000 + f);
+            let truth = Direction::new(rng.random_range(0.0..360.0), 0.0);
+            let mut sources = vec![Source {
+                range_m: Some(range_m),
+                ..Source::new(truth, 20.0, Waveform::Ifc { id: leader_id })
+            }];
+            for g in 1..=5u8 {
+                let dir =
+                    Direction::new(rng.random_range(0.0..360.0), rng.random_range(-10.0..10.0));
+                sources.push(Source {
+                    range_m: Some(rng.random_range(5.0..60.0)),
+                    ..Source::new(
+                        dir,
+                        rng.random_range(5.0..25.0),
+                        Waveform::Ifc {
+                            id: IfcId::new(2, g).expect("valid"),
+                        },
+                    )
+                });
+            }
+            let cfg = SynthConfig {
+                ground: Some(ground),
+                ..SynthConfig::new(2.0e6, 1.0e6, Noise::PowerDbm(0.0))
+            };
+            let phases = draw_phases(sources.len(), &mut rng);
+            let x = synthesize_block(&array, &sources, &phases, &cfg, 0, K, &mut rng)
+                .expect("synthesis");
+            let config = DfConfig {
+                expected_ifc: Some(leader_id),
+                samples_per_chip: 2.0,
+                ..DfConfig::default()
+            };
+            let mut df = DfPipeline::new(&array, config).expect("pipeline");
+            let l = df.process(&x).expect("frame").leader.expect("leader named");
+            if l.estimator == Estimator::CodeAidedTwoRay {
+                two_ray += 1;
+            }
+            sq_el += (l.dir.el_deg - truth.el_deg).powi(2);
+            sq_az += wrap_deg_180(l.dir.az_deg - truth.az_deg).powi(2);
+            sq_std += l.el_std_deg.powi(2);
+        }
+        let n = frames as f64;
+        let (rms_el, rms_az, std_el) =
+            ((sq_el / n).sqrt(), (sq_az / n).sqrt(), (sq_std / n).sqrt());
+        println!(
+            "{range_m} m: el RMSE {rms_el:.3}°, az RMSE {rms_az:.3}°, reported el σ {std_el:.3}°, two-ray in {two_ray}/{frames}"
+        );
+        assert!(rms_el <= 0.5, "{range_m} m: elevation RMSE {rms_el}°");
+        assert!(rms_az <= 0.5, "{range_m} m: azimuth RMSE {rms_az}°");
+        assert!(
+            std_el >= 0.5 * rms_el && std_el <= 2.0 * rms_el.max(0.02),
+            "{range_m} m: reported σ {std_el}° against an RMSE of {rms_el}°"
+        );
+        assert!(
+            two_ray * 10 >= frames * 9,
+            "{range_m} m: two-ray in {two_ray}/{frames}"
+        );
+    }
+}

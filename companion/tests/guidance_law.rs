@@ -3,12 +3,13 @@
 //! autopilot tracks the setpoint in its own (biased) GPS frame. Errors are measured
 //! on the simulated truth, as a user of the formation would.
 
+use companion::atcc::LeaderRelative;
 use companion::guidance::frames::free_space_rx_dbm;
 use companion::guidance::{
     DoaFix, FollowState, FsAction, Guidance, GuidanceConfig, GuidanceMode, LeaderTrack, Offset,
     OwnState, RelSource, Setpoint,
 };
-use nalgebra::{Rotation3, Vector3};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rf_model::Direction;
@@ -758,6 +759,142 @@ fn a_leader_does_not_move_for_its_own_follower() {
     assert!(
         (p - close).norm() >= 1.0 - 1e-6,
         "the emergency bubble holds: {p}"
+    );
+}
+
+/// Hovering 3 m behind a leader that the array sees where its GPS puts it, for
+/// 2 s: a follower whose fused relative vector is fresh and consistent.
+fn following_on_the_array(cfg: GuidanceConfig) -> Guidance {
+    let mut g = Guidance::new(cfg);
+    for k in 0..=40 {
+        let t = k as f64 * 0.05;
+        if k % 4 == 0 {
+            let mut tr = track(t, 20.0);
+            tr.vel_ned_mps = Vector3::zeros();
+            g.on_atcc(&tr, t);
+        }
+        let own = own_at(17.0, t);
+        g.on_doa(Some(fix_towards(Vector3::new(3.0, 0.0, 0.0), t)), &own, t);
+        g.update(&own, t);
+    }
+    g
+}
+
+#[test]
+fn siblings_are_kept_apart_by_their_arrays_not_by_their_gps() {
+    // Two followers of one leader, 3 m behind it. The sibling's GPS and its array
+    // disagree by 1.4 m (both receivers' private errors are 0.6 m per axis): the
+    // guard must believe the arrays, which measure both from the same leader.
+    let frame = LocalFrame::new(HOME);
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, 0.0),
+        min_separation_m: 1.5,
+        ..GuidanceConfig::default()
+    };
+    let t = 2.0;
+    let own = own_at(17.0, t);
+    let slot = Vector3::new(17.0, 0.0, -10.0);
+    let rel = |east_m: f64| LeaderRelative {
+        pos_ned_m: Vector3::new(-3.0, east_m, 0.0),
+        vel_ned_mps: Vector3::zeros(),
+        cov_ned_m2: Matrix3::from_diagonal_element(0.1f64.powi(2)),
+        time_ms: 0,
+    };
+    let mut g = following_on_the_array(cfg);
+    let mine = g.leader_relative(t).expect("flying on the array");
+    assert!(
+        (mine.pos_ned_m - Vector3::new(-3.0, 0.0, 0.0)).norm() < 0.05,
+        "{mine:?}"
+    );
+
+    // Its GPS says 2.6 m east (outside 1.5 m + the GPS σ), its array 1.2 m.
+    let gps = Vector3::new(17.0, 2.6, -10.0);
+    g.on_sibling(7, frame.geo_of(&gps), Vector3::zeros(), t);
+    let p = ned(&g.update(&own, t).setpoint.expect("following"));
+    assert!(
+        (p - slot).norm() < 1e-3,
+        "by the GPS alone nobody is near: {p}"
+    );
+    g.on_neighbour_relative(7, rel(1.2), t);
+    let p = ned(&g.update(&own, t).setpoint.expect("following"));
+    let truth = Vector3::new(17.0, 1.2, -10.0);
+    assert!(
+        (p - truth).norm() >= 1.5 && p.y < 0.0,
+        "pushed west, clear of where the arrays put it: {p}"
+    );
+    assert!(g.counters().separation_relative > 0);
+
+    // Its GPS says 1.2 m (inside 1.5 m + σ), its array 2.0 m: a slot 2 m away is
+    // flown as drawn, not pushed by a GPS error.
+    let mut g = following_on_the_array(cfg);
+    let gps = Vector3::new(17.0, 1.2, -10.0);
+    g.on_sibling(7, frame.geo_of(&gps), Vector3::zeros(), t);
+    let p = ned(&g.update(&own, t).setpoint.expect("following"));
+    assert!((p - slot).norm() > 0.3, "the GPS alone pushes: {p}");
+    g.on_neighbour_relative(7, rel(2.0), t);
+    let p = ned(&g.update(&own, t).setpoint.expect("following"));
+    assert!((p - slot).norm() < 1e-3, "the arrays say 2 m: no push: {p}");
+
+    // A vehicle that does not follow our leader is placed by its GPS, report or not.
+    let mut g = following_on_the_array(cfg);
+    g.on_neighbour(
+        7,
+        frame.geo_of(&Vector3::new(17.0, 2.6, -10.0)),
+        Vector3::zeros(),
+        t,
+    );
+    g.on_neighbour_relative(7, rel(1.2), t);
+    let p = ned(&g.update(&own, t).setpoint.expect("following"));
+    assert!((p - slot).norm() < 1e-3, "{p}");
+
+    // A stale report (older than FOLL_DOA_AGE) falls back to the GPS.
+    let mut g = following_on_the_array(cfg);
+    g.on_sibling(
+        7,
+        frame.geo_of(&Vector3::new(17.0, 2.6, -10.0)),
+        Vector3::zeros(),
+        t,
+    );
+    g.on_neighbour_relative(7, rel(1.2), t - 1.0);
+    let p = ned(&g.update(&own, t).setpoint.expect("following"));
+    assert!((p - slot).norm() < 1e-3, "{p}");
+}
+
+#[test]
+fn our_followers_are_placed_by_their_arrays() {
+    // Our follower's GPS says 3 m behind us; its array, 0.8 m: inside the
+    // emergency bubble (half of 2 m), so we move.
+    let frame = LocalFrame::new(HOME);
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, 0.0),
+        min_separation_m: 2.0,
+        ..GuidanceConfig::default()
+    };
+    let t = 2.0;
+    let own = own_at(17.0, t);
+    let mut g = following_on_the_array(cfg);
+    g.on_follower(
+        9,
+        frame.geo_of(&Vector3::new(14.0, 0.0, -10.0)),
+        Vector3::zeros(),
+        t,
+    );
+    let p = ned(&g.update(&own, t).setpoint.expect("following"));
+    assert!((p - Vector3::new(17.0, 0.0, -10.0)).norm() < 1e-3, "{p}");
+    g.on_neighbour_relative(
+        9,
+        LeaderRelative {
+            pos_ned_m: Vector3::new(-0.8, 0.0, 0.0),
+            vel_ned_mps: Vector3::zeros(),
+            cov_ned_m2: Matrix3::from_diagonal_element(0.05f64.powi(2)),
+            time_ms: 0,
+        },
+        t,
+    );
+    let p = ned(&g.update(&own, t).setpoint.expect("following"));
+    assert!(
+        (p - Vector3::new(16.2, 0.0, -10.0)).norm() >= 1.0 - 1e-6,
+        "out of its bubble: {p}"
     );
 }
 

@@ -38,7 +38,7 @@ use rf_model::geo::GeoPoint;
 use rf_model::{ArrayGeometry, Direction, IfcId};
 use tracing::{debug, error, info, warn};
 
-use crate::atcc::{Atcc, AtccFlags};
+use crate::atcc::{Atcc, AtccFlags, LeaderRelative};
 use crate::config::{COMPANION_COMPID, Config, ConfigError};
 use crate::df::{Criterion, DfConfig, DfPipeline, FrameResult, MusicConfig, SourceCount};
 use crate::guidance::frames::{quaternion_of_euler, rotate_body_to_ned};
@@ -711,6 +711,18 @@ impl App {
             self.on_atcc(sender.0, ft, now);
             return;
         }
+        if let MavMessage::LOCAL_POSITION_NED_COV(m) = &inb.msg {
+            if sender.0 != self.sysid {
+                match LeaderRelative::from_local_position_ned_cov(sender.0, m) {
+                    Ok(rel) => self.guidance.on_neighbour_relative(sender.0, rel, now),
+                    Err(e) => {
+                        self.drops.relative_bad += 1;
+                        debug!("radio: {e}");
+                    }
+                }
+            }
+            return;
+        }
         let mut handled = false;
         if radio::for_companion(&inb.msg, self.sysid, COMPANION_COMPID) {
             handled = self.handle_for_companion(&inb, Via::Radio, now);
@@ -853,6 +865,9 @@ impl App {
         } else if follows_us {
             self.guidance
                 .on_follower(sysid, atcc.pos, atcc.vel_ned_mps, now);
+        } else if atcc.follow.is_some() && atcc.follow == self.role.leader {
+            self.guidance
+                .on_sibling(sysid, atcc.pos, atcc.vel_ned_mps, now);
         } else {
             self.guidance
                 .on_neighbour(sysid, atcc.pos, atcc.vel_ned_mps, now);
@@ -1669,6 +1684,14 @@ impl App {
             time_ms,
         };
         radio.send(&MavMessage::FOLLOW_TARGET(atcc.to_follow_target()));
+        // Our position from the leader as the array measures it, for our
+        // siblings' and our leader's separation guards (atcc::LeaderRelative).
+        if let Some(rel) = self.guidance.leader_relative(now) {
+            let rel = LeaderRelative { time_ms, ..rel };
+            radio.send(&MavMessage::LOCAL_POSITION_NED_COV(
+                rel.to_local_position_ned_cov(),
+            ));
+        }
     }
 
     fn update_beacon(&mut self, _now: f64) {

@@ -26,11 +26,14 @@ pub enum FrameClass {
 /// The only messages a keyed radio takes unsigned (with
 /// `--accept-unsigned-telemetry`): what the companion reads from other vehicles
 /// on the radio (FOLLOW_TARGET, the ATCC; HEARTBEAT, who is on the radio) and the
-/// position telemetry vehicles forward there for ground stations. None of them
-/// carries a target, so none is ever forwarded to the autopilot.
-pub const UNSIGNED_TELEMETRY: [&str; 5] = [
+/// position telemetry vehicles forward there for ground stations, and the
+/// followers' positions from their leaders (LOCAL_POSITION_NED_COV, see
+/// `atcc::LeaderRelative`). None of them carries a target, so none is ever
+/// forwarded to the autopilot.
+pub const UNSIGNED_TELEMETRY: [&str; 6] = [
     "HEARTBEAT",
     "FOLLOW_TARGET",
+    "LOCAL_POSITION_NED_COV",
     "GLOBAL_POSITION_INT",
     "ATTITUDE",
     "SYSTEM_TIME",

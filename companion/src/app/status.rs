@@ -20,6 +20,8 @@ pub struct Drops {
     pub radio_refused: u64,
     /// ATCCs that did not decode (bad tier/group, NaN).
     pub atcc_bad: u64,
+    /// Leader-relative positions (LOCAL_POSITION_NED_COV) that did not decode.
+    pub relative_bad: u64,
     /// Setpoints not sent because a value was not finite.
     pub setpoint_nonfinite: u64,
     /// Setpoints raised to FOLL_TKOFF_ALT above home.
@@ -51,6 +53,7 @@ impl Drops {
             ("radio bad frames", self.radio_bad),
             ("radio refused (signing)", self.radio_refused),
             ("bad ATCC", self.atcc_bad),
+            ("bad leader-relative positions", self.relative_bad),
             ("non-finite setpoints", self.setpoint_nonfinite),
             ("setpoints raised to FOLL_TKOFF_ALT", self.setpoint_floored),
             (

@@ -32,7 +32,7 @@ pub struct LeaderRecord {
     pub ifc: String,
     pub sinr_db: f64,
     pub correlation: f64,
-    /// Which estimator gave the direction (`"code-aided"` or `"music"`).
+    /// Which estimator gave the direction (`"code-aided"`, `"code-aided-two-ray"` or `"music"`).
     pub estimator: Estimator,
     /// The direction's standard deviations from the Fisher information, degrees
     /// (body frame; null when the array cannot see that angle).

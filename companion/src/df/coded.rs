@@ -98,6 +98,9 @@ pub struct LeaderFit {
     pub amplitude: C64,
     /// The winning start was the mirror (az, −el) of the conventional beam's peak.
     pub mirrored: bool,
+    /// The ground image's elevation (deg) when the signature was fitted as two
+    /// paths (see [`super::ground`]), else `None`.
+    pub image_el_deg: Option<f64>,
     /// Interference-plus-noise covariance of the leader (every beacon but it).
     pub r_in: CMatrix,
 }
@@ -288,7 +291,7 @@ impl CodeAided {
                 best = Some((phi, dir, mirrored));
             }
         }
-        let Some((_, dir, mirrored)) = best else {
+        let Some((phi, dir, mirrored)) = best else {
             return Ok(CodeAidedResult {
                 beacons,
                 leader: None,
@@ -297,8 +300,27 @@ impl CodeAided {
 
         // 4. Accuracy, amplitude, the leader's interference-plus-noise covariance.
         let k_eff = 1.0 / fit.g_inv[(li, li)];
-        let (az_std_deg, el_std_deg, amplitude) =
+        let (mut az_std_deg, mut el_std_deg, mut amplitude) =
             fisher_std_deg(&self.manifold, &dir, &h, &q_inv, k_eff);
+        // The ground image as a second path, when it explains the signature better.
+        let sig = super::ground::Signature {
+            h: &h,
+            w: &q_inv,
+            k_eff,
+        };
+        let (dir, image_el_deg) = match super::ground::fit(
+            &self.manifold,
+            sig,
+            &dir,
+            phi.exp(),
+            (el_min_deg, el_max_deg),
+        ) {
+            Some(t) => {
+                (az_std_deg, el_std_deg, amplitude) = (t.az_std_deg, t.el_std_deg, t.amplitude);
+                (t.direct, Some(t.image_el_deg))
+            }
+            None => (dir, None),
+        };
         let zl: CVector = fit.z.column(li).into_owned();
         let kf = C64::new(k as f64, 0.0);
         let r_in = r - (&zl * h.adjoint() + &h * zl.adjoint()) / kf + &h * h.adjoint();
@@ -315,6 +337,7 @@ impl CodeAided {
                 signature: h,
                 amplitude,
                 mirrored,
+                image_el_deg,
                 r_in,
             }),
         })
@@ -570,6 +593,17 @@ impl Manifold {
             phase: geometry.elements.iter().map(|e| e.phase_rad).collect(),
             k: geometry.wavenumber(),
         }
+    }
+
+    /// Steering vector at (az, el), radians.
+    pub fn steering(&self, az: f64, el: f64) -> CVector {
+        let u = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), -el.sin());
+        CVector::from_iterator(
+            self.pos.len(),
+            (0..self.pos.len()).map(|i| {
+                C64::from_polar(self.gain[i], self.k * self.pos[i].dot(&u) + self.phase[i])
+            }),
+        )
     }
 
     /// Steering vector and derivatives at (az, el), radians.

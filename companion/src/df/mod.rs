@@ -27,6 +27,7 @@ pub mod crb;
 pub mod detect;
 pub mod eig;
 pub mod gold;
+pub mod ground;
 pub mod identify;
 pub mod music;
 pub mod mvdr;

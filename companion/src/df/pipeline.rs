@@ -74,6 +74,9 @@ impl Default for DfConfig {
 pub enum Estimator {
     /// The known-waveform ML estimate from the beacon's code (`"code-aided"`).
     CodeAided,
+    /// The same with the beacon's ground reflection fitted as a second path
+    /// (`"code-aided-two-ray"`, see `df::ground`).
+    CodeAidedTwoRay,
     /// A 2-D MUSIC peak (`"music"`).
     Music,
 }
@@ -331,6 +334,11 @@ impl DfPipeline {
         let Some(fit) = res.leader else {
             return Ok((None, res.beacons, None));
         };
+        let estimator = if fit.image_el_deg.is_some() {
+            Estimator::CodeAidedTwoRay
+        } else {
+            Estimator::CodeAided
+        };
         let a = self.geometry.steering(&fit.dir);
         let code_power = a.dotc(&fit.signature).norm_sqr() / a.norm_squared().powi(2).max(1e-300);
         let power_dbm = 10.0 * code_power.max(1e-30).log10();
@@ -348,7 +356,7 @@ impl DfPipeline {
         let at = match nearest {
             Some(i) => {
                 sources[i].dir = fit.dir;
-                sources[i].estimator = Estimator::CodeAided;
+                sources[i].estimator = estimator;
                 sources[i].spectrum_db = spectrum_db;
                 i
             }
@@ -361,7 +369,7 @@ impl DfPipeline {
                     at,
                     SourceEstimate {
                         dir: fit.dir,
-                        estimator: Estimator::CodeAided,
+                        estimator,
                         spectrum_db,
                         power_dbm,
                     },
@@ -398,7 +406,7 @@ impl DfPipeline {
             code_power,
             mirrored: fit.mirrored,
             confidence,
-            estimator: Estimator::CodeAided,
+            estimator,
             az_std_deg: fit.az_std_deg,
             el_std_deg: fit.el_std_deg,
         };

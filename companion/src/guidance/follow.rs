@@ -7,6 +7,8 @@ use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use rf_model::formation::SlotHeading;
 use rf_model::geo::{GeoPoint, LocalFrame};
 
+use crate::atcc::LeaderRelative;
+
 use super::frames::{free_space_range_m, heading_to_ned};
 use super::{
     DoaFix, FollowState, FsAction, GuidanceConfig, GuidanceMode, GuidanceOutput, LeaderTrack,
@@ -57,6 +59,9 @@ pub struct GuidanceCounters {
     pub separation_unresolved: u64,
     /// Setpoints whose pushes added up to more than one keep-out, held back to it.
     pub separation_capped: u64,
+    /// Keep-outs placed by a relative measurement (a neighbour's position from our
+    /// common leader, or a follower's from us), not by the two GPS positions.
+    pub separation_relative: u64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -160,8 +165,38 @@ struct Neighbour {
     pos: GeoPoint,
     vel_ned_mps: Vector3<f64>,
     rx_s: f64,
+    kin: Kin,
+}
+
+/// How another vehicle stands to us, from its ATCC.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kin {
+    /// Neither of the below.
+    Other,
     /// It follows us (its ATCC names our code).
-    follows_us: bool,
+    Follower,
+    /// It follows our leader: its position from the leader, measured by its array,
+    /// and ours give the two's relative position to the arrays' accuracy.
+    Sibling,
+}
+
+/// A neighbour's last [`LeaderRelative`] and our clock when it came.
+#[derive(Debug, Clone, Copy)]
+struct RelReport {
+    rel: LeaderRelative,
+    rx_s: f64,
+}
+
+/// The relative vector the last setpoint flew on (array fused), for
+/// [`Guidance::leader_relative`].
+#[derive(Debug, Clone, Copy)]
+struct RelOut {
+    at_s: f64,
+    /// Leader minus own position, NED, m.
+    r_ned_m: Vector3<f64>,
+    cov_ned_m2: Matrix3<f64>,
+    /// Leader minus own velocity, NED, m/s.
+    v_rel_ned_mps: Vector3<f64>,
 }
 
 /// The follower's guidance: feed it messages, ask it for setpoints.
@@ -195,6 +230,8 @@ pub struct Guidance {
     state: FollowState,
     fs_sent: bool,
     neighbours: BTreeMap<u8, Neighbour>,
+    neighbour_rel: BTreeMap<u8, RelReport>,
+    rel_out: Option<RelOut>,
     counters: GuidanceCounters,
 }
 
@@ -225,6 +262,8 @@ impl Guidance {
             state: FollowState::Idle,
             fs_sent: false,
             neighbours: BTreeMap::new(),
+            neighbour_rel: BTreeMap::new(),
+            rel_out: None,
             counters: GuidanceCounters::default(),
         }
     }
@@ -404,7 +443,40 @@ impl Guidance {
 
     /// Another vehicle's position (from its ATCC) for the separation guard.
     pub fn on_neighbour(&mut self, id: u8, pos: GeoPoint, vel_ned_mps: Vector3<f64>, now_s: f64) {
-        self.insert_neighbour(id, pos, vel_ned_mps, false, now_s);
+        self.insert_neighbour(id, pos, vel_ned_mps, Kin::Other, now_s);
+    }
+
+    /// A vehicle that follows our leader reported its position (its ATCC names our
+    /// leader's code). With its [`LeaderRelative`] and our own array fix, its
+    /// keep-out is placed by the two arrays, not by the two GPS positions.
+    pub fn on_sibling(&mut self, id: u8, pos: GeoPoint, vel_ned_mps: Vector3<f64>, now_s: f64) {
+        self.insert_neighbour(id, pos, vel_ned_mps, Kin::Sibling, now_s);
+    }
+
+    /// Another vehicle's position from its leader, as its array measured it (sent
+    /// after its ATCC). Used for a sibling or a follower of ours only.
+    pub fn on_neighbour_relative(&mut self, id: u8, rel: LeaderRelative, now_s: f64) {
+        if now_s.is_finite() {
+            self.neighbour_rel
+                .insert(id, RelReport { rel, rx_s: now_s });
+        }
+    }
+
+    /// Our position from the leader as the array measures it, to broadcast with
+    /// the ATCC: `None` unless the last setpoint flew on a fresh, consistent array
+    /// fix (within FOLL_DOA_AGE), carried to `now_s`.
+    pub fn leader_relative(&self, now_s: f64) -> Option<LeaderRelative> {
+        let o = self.rel_out?;
+        let dt = now_s - o.at_s;
+        if !(0.0..=self.cfg.doa_max_age_s).contains(&dt) {
+            return None;
+        }
+        Some(LeaderRelative {
+            pos_ned_m: -(o.r_ned_m + o.v_rel_ned_mps * dt),
+            vel_ned_mps: -o.v_rel_ned_mps,
+            cov_ned_m2: o.cov_ned_m2,
+            time_ms: 0,
+        })
     }
 
     /// A vehicle that follows us reported its position (its ATCC names our code).
@@ -414,7 +486,7 @@ impl Guidance {
     /// again: a chase. We keep out of half the minimum separation round it only,
     /// an emergency bubble its own guard should never let us near.
     pub fn on_follower(&mut self, id: u8, pos: GeoPoint, vel_ned_mps: Vector3<f64>, now_s: f64) {
-        self.insert_neighbour(id, pos, vel_ned_mps, true, now_s);
+        self.insert_neighbour(id, pos, vel_ned_mps, Kin::Follower, now_s);
     }
 
     fn insert_neighbour(
@@ -422,7 +494,7 @@ impl Guidance {
         id: u8,
         pos: GeoPoint,
         vel_ned_mps: Vector3<f64>,
-        follows_us: bool,
+        kin: Kin,
         now_s: f64,
     ) {
         let finite = [pos.lat_deg, pos.lon_deg, pos.alt_m, now_s]
@@ -436,7 +508,7 @@ impl Guidance {
                     pos,
                     vel_ned_mps,
                     rx_s: now_s,
-                    follows_us,
+                    kin,
                 },
             );
         }
@@ -766,6 +838,7 @@ impl Guidance {
         self.push_own(own);
         let timeout = self.cfg.neighbour_timeout_s;
         self.neighbours.retain(|_, n| now_s - n.rx_s <= timeout);
+        self.neighbour_rel.retain(|_, r| now_s - r.rx_s <= timeout);
         let idle = GuidanceOutput {
             setpoint: None,
             state: FollowState::Idle,
@@ -790,9 +863,34 @@ impl Guidance {
             .flatten()
             .fold(f64::NEG_INFINITY, f64::max);
         let age = now_s - last_seen;
-        let mut obstacles = self.neighbour_obstacles(&frame, now_s);
         let gps_cov = self.position_cov();
         let consistent = self.consistency.is_none_or(|c| c.consistent);
+        let atcc_fresh = self
+            .atcc_heard_s
+            .is_some_and(|t| now_s - t <= self.cfg.follow_timeout_s);
+        // The fused relative vector (leader − own), carried to now, with its
+        // covariance: what the setpoint flies on while the array agrees.
+        let leader_now = self.leader_at(&frame, &leader, now_s);
+        let own_rel = match self.rel {
+            Some(f)
+                if atcc_fresh
+                    && doa_used
+                    && consistent
+                    && now_s - f.at_s <= self.cfg.doa_max_age_s =>
+            {
+                let v_rel = leader_now.vel_ned_mps - own.vel_ned_mps;
+                let dt = self.clamp_extrapolation(now_s - f.fix_time_s);
+                Some(RelOut {
+                    at_s: now_s,
+                    r_ned_m: f.r_ned_m + v_rel * dt,
+                    cov_ned_m2: f.cov_ned_m2,
+                    v_rel_ned_mps: v_rel,
+                })
+            }
+            _ => None,
+        };
+        self.rel_out = own_rel;
+        let mut obstacles = self.neighbour_obstacles(&frame, own_ned, own_rel.as_ref(), now_s);
         let fallback = if doa_used
             && (!consistent
                 || self
@@ -805,35 +903,22 @@ impl Guidance {
         };
 
         let (sp_ned, vel, accel, yaw_deg, err, rel, state) = if age <= self.cfg.follow_timeout_s {
-            let atcc_fresh = self
-                .atcc_heard_s
-                .is_some_and(|t| now_s - t <= self.cfg.follow_timeout_s);
-            let now = self.leader_at(&frame, &leader, now_s);
+            let now = leader_now;
             // The leader's heading unwrapped (the way it turned), extrapolated.
             let unwrapped = self.yaw_unwrapped.map_or(leader.yaw_deg, |(_, u)| u);
             let (leader_ned, leader_vel, leader_accel, target_yaw, yaw_rate_dps, rel, cov) =
                 if atcc_fresh {
                     let target = unwrapped + (now.yaw_deg - leader.yaw_deg);
-                    match self.rel {
-                        Some(f)
-                            if doa_used
-                                && consistent
-                                && now_s - f.at_s <= self.cfg.doa_max_age_s =>
-                        {
-                            // The fused relative vector, carried to now.
-                            let v_rel = now.vel_ned_mps - own.vel_ned_mps;
-                            let dt = self.clamp_extrapolation(now_s - f.fix_time_s);
-                            let ned = own_ned + f.r_ned_m + v_rel * dt;
-                            (
-                                ned,
-                                now.vel_ned_mps,
-                                now.accel_ff_ned_mss,
-                                target,
-                                now.yaw_rate_dps,
-                                RelSource::Doa,
-                                f.cov_ned_m2,
-                            )
-                        }
+                    match own_rel {
+                        Some(o) => (
+                            own_ned + o.r_ned_m,
+                            now.vel_ned_mps,
+                            now.accel_ff_ned_mss,
+                            target,
+                            now.yaw_rate_dps,
+                            RelSource::Doa,
+                            o.cov_ned_m2,
+                        ),
                         _ => {
                             // The remembered correction bridges gaps in the
                             // array's fixes, not fixes it refuses.
@@ -917,7 +1002,7 @@ impl Guidance {
                 ned_m: own_ned,
                 yaw_deg: own.yaw_rad.to_degrees(),
             });
-            let leader_ned = self.leader_at(&frame, &leader, now_s).ned_m;
+            let leader_ned = leader_now.ned_m;
             obstacles.push(Obstacle {
                 ned_m: leader_ned,
                 vel_ned_mps: Vector3::zeros(),
@@ -1109,26 +1194,71 @@ impl Guidance {
         }
     }
 
-    fn neighbour_obstacles(&mut self, frame: &LocalFrame, now_s: f64) -> Vec<Obstacle> {
+    /// Every neighbour as an obstacle: where its ATCC puts it (both GPS errors
+    /// in its covariance), or, for a sibling while both arrays see our leader and
+    /// for a follower of ours, where its [`LeaderRelative`] puts it (the arrays'
+    /// errors only).
+    fn neighbour_obstacles(
+        &mut self,
+        frame: &LocalFrame,
+        own_ned: Vector3<f64>,
+        own_rel: Option<&RelOut>,
+        now_s: f64,
+    ) -> Vec<Obstacle> {
         let latency = self.cfg.link_latency_s;
+        let max_age = self.cfg.doa_max_age_s;
         let cov = self.position_cov();
-        let neighbours: Vec<Neighbour> = self.neighbours.values().copied().collect();
-        neighbours
-            .iter()
-            .map(|n| {
-                let age = now_s - n.rx_s + latency;
-                let dt = self.clamp_extrapolation(age);
-                if dt != age {
-                    self.counters.extrapolation_clamped += 1;
+        let neighbours: Vec<(u8, Neighbour)> =
+            self.neighbours.iter().map(|(id, n)| (*id, *n)).collect();
+        let mut out = Vec::with_capacity(neighbours.len());
+        for (id, n) in neighbours {
+            let gives_way = n.kin == Kin::Follower;
+            // From a relative report: the sender's position from its leader,
+            // carried over its age by its velocity relative to the leader.
+            let relative = self
+                .neighbour_rel
+                .get(&id)
+                .filter(|r| now_s - r.rx_s <= max_age)
+                .copied()
+                .and_then(|r| {
+                    let dt = self.clamp_extrapolation(now_s - r.rx_s + latency);
+                    let from_leader = r.rel.pos_ned_m + r.rel.vel_ned_mps * dt;
+                    match (n.kin, own_rel) {
+                        (Kin::Follower, _) => Some((own_ned + from_leader, r.rel.cov_ned_m2)),
+                        (Kin::Sibling, Some(o)) => Some((
+                            own_ned + o.r_ned_m + from_leader,
+                            o.cov_ned_m2 + r.rel.cov_ned_m2,
+                        )),
+                        _ => None,
+                    }
+                });
+            let obstacle = match relative {
+                Some((ned_m, cov_ned_m2)) => {
+                    self.counters.separation_relative += 1;
+                    Obstacle {
+                        ned_m,
+                        vel_ned_mps: n.vel_ned_mps,
+                        cov_ned_m2,
+                        gives_way,
+                    }
                 }
-                Obstacle {
-                    ned_m: frame.ned_of(&n.pos) + n.vel_ned_mps * dt,
-                    vel_ned_mps: n.vel_ned_mps,
-                    cov_ned_m2: cov,
-                    gives_way: n.follows_us,
+                None => {
+                    let age = now_s - n.rx_s + latency;
+                    let dt = self.clamp_extrapolation(age);
+                    if dt != age {
+                        self.counters.extrapolation_clamped += 1;
+                    }
+                    Obstacle {
+                        ned_m: frame.ned_of(&n.pos) + n.vel_ned_mps * dt,
+                        vel_ned_mps: n.vel_ned_mps,
+                        cov_ned_m2: cov,
+                        gives_way,
+                    }
                 }
-            })
-            .collect()
+            };
+            out.push(obstacle);
+        }
+        out
     }
 
     /// The keep-out radius of `o` seen along the unit vector `n` (from it towards
