@@ -340,7 +340,15 @@ impl DfPipeline {
             Estimator::CodeAided
         };
         let a = self.geometry.steering(&fit.dir);
-        let code_power = a.dotc(&fit.signature).norm_sqr() / a.norm_squared().powi(2).max(1e-300);
+        // The direct path's power: with the ground image fitted, its own amplitude
+        // (the two paths' sum fades by several dB as their phase difference turns,
+        // which a range from the power must not see); else the signature's
+        // projection on the direction.
+        let code_power = if fit.image_el_deg.is_some() {
+            fit.amplitude.norm_sqr()
+        } else {
+            a.dotc(&fit.signature).norm_sqr() / a.norm_squared().powi(2).max(1e-300)
+        };
         let power_dbm = 10.0 * code_power.max(1e-30).log10();
         let nearest = sources
             .iter()
