@@ -37,7 +37,7 @@ use nalgebra::Vector3;
 
 use super::geo::{GeoPoint, ned_from_geo};
 use super::modes::{FlightMode, NavCtx};
-use super::wpnav::Track;
+use super::wpnav::{Takeoff, Track};
 use super::{Autopilot, Outbox};
 use crate::control::{ControlTarget, YawTarget};
 
@@ -46,12 +46,10 @@ use crate::control::{ControlTarget, YawTarget};
 pub(crate) enum GuidedSub {
     /// No target yet: hold the stopping point once airborne.
     None,
-    /// Flying a straight track to a position (also the takeoff climb).
-    Wp {
-        track: Track,
-        takeoff: bool,
-        yaw: Yaw,
-    },
+    /// The takeoff climb (MAV_CMD_NAV_TAKEOFF); holds its altitude once done.
+    Takeoff(Takeoff),
+    /// Flying a straight track to a position.
+    Wp { track: Track, yaw: Yaw },
     /// Position target moving with its velocity, plus feed-forwards.
     PosVelAccel {
         pos_ned_m: Vector3<f64>,
@@ -218,7 +216,7 @@ impl Autopilot {
     }
 
     pub(crate) fn guided_is_taking_off(&self) -> bool {
-        matches!(self.guided.sub, GuidedSub::Wp { takeoff: true, .. })
+        matches!(self.guided.sub, GuidedSub::Takeoff(_))
     }
 
     /// Setpoints refused as invalid since boot.
@@ -241,13 +239,7 @@ impl Autopilot {
         if !alt_m.is_finite() || alt_m <= 0.0 {
             return Err("altitude must be above home");
         }
-        let p = self.sensed.nav.pos_ned_m;
-        let dest = Vector3::new(p.x, p.y, -alt_m);
-        self.guided.sub = GuidedSub::Wp {
-            track: Track::new(p, dest, Vector3::zeros()),
-            takeoff: true,
-            yaw: Some(YawTarget::Hold),
-        };
+        self.guided.sub = GuidedSub::Takeoff(Takeoff::new(&self.sensed.nav.pos_ned_m, alt_m));
         Ok(())
     }
 
@@ -269,7 +261,6 @@ impl Autopilot {
         let stop = ctx.stopping_point();
         self.guided.sub = GuidedSub::Wp {
             track: Track::new(stop, stop, Vector3::zeros()),
-            takeoff: false,
             yaw: None,
         };
     }
@@ -464,7 +455,6 @@ impl Autopilot {
                 };
                 GuidedSub::Wp {
                     track: Track::new(from, p, vel),
-                    takeoff: false,
                     yaw: sp.yaw,
                 }
             }
@@ -488,21 +478,24 @@ impl Autopilot {
                 let stop = ctx.stopping_point();
                 self.guided.sub = GuidedSub::Wp {
                     track: Track::new(stop, stop, zero),
-                    takeoff: false,
                     yaw: None,
                 };
                 (NavCtx::hold(stop, YawTarget::Hold), None)
             }
-            GuidedSub::Wp {
-                track,
-                takeoff,
-                yaw,
-            } => {
-                track.step(ctx.dt, &ctx.lim, &ctx.pos_ned_m);
-                if *takeoff && track.target_at_end() && (track.dest() - ctx.pos_ned_m).norm() < 0.5
-                {
-                    *takeoff = false;
+            GuidedSub::Takeoff(t) => {
+                let t = *t;
+                if t.complete(&ctx.pos_ned_m, &ctx.vel_ned_mps, ctx.lim.speed_up_mps) {
+                    // Hold the takeoff altitude, as ArduCopter's GUIDED does
+                    // once `auto_takeoff` completes.
+                    self.guided.sub = GuidedSub::Wp {
+                        track: Track::new(t.dest(), t.dest(), zero),
+                        yaw: Some(YawTarget::Hold),
+                    };
                 }
+                (t.target(YawTarget::Hold), Some(YawTarget::Hold))
+            }
+            GuidedSub::Wp { track, yaw } => {
+                track.step(ctx.dt, &ctx.lim, &ctx.pos_ned_m);
                 (track.target(yaw.unwrap_or(YawTarget::Hold)), *yaw)
             }
             GuidedSub::PosVelAccel {
@@ -598,6 +591,7 @@ impl Autopilot {
         };
         match self.guided.sub {
             GuidedSub::None => None,
+            GuidedSub::Takeoff(t) => r(Some(t.dest()), None, None),
             GuidedSub::Wp { track, .. } => r(Some(track.dest()), None, None),
             GuidedSub::PosVelAccel {
                 pos_ned_m,
@@ -619,11 +613,7 @@ impl Autopilot {
     /// the velocity-driven ones).
     pub(crate) fn guided_wp_destination(&self) -> Option<Vector3<f64>> {
         match self.guided.sub {
-            GuidedSub::Wp {
-                track,
-                takeoff: false,
-                ..
-            } => Some(track.dest()),
+            GuidedSub::Wp { track, .. } => Some(track.dest()),
             _ => None,
         }
     }

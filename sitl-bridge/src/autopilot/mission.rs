@@ -23,7 +23,7 @@ use nalgebra::Vector3;
 
 use super::geo::{GeoPoint, deg_e7, ned_from_geo};
 use super::modes::{FlightMode, NavCtx, Rtl};
-use super::wpnav::{Lander, Track};
+use super::wpnav::{Lander, Takeoff, Track};
 use super::{Autopilot, Chan, Dest, Outbox, Peer, WireExt, statustext};
 use crate::control::{ControlTarget, YawTarget};
 
@@ -114,7 +114,7 @@ struct Upload {
 enum AutoStep {
     /// The current item has not been started yet.
     Start,
-    Takeoff(Track),
+    Takeoff(Takeoff),
     Waypoint {
         track: Track,
         radius_m: f64,
@@ -752,14 +752,13 @@ impl Autopilot {
                         MavCmd::MAV_CMD_NAV_TAKEOFF => {
                             let alt_m =
                                 f64::from(it.z).max(1.0) + (self.home.alt_m - self.origin.alt_m);
-                            let top = Vector3::new(ctx.pos_ned_m.x, ctx.pos_ned_m.y, -alt_m);
-                            if ctx.pos_ned_m.z <= top.z && !ctx.landed {
+                            if -ctx.pos_ned_m.z >= alt_m && !ctx.landed {
                                 // Already above: nothing to climb.
                                 self.mission.last_dest_ned_m = Some(ctx.pos_ned_m);
                                 self.item_done(seq, out);
                                 continue;
                             }
-                            AutoStep::Takeoff(Track::new(ctx.pos_ned_m, top, Vector3::zeros()))
+                            AutoStep::Takeoff(Takeoff::new(&ctx.pos_ned_m, alt_m))
                         }
                         MavCmd::MAV_CMD_NAV_WAYPOINT => {
                             let dest = self.item_ned(&it, ctx);
@@ -812,11 +811,9 @@ impl Autopilot {
                     // The step starts in the next iteration with a fresh ctx.
                     continue;
                 }
-                AutoStep::Takeoff(ref mut t) => {
-                    t.step(ctx.dt, &ctx.lim, &ctx.pos_ned_m);
+                AutoStep::Takeoff(ref t) => {
                     let target = t.target(yaw);
-                    let done = t.target_at_end() && (t.dest().z - ctx.pos_ned_m.z).abs() < 0.5;
-                    if done {
+                    if t.complete(&ctx.pos_ned_m, &ctx.vel_ned_mps, ctx.lim.speed_up_mps) {
                         self.mission.last_dest_ned_m = Some(t.dest());
                         self.item_done(seq, out);
                         continue;

@@ -3,7 +3,8 @@
 //! WPNAV_ACCEL, cruise at WPNAV_SPEED / WPNAV_SPEED_UP / WPNAV_SPEED_DN,
 //! decelerate to stop at the end). ArduCopter shapes the same path with an
 //! S-curve (jerk-limited); a trapezoid is the simpler stand-in, documented in
-//! the README. Also the landing descent shared by LAND, RTL and AUTO.
+//! the README. Also the landing descent shared by LAND, RTL and AUTO, and the
+//! takeoff climb shared by GUIDED and AUTO.
 
 use nalgebra::Vector3;
 
@@ -121,6 +122,62 @@ impl Track {
         ControlTarget::Position {
             pos_ned_m: self.position(),
             vel_ff_ned_mps: self.dir * self.v_mps,
+            accel_ff_ned_mss: Vector3::zeros(),
+            yaw,
+            limit_total: true,
+        }
+    }
+}
+
+/// A vertical takeoff to a fixed altitude, as ArduCopter's `_AutoTakeoff::run`
+/// (takeoff.cpp) flies it: the position controller is handed the final
+/// altitude with zero velocity (`input_pos_vel_accel_D_m(pos, 0, 0)`) over the
+/// point it took off from, and its own jerk-limited reference (WPNAV_SPEED_UP,
+/// WPNAV_ACCEL_Z, PSC_JERK_Z) shapes the climb and the stop, so the vehicle
+/// does not overshoot. (A track whose target runs ahead at WPNAV_ACCEL and stops
+/// dead leaves the reference, limited to WPNAV_ACCEL_Z, too fast to stop: 1.3 m
+/// over 10 m.)
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Takeoff {
+    dest: Vector3<f64>,
+}
+
+/// Fraction of the climb speed below which a takeoff that has reached its
+/// altitude is complete (ArduCopter's `vel_threshold_fraction`).
+const TAKEOFF_DONE_SPEED_FRACTION: f64 = 0.1;
+/// How close to the takeoff altitude the vehicle must be for the takeoff to be
+/// complete, metres. ArduCopter tests its reference (within the stopping
+/// distance at 10 % of the climb speed, 3 cm at the defaults); the autopilot
+/// here sees the vehicle, which settles the last centimetres slowly.
+const TAKEOFF_DONE_M: f64 = 0.2;
+
+impl Takeoff {
+    /// A climb from `from` to `alt_m` metres up (internal frame: z = −alt).
+    pub(crate) fn new(from: &Vector3<f64>, alt_m: f64) -> Self {
+        Self {
+            dest: Vector3::new(from.x, from.y, -alt_m),
+        }
+    }
+
+    pub(crate) fn dest(&self) -> Vector3<f64> {
+        self.dest
+    }
+
+    /// At the altitude and climbing slower than 10 % of `speed_up_mps`.
+    pub(crate) fn complete(
+        &self,
+        pos_ned_m: &Vector3<f64>,
+        vel_ned_mps: &Vector3<f64>,
+        speed_up_mps: f64,
+    ) -> bool {
+        pos_ned_m.z - self.dest.z < TAKEOFF_DONE_M
+            && -vel_ned_mps.z < TAKEOFF_DONE_SPEED_FRACTION * speed_up_mps
+    }
+
+    pub(crate) fn target(&self, yaw: YawTarget) -> ControlTarget {
+        ControlTarget::Position {
+            pos_ned_m: self.dest,
+            vel_ff_ned_mps: Vector3::zeros(),
             accel_ff_ned_mss: Vector3::zeros(),
             yaw,
             limit_total: true,
