@@ -28,8 +28,8 @@ use rf_model::frontend::BeaconSettings;
 use rf_model::geo::{self, LocalFrame};
 
 use crate::autopilot::{
-    Autopilot, BatteryReading, Chan, EKF_ORIGIN_DELAY_S, GeoPoint, GpsFixKind, GpsReport, Outbox,
-    ParamDef, ParamKind, ParamTable, RxExt, SensorInput, TruthState,
+    Autopilot, BatteryReading, Chan, Dest, EKF_ORIGIN_DELAY_S, GeoPoint, GpsFixKind, GpsReport,
+    Outbox, ParamDef, ParamKind, ParamTable, RxExt, SensorInput, TruthState,
 };
 use crate::control::{ControlParams, ControlTarget, FlightController};
 use crate::net::endpoint::NUM_CHANS;
@@ -631,6 +631,18 @@ impl World {
         let dt = self.dt_s;
         self.env.step(dt);
         let mut scratch = Outbox::new();
+        // Where this step's messages start in each outbox (the caller may
+        // drain less often than it steps).
+        let share = run_autopilot
+            && self
+                .vehicles
+                .iter()
+                .any(|v| v.autopilot.wants_other_positions());
+        let starts: Vec<usize> = if share {
+            outs.iter().map(Outbox::len).collect()
+        } else {
+            Vec::new()
+        };
         for i in 0..self.vehicles.len() {
             if run_autopilot {
                 let out = outs.get_mut(i).unwrap_or(&mut scratch);
@@ -641,7 +653,48 @@ impl World {
             v.motor_cmd = v.controller.update(dt, v.sim.nav(), &v.target);
             v.sim.step(dt, &v.motor_cmd, &self.env);
         }
+        if share {
+            self.share_positions(now_s, outs, &starts);
+        }
         self.steps += 1;
+    }
+
+    /// Hands each vehicle's GLOBAL_POSITION_INT of this step (the one its
+    /// first channel streams) to every other autopilot with FOLL_ENABLE set,
+    /// as if they shared one MAVLink network (ArduPilot SITL followers hear
+    /// their lead through MAVProxy's forwarding). FOLLOW needs nothing else.
+    fn share_positions(&mut self, now_s: f64, outs: &[Outbox], starts: &[usize]) {
+        let reports: Vec<(u8, MavMessage)> = outs
+            .iter()
+            .zip(starts)
+            .zip(&self.vehicles)
+            .filter_map(|((out, &start), v)| {
+                out.iter()
+                    .skip(start)
+                    .find(|(d, m)| {
+                        matches!(d, Dest::Chan(0) | Dest::AllChans)
+                            && matches!(m, MavMessage::GLOBAL_POSITION_INT(_))
+                    })
+                    .map(|(_, m)| (v.autopilot.sysid(), m.clone()))
+            })
+            .collect();
+        let mut scratch = Outbox::new();
+        for v in &mut self.vehicles {
+            if !v.autopilot.wants_other_positions() {
+                continue;
+            }
+            for (sysid, msg) in &reports {
+                if *sysid == v.autopilot.sysid() {
+                    continue;
+                }
+                let header = MavHeader {
+                    system_id: u32::from(*sysid),
+                    component_id: 1,
+                    sequence: 0,
+                };
+                v.autopilot.handle_msg(0, &header, msg, now_s, &mut scratch);
+            }
+        }
     }
 
     fn update_autopilot(&mut self, i: usize, now_s: f64, out: &mut Outbox) {

@@ -282,6 +282,7 @@ impl Autopilot {
         if self.modes.mode == FlightMode::Guided {
             self.guided_enter();
         }
+        self.reset_smart_rtl_path();
         statustext(out, MavSeverity::MAV_SEVERITY_INFO, "Arming motors");
     }
 

@@ -22,8 +22,10 @@
 // real ground stations send them.
 #![allow(deprecated)]
 
+mod circle;
 mod commands;
 mod ekf;
+mod follow;
 mod ftp;
 pub mod geo;
 mod guided;
@@ -31,6 +33,7 @@ mod heartbeat;
 mod mission;
 mod modes;
 pub mod params;
+mod smartrtl;
 mod streams;
 mod wpnav;
 mod yaw;
@@ -396,6 +399,10 @@ pub struct Autopilot {
     cfg: modes::Config,
     modes: modes::ModeState,
     guided: guided::GuidedState,
+    /// FOLLOW's lead vehicle (AP_Follow).
+    follow: follow::FollowState,
+    /// SMART_RTL's recorded path (AP_SmartRTL).
+    srtl_path: smartrtl::SmartRtlPath,
     mission: mission::MissionState,
     ftp: ftp::FtpState,
     param_proto: params::ParamProtocol,
@@ -430,6 +437,8 @@ impl Autopilot {
             cfg: modes::Config::default(),
             modes: modes::ModeState::new(),
             guided: guided::GuidedState::new(),
+            follow: follow::FollowState::default(),
+            srtl_path: smartrtl::SmartRtlPath::default(),
             mission: mission::MissionState::new(),
             ftp: ftp::FtpState::default(),
             param_proto: params::ParamProtocol::new(num_chans),
@@ -465,6 +474,17 @@ impl Autopilot {
     /// values, so the world can pass them to the controller and the simulation.
     pub fn take_param_changes(&mut self) -> Vec<(&'static str, f64)> {
         self.params.take_changes()
+    }
+
+    /// Position reports taken from FOLLOW's lead vehicle since boot.
+    pub fn follow_reports(&self) -> u64 {
+        self.follow.reports
+    }
+
+    /// True when FOLL_ENABLE is set: the autopilot wants the other vehicles'
+    /// GLOBAL_POSITION_INT (see [`Autopilot::handle_msg`]).
+    pub fn wants_other_positions(&self) -> bool {
+        self.param("FOLL_ENABLE") >= 0.5
     }
 
     /// The loaded mission (item 0 is home).
@@ -548,6 +568,8 @@ impl Autopilot {
             MavMessage::FILE_TRANSFER_PROTOCOL(m) => {
                 self.handle_file_transfer(chan, Peer::of(header), m, out)
             }
+            MavMessage::GLOBAL_POSITION_INT(m) => self.follow_handle_global_position(header, m),
+            MavMessage::FOLLOW_TARGET(m) => self.follow_handle_follow_target(header, m),
             _ => {}
         }
     }
@@ -567,6 +589,7 @@ impl Autopilot {
         self.update_mission_protocol(out);
         let target = self.run_mode(dt, out);
         self.last_target = target;
+        self.record_smart_rtl_path(out);
         self.update_landing_disarm(out);
         self.update_param_stream(out);
         self.update_streams(out);

@@ -5,43 +5,62 @@ use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{MavCmd, MavResult, MavSeverity, SET_MODE_DATA};
 use nalgebra::Vector3;
 
+use super::circle::Circle;
+use super::smartrtl::{RecordEvent, SmartRtl};
 use super::wpnav::{LandSpeeds, Lander, Limits, Track};
 use super::yaw::{AutoYawMode, WpYawBehavior};
 use super::{Autopilot, Chan, Outbox, Peer, statustext};
+use crate::control::shaping::sqrt_controller;
 use crate::control::{ControlTarget, YawTarget};
 
 /// ArduCopter flight modes, numbered as ArduCopter's `custom_mode`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FlightMode {
     Stabilize,
+    AltHold,
     Auto,
     Guided,
     Loiter,
     Rtl,
+    Circle,
     Land,
+    PosHold,
     Brake,
+    SmartRtl,
+    Follow,
 }
 
 impl FlightMode {
-    pub const ALL: [FlightMode; 7] = [
+    pub const ALL: [FlightMode; 12] = [
         FlightMode::Stabilize,
+        FlightMode::AltHold,
         FlightMode::Auto,
         FlightMode::Guided,
         FlightMode::Loiter,
         FlightMode::Rtl,
+        FlightMode::Circle,
         FlightMode::Land,
+        FlightMode::PosHold,
         FlightMode::Brake,
+        FlightMode::SmartRtl,
+        FlightMode::Follow,
     ];
 
+    /// ArduCopter's numbers (`ArduCopter/mode.h`, `enum class Number`).
     pub fn custom_mode(self) -> u32 {
         match self {
             FlightMode::Stabilize => 0,
+            FlightMode::AltHold => 2,
             FlightMode::Auto => 3,
             FlightMode::Guided => 4,
             FlightMode::Loiter => 5,
             FlightMode::Rtl => 6,
+            FlightMode::Circle => 7,
             FlightMode::Land => 9,
+            FlightMode::PosHold => 16,
             FlightMode::Brake => 17,
+            FlightMode::SmartRtl => 21,
+            FlightMode::Follow => 23,
         }
     }
 
@@ -53,12 +72,17 @@ impl FlightMode {
     pub fn name(self) -> &'static str {
         match self {
             FlightMode::Stabilize => "STABILIZE",
+            FlightMode::AltHold => "ALT_HOLD",
             FlightMode::Auto => "AUTO",
             FlightMode::Guided => "GUIDED",
             FlightMode::Loiter => "LOITER",
             FlightMode::Rtl => "RTL",
+            FlightMode::Circle => "CIRCLE",
             FlightMode::Land => "LAND",
+            FlightMode::PosHold => "POSHOLD",
             FlightMode::Brake => "BRAKE",
+            FlightMode::SmartRtl => "SMART_RTL",
+            FlightMode::Follow => "FOLLOW",
         }
     }
 
@@ -66,13 +90,20 @@ impl FlightMode {
     pub(crate) fn allows_arming(self) -> bool {
         matches!(
             self,
-            FlightMode::Stabilize | FlightMode::Guided | FlightMode::Loiter
+            FlightMode::Stabilize
+                | FlightMode::AltHold
+                | FlightMode::Guided
+                | FlightMode::Loiter
+                | FlightMode::PosHold
         )
     }
 
     /// ArduCopter's `Mode::requires_GPS`.
     pub(crate) fn requires_position(self) -> bool {
-        !matches!(self, FlightMode::Stabilize | FlightMode::Land)
+        !matches!(
+            self,
+            FlightMode::Stabilize | FlightMode::AltHold | FlightMode::Land
+        )
     }
 }
 
@@ -250,6 +281,10 @@ pub(crate) struct ModeState {
     hold_ned_m: Option<Vector3<f64>>,
     rtl: Option<Rtl>,
     land: Option<Lander>,
+    /// ALT_HOLD's altitude target, metres down.
+    alt_hold_z_m: Option<f64>,
+    circle: Option<Circle>,
+    smart_rtl: Option<SmartRtl>,
     /// DO_CHANGE_SPEED override of the horizontal speed until the next mode change, m/s.
     pub speed_xy_override_mps: Option<f64>,
     pub speed_up_override_mps: Option<f64>,
@@ -268,6 +303,9 @@ impl ModeState {
             hold_ned_m: None,
             rtl: None,
             land: None,
+            alt_hold_z_m: None,
+            circle: None,
+            smart_rtl: None,
             speed_xy_override_mps: None,
             speed_up_override_mps: None,
             speed_dn_override_mps: None,
@@ -284,6 +322,8 @@ pub(crate) enum ModeChangeError {
     RequiresPosition,
     NoMission,
     MissingTakeoff,
+    /// The mode's init refused (ArduCopter's "init failed").
+    InitFailed,
 }
 
 impl ModeChangeError {
@@ -292,6 +332,7 @@ impl ModeChangeError {
             ModeChangeError::RequiresPosition => "requires position",
             ModeChangeError::NoMission => "init failed (no mission)",
             ModeChangeError::MissingTakeoff => "Missing Takeoff Cmd",
+            ModeChangeError::InitFailed => "init failed",
         }
     }
 }
@@ -357,6 +398,20 @@ impl Autopilot {
     /// Changes mode if allowed; on refusal sends ArduCopter's STATUSTEXT and
     /// returns false.
     pub(crate) fn set_mode(&mut self, mode: FlightMode, out: &mut Outbox) -> bool {
+        if mode == FlightMode::Follow && self.param("FOLL_ENABLE") < 0.5 {
+            // `ModeFollow::init`: its own text, then the mode-change failure.
+            statustext(
+                out,
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "Set FOLL_ENABLE = 1",
+            );
+            statustext(
+                out,
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "Mode change to FOLLOW failed: init failed",
+            );
+            return false;
+        }
         if let Err(e) = self.check_mode_change(mode) {
             statustext(
                 out,
@@ -375,6 +430,9 @@ impl Autopilot {
         m.hold_ned_m = None;
         m.rtl = None;
         m.land = None;
+        m.alt_hold_z_m = None;
+        m.circle = None;
+        m.smart_rtl = None;
         m.speed_xy_override_mps = None;
         m.speed_up_override_mps = None;
         m.speed_dn_override_mps = None;
@@ -382,6 +440,9 @@ impl Autopilot {
         match mode {
             FlightMode::Guided => self.guided_enter(),
             FlightMode::Auto => self.auto_enter(),
+            FlightMode::SmartRtl => {
+                self.modes.smart_rtl = Some(SmartRtl::start(self.srtl_path.points()));
+            }
             _ => {}
         }
         true
@@ -392,10 +453,17 @@ impl Autopilot {
         // mode later.
         let ignore_checks = !self.armed;
         if ignore_checks {
+            // `ModeSmartRTL::init` needs a path whatever the arming state.
+            if mode == FlightMode::SmartRtl && !self.srtl_path.is_active() {
+                return Err(ModeChangeError::InitFailed);
+            }
             return Ok(());
         }
         if mode.requires_position() && !self.position_ok() {
             return Err(ModeChangeError::RequiresPosition);
+        }
+        if mode == FlightMode::SmartRtl && !self.srtl_path.is_active() {
+            return Err(ModeChangeError::InitFailed);
         }
         if mode == FlightMode::Auto {
             if self.mission.num_items() <= 1 {
@@ -409,8 +477,35 @@ impl Autopilot {
     }
 
     fn exit_mode(&mut self, mode: FlightMode) {
-        if mode == FlightMode::Guided {
-            self.guided_exit();
+        match mode {
+            FlightMode::Guided => self.guided_exit(),
+            FlightMode::Follow => self.follow_exit(),
+            _ => {}
+        }
+    }
+
+    /// Starts SMART_RTL's path at the arming point.
+    pub(crate) fn reset_smart_rtl_path(&mut self) {
+        let max = self.param("SRTL_POINTS").max(0.0) as usize;
+        let here = self.sensed.nav.pos_ned_m;
+        self.srtl_path.reset(here, max);
+    }
+
+    /// Records SMART_RTL's path while armed, position-controlled and not
+    /// returning along it.
+    pub(super) fn record_smart_rtl_path(&mut self, out: &mut Outbox) {
+        if !self.armed || self.modes.mode == FlightMode::SmartRtl || !self.position_ok() {
+            return;
+        }
+        let accuracy = self.param("SRTL_ACCURACY");
+        let max = self.param("SRTL_POINTS").max(0.0) as usize;
+        let here = self.sensed.nav.pos_ned_m;
+        if self.srtl_path.record(&here, accuracy, max) == RecordEvent::Full {
+            statustext(
+                out,
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "SmartRTL deactivated: buffer full",
+            );
         }
     }
 
@@ -464,6 +559,13 @@ impl Autopilot {
             FlightMode::Guided => self.guided_wp_destination(),
             FlightMode::Auto => self.auto_wp_destination(),
             FlightMode::Rtl => self.modes.rtl.and_then(|r| r.wp_destination()),
+            FlightMode::SmartRtl => self
+                .modes
+                .smart_rtl
+                .as_ref()
+                .and_then(|r| r.wp_destination()),
+            FlightMode::Circle => self.modes.circle.map(|c| c.centre()),
+            FlightMode::Follow => self.follow_wp_destination(),
             _ => None,
         }
     }
@@ -474,6 +576,11 @@ impl Autopilot {
         match self.modes.mode {
             FlightMode::Land => true,
             FlightMode::Rtl => self.modes.rtl.is_some_and(|r| r.is_landing()),
+            FlightMode::SmartRtl => self
+                .modes
+                .smart_rtl
+                .as_ref()
+                .is_some_and(|r| r.is_landing()),
             FlightMode::Auto => self.auto_is_landing(),
             _ => false,
         }
@@ -508,7 +615,55 @@ impl Autopilot {
             }
             FlightMode::Guided => self.run_guided(&ctx, out),
             FlightMode::Auto => self.run_auto(&ctx, out),
-            FlightMode::Loiter => {
+            FlightMode::AltHold => {
+                if ctx.landed {
+                    self.modes.alt_hold_z_m = None;
+                    return ControlTarget::Idle { armed: true };
+                }
+                // Throttle stick centred: hold the altitude the mode started
+                // at (`set_pos_target_U_from_climb_rate` with zero climb),
+                // lean level (roll and pitch sticks centred).
+                let z = *self.modes.alt_hold_z_m.get_or_insert(ctx.pos_ned_m.z);
+                let climb =
+                    sqrt_controller(ctx.pos_ned_m.z - z, ALT_HOLD_P, ALT_HOLD_ACCEL_MSS, ctx.dt)
+                        .clamp(-ctx.lim.speed_dn_mps, ctx.lim.speed_up_mps);
+                ControlTarget::Level {
+                    climb_rate_mps: climb,
+                    yaw,
+                }
+            }
+            FlightMode::Circle => {
+                if ctx.landed {
+                    return ControlTarget::Idle { armed: true };
+                }
+                let radius_m = self.param("CIRCLE_RADIUS") / 100.0;
+                let rate = self.param("CIRCLE_RATE");
+                let yaw_now = self.sensed.yaw_rad();
+                let c = self
+                    .modes
+                    .circle
+                    .get_or_insert_with(|| Circle::start(&ctx, yaw_now, radius_m, rate));
+                c.step(ctx.dt)
+            }
+            FlightMode::SmartRtl => {
+                let Some(r) = self.modes.smart_rtl.as_mut() else {
+                    return NavCtx::hold(ctx.pos_ned_m, yaw);
+                };
+                if ctx.landed && !r.is_landing() {
+                    return ControlTarget::Idle { armed: true };
+                }
+                let target = r.step(&ctx, yaw);
+                self.auto_yaw.apply(
+                    target,
+                    ctx.auto_yaw_mode(true),
+                    ctx.lim.speed_xy_mps,
+                    &ctx.vel_ned_mps,
+                )
+            }
+            FlightMode::Follow => self.run_follow(&ctx, out),
+            FlightMode::Loiter | FlightMode::PosHold => {
+                // POSHOLD with its sticks centred brakes and holds where it
+                // stopped, as LOITER does.
                 if ctx.landed {
                     self.modes.hold_ned_m = None;
                     return ControlTarget::Idle { armed: true };
@@ -595,6 +750,12 @@ impl Autopilot {
         }
     }
 }
+
+/// ALT_HOLD's altitude gain (PSC_POSZ_P's default), 1/s.
+const ALT_HOLD_P: f64 = 1.0;
+/// ALT_HOLD's vertical acceleration for the altitude correction
+/// (WPNAV_ACCEL_Z's default), m/s².
+const ALT_HOLD_ACCEL_MSS: f64 = 1.0;
 
 /// The command id in the COMMAND_ACK answering the SET_MODE message: ArduCopter
 /// puts 11 there (the SET_MODE message id, not a MAV_CMD). The mavlink crate's
