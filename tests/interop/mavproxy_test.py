@@ -8,7 +8,8 @@ Checks: MAVProxy gets the parameters by MAVLink FTP (@PARAM/param.pck) at
 connect; no "fence breach" on connect; `wp load` of a QGC WPL mission file
 succeeds (the bridge addresses MISSION_REQUEST_INT to MAVProxy, which answers
 only requests addressed to it) and `wp list` reads the same items back; `fence
-clear` and `fence list` (mission_type 1) leave the flight plan alone. Prints
+clear` and `fence list` (mission_type 1) leave the flight plan alone; `mode
+ALT_HOLD` is taken and `mode FOLLOW` is refused until FOLL_ENABLE = 1. Prints
 one line per check and `N passed, N failed`; exits non-zero on a failure.
 Every wait has a timeout.
 """
@@ -158,6 +159,25 @@ def main():
         i = mp.expect([r"Saved (\d+) waypoints to", pexpect.TIMEOUT], timeout=20)
         check("wp list after the refused upload: still 5 items",
               i == 0 and mp.match.group(1) == "5")
+
+        # Flight modes by name, as MAVProxy maps them (ArduCopter's numbers):
+        # ALT_HOLD (2) is taken; FOLLOW (23) is refused with ArduCopter's text
+        # until FOLL_ENABLE = 1.
+        mp.sendline("mode ALT_HOLD")
+        i = mp.expect(["ALT_HOLD>", "Unsupported mode", pexpect.TIMEOUT], timeout=10)
+        check("mode ALT_HOLD: the prompt shows ALT_HOLD", i == 0)
+        mp.sendline("mode FOLLOW")
+        i = mp.expect([r"AP: Set FOLL_ENABLE = 1", "FOLLOW>", pexpect.TIMEOUT], timeout=10)
+        check("mode FOLLOW without FOLL_ENABLE: refused with 'Set FOLL_ENABLE = 1'", i == 0)
+        mp.sendline("param set FOLL_ENABLE 1")
+        mp.sendline("mode FOLLOW")
+        i = mp.expect(["FOLLOW>", pexpect.TIMEOUT], timeout=10)
+        check("mode FOLLOW after FOLL_ENABLE = 1: the prompt shows FOLLOW", i == 0)
+        # Back to a fresh vehicle for the next test.
+        mp.sendline("param set FOLL_ENABLE 0")
+        mp.sendline("mode STABILIZE")
+        i = mp.expect(["STABILIZE>", pexpect.TIMEOUT], timeout=10)
+        check("mode STABILIZE", i == 0)
     except (pexpect.EOF, pexpect.TIMEOUT) as e:
         check("MAVProxy session", False, type(e).__name__)
     finally:

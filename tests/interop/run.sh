@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Interop test: builds sitl-bridge, serves one vehicle on free ports, drives it
 # with stock MAVProxy through pexpect (tests/interop/mavproxy_test.py: mission
-# upload/download, fence and rally refused, no fence breach), flies it with stock
-# pymavlink (tests/interop/interop_test.py), stops the bridge, and reads the
+# upload/download, fence and rally refused, no fence breach, ALT_HOLD and
+# FOLLOW by name), flies it with stock pymavlink (tests/interop/interop_test.py)
+# and with stock MAVSDK (tests/interop/mavsdk_test.py), stops the bridge, and reads the
 # .tlog it wrote with pymavlink's mavlogdump.py and mavloss.py. Exits non-zero if
 # anything failed. Needs scripts/install-test-deps.sh to have run.
 set -euo pipefail
@@ -51,6 +52,9 @@ timeout 120 "$PYTHON" tests/interop/mavproxy_test.py --port "$port" --workdir "$
   cat "$work/mavproxy/mavproxy.out" >&2 || true
 }
 timeout 300 "$PYTHON" tests/interop/interop_test.py flight --port "$port" || status=1
+# MAVSDK last: its mavsdk_server (from the mavsdk-grpc package) connects out to
+# the same port, flies a takeoff, a mission round trip, FOLLOW and a landing.
+timeout 240 "$PYTHON" tests/interop/mavsdk_test.py --port "$port" || status=1
 
 # Ctrl-C as a user would: the bridge flushes its logs and exits 0.
 kill -INT "$bridge_pid"

@@ -91,7 +91,9 @@ fn validate(item: &MissionItem) -> Result<(), MavMissionResult> {
     if item.y.unsigned_abs() > 1_800_000_000 {
         return Err(MavMissionResult::MAV_MISSION_INVALID_PARAM6_Y);
     }
-    if !item.z.is_finite() {
+    // A DO command has no position: ArduPilot ignores its z, and MAVSDK
+    // sends NaN there (DO_CHANGE_SPEED for a mission item's speed).
+    if !is_do && !item.z.is_finite() {
         return Err(MavMissionResult::MAV_MISSION_INVALID_PARAM7);
     }
     Ok(())

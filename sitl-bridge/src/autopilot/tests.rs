@@ -631,6 +631,46 @@ fn upload_part(s: &mut Sim, count: u16, items: &[MavMessage]) -> Vec<(Dest, MavM
 }
 
 #[test]
+fn a_change_speed_item_with_nan_altitude_is_accepted_as_mavsdk_sends_it() {
+    let mut s = Sim::new();
+    s.run(1.0);
+    let rel = MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT;
+    let items = [
+        item(
+            0,
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            MavFrame::MAV_FRAME_GLOBAL_INT,
+            [0.0; 4],
+            (0, 0),
+            0.0,
+        ),
+        item(
+            1,
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            rel,
+            [0.0; 4],
+            ll(Vector3::new(30.0, 0.0, 0.0)),
+            10.0,
+        ),
+        item(
+            2,
+            MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+            MavFrame::MAV_FRAME_MISSION,
+            [1.0, 5.0, -1.0, 0.0],
+            (0, 0),
+            f32::NAN,
+        ),
+    ];
+    let replies = upload(&mut s, &items);
+    let ack = replies.iter().find_map(|(_, m)| match m {
+        MavMessage::MISSION_ACK(a) => Some(a.mavtype),
+        _ => None,
+    });
+    assert_eq!(ack, Some(MavMissionResult::MAV_MISSION_ACCEPTED));
+    assert_eq!(s.ap.mission().num_items(), 3);
+}
+
+#[test]
 fn mission_upload_and_download_round_trip() {
     let mut s = Sim::new();
     s.run(1.0);
