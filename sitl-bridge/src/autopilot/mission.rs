@@ -23,7 +23,7 @@ use nalgebra::Vector3;
 
 use super::geo::{GeoPoint, deg_e7, ned_from_geo};
 use super::modes::{FlightMode, NavCtx, Rtl};
-use super::wpnav::{Lander, Track};
+use super::wpnav::{Lander, Takeoff, Track};
 use super::{Autopilot, Chan, Dest, Outbox, Peer, WireExt, statustext};
 use crate::control::{ControlTarget, YawTarget};
 
@@ -91,7 +91,9 @@ fn validate(item: &MissionItem) -> Result<(), MavMissionResult> {
     if item.y.unsigned_abs() > 1_800_000_000 {
         return Err(MavMissionResult::MAV_MISSION_INVALID_PARAM6_Y);
     }
-    if !item.z.is_finite() {
+    // A DO command has no position: ArduPilot ignores its z, and MAVSDK
+    // sends NaN there (DO_CHANGE_SPEED for a mission item's speed).
+    if !is_do && !item.z.is_finite() {
         return Err(MavMissionResult::MAV_MISSION_INVALID_PARAM7);
     }
     Ok(())
@@ -114,7 +116,7 @@ struct Upload {
 enum AutoStep {
     /// The current item has not been started yet.
     Start,
-    Takeoff(Track),
+    Takeoff(Takeoff),
     Waypoint {
         track: Track,
         radius_m: f64,
@@ -752,14 +754,13 @@ impl Autopilot {
                         MavCmd::MAV_CMD_NAV_TAKEOFF => {
                             let alt_m =
                                 f64::from(it.z).max(1.0) + (self.home.alt_m - self.origin.alt_m);
-                            let top = Vector3::new(ctx.pos_ned_m.x, ctx.pos_ned_m.y, -alt_m);
-                            if ctx.pos_ned_m.z <= top.z && !ctx.landed {
+                            if -ctx.pos_ned_m.z >= alt_m && !ctx.landed {
                                 // Already above: nothing to climb.
                                 self.mission.last_dest_ned_m = Some(ctx.pos_ned_m);
                                 self.item_done(seq, out);
                                 continue;
                             }
-                            AutoStep::Takeoff(Track::new(ctx.pos_ned_m, top, Vector3::zeros()))
+                            AutoStep::Takeoff(Takeoff::new(&ctx.pos_ned_m, alt_m))
                         }
                         MavCmd::MAV_CMD_NAV_WAYPOINT => {
                             let dest = self.item_ned(&it, ctx);
@@ -812,11 +813,9 @@ impl Autopilot {
                     // The step starts in the next iteration with a fresh ctx.
                     continue;
                 }
-                AutoStep::Takeoff(ref mut t) => {
-                    t.step(ctx.dt, &ctx.lim, &ctx.pos_ned_m);
+                AutoStep::Takeoff(ref t) => {
                     let target = t.target(yaw);
-                    let done = t.target_at_end() && (t.dest().z - ctx.pos_ned_m.z).abs() < 0.5;
-                    if done {
+                    if t.complete(&ctx.pos_ned_m, &ctx.vel_ned_mps, ctx.lim.speed_up_mps) {
                         self.mission.last_dest_ned_m = Some(t.dest());
                         self.item_done(seq, out);
                         continue;
