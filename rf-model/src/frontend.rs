@@ -128,8 +128,10 @@ pub enum FrameError {
         found: usize,
         expected: usize,
     },
-    #[error("array frame: {field} = {value}, expected {expected}")]
+    #[error("{message}: {field} = {value}, expected {expected}")]
     Field {
+        /// The message the field belongs to ("array frame", "beacon settings").
+        message: &'static str,
         field: &'static str,
         value: String,
         expected: &'static str,
@@ -442,6 +444,7 @@ fn parse_payload(kind: u8, p: &[u8]) -> Result<Message, FrameError> {
                 1 => true,
                 v => {
                     return Err(FrameError::Field {
+                        message: "array frame",
                         field: "flags",
                         value: v.to_string(),
                         expected: "0 or 1 (bit 0: lockstep)",
@@ -457,6 +460,7 @@ fn parse_payload(kind: u8, p: &[u8]) -> Result<Message, FrameError> {
                     Ok(())
                 } else {
                     Err(FrameError::Field {
+                        message: "array frame",
                         field,
                         value: v.to_string(),
                         expected: "a positive finite number",
@@ -467,6 +471,7 @@ fn parse_payload(kind: u8, p: &[u8]) -> Result<Message, FrameError> {
             positive("freq_hz", freq_hz)?;
             if m == 0 {
                 return Err(FrameError::Field {
+                    message: "array frame",
                     field: "num_elements",
                     value: "0".into(),
                     expected: "at least 1",
@@ -508,6 +513,7 @@ fn parse_payload(kind: u8, p: &[u8]) -> Result<Message, FrameError> {
                 return Err(len_err("beacon settings", BEACON_LEN));
             }
             let ifc = IfcId::new(p[0], p[1]).map_err(|_| FrameError::Field {
+                message: "beacon settings",
                 field: "tier.group",
                 value: format!("{}.{}", p[0], p[1]),
                 expected: "an IFC code of the family (see rf_model::ifc)",
@@ -517,6 +523,7 @@ fn parse_payload(kind: u8, p: &[u8]) -> Result<Message, FrameError> {
                 1 => true,
                 v => {
                     return Err(FrameError::Field {
+                        message: "beacon settings",
                         field: "enabled",
                         value: v.to_string(),
                         expected: "0 or 1",
@@ -526,6 +533,7 @@ fn parse_payload(kind: u8, p: &[u8]) -> Result<Message, FrameError> {
             let power_dbm = f32::from_le_bytes([p[4], p[5], p[6], p[7]]);
             if !(power_dbm.is_finite() && (-50.0..=40.0).contains(&power_dbm)) {
                 return Err(FrameError::Field {
+                    message: "beacon settings",
                     field: "power_dbm",
                     value: power_dbm.to_string(),
                     expected: "-50 ..= 40 dBm",
@@ -686,6 +694,23 @@ mod tests {
         let e = d.next_message().expect("a frame").expect_err("refused");
         assert!(e.to_string().contains("power_dbm"), "{e}");
         assert_eq!(d.stats().refused, 3);
+    }
+
+    #[test]
+    fn a_bad_beacon_field_is_named_as_a_beacon_settings_field() {
+        let mut bytes = encode(&beacon());
+        bytes[HEADER_LEN + 2] = 2;
+        // Re-seal the frame so only the field is wrong.
+        let body = bytes.len() - CRC_LEN;
+        let crc = crc32fast::hash(&bytes[..body]);
+        bytes[body..].copy_from_slice(&crc.to_le_bytes());
+        let mut d = Decoder::new();
+        d.push(&bytes);
+        let e = d.next_message().expect("a frame").expect_err("refused");
+        assert_eq!(
+            e.to_string(),
+            "beacon settings: enabled = 2, expected 0 or 1"
+        );
     }
 
     #[test]

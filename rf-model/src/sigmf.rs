@@ -42,6 +42,20 @@ pub const SIGMF_VERSION: &str = "1.2.0";
 pub const SPATIAL_VERSION: &str = "1.1.0";
 /// Bytes per complex sample of one channel (`cf32_le`).
 pub const BYTES_PER_SAMPLE: u64 = 8;
+/// Most channels (array elements) a recording may have. The RF front-end's frames
+/// carry at most 65 535; a DF array of more than 1024 elements is not an airframe's,
+/// and the bound keeps every size computed from the count far from overflow.
+pub const MAX_CHANNELS: usize = 1024;
+/// Highest accepted `core:sample_rate`, samples/s (100 GS/s, beyond any receiver
+/// that records `cf32_le`).
+pub const MAX_SAMPLE_RATE_HZ: f64 = 1e11;
+/// Highest accepted centre frequency, Hz: 3 THz, the top of the radio spectrum (ITU).
+pub const MAX_FREQ_HZ: f64 = 3e12;
+/// Largest accepted element coordinate, metres (an array on one airframe).
+pub const MAX_ELEMENT_COORD_M: f64 = 1000.0;
+/// Elements closer than this, metres, are the same point (refused: two channels of
+/// one steering phase make the covariance singular).
+pub const MIN_ELEMENT_SPACING_M: f64 = 1e-6;
 
 /// What is wrong with a recording.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -195,6 +209,63 @@ impl SigmfMeta {
         Ok(Some(ArrayGeometry::from_positions(pos, freq_hz)))
     }
 
+    /// Snapshots in a data file of `bytes` bytes (`file` names it in errors): refused
+    /// unless it is a whole number of snapshots.
+    pub fn snapshots_in(&self, bytes: u64, file: &str) -> Result<u64, SigmfError> {
+        // num_channels ≤ MAX_CHANNELS (parse_meta), so neither overflows nor is 0.
+        let frame_bytes = self.num_channels as u64 * BYTES_PER_SAMPLE;
+        if frame_bytes == 0 || bytes % frame_bytes != 0 {
+            return Err(SigmfError::Truncated {
+                file: file.to_string(),
+                bytes,
+                frame_bytes,
+                channels: self.num_channels,
+            });
+        }
+        Ok(bytes / frame_bytes)
+    }
+
+    /// Check that every capture and annotation lies within a data file of
+    /// `num_snapshots` snapshots; `file` (the metadata) names the field in errors.
+    pub fn check_extent(&self, num_snapshots: u64, file: &str) -> Result<(), SigmfError> {
+        let f = Fields { file };
+        for (i, c) in self.captures.iter().enumerate() {
+            if c.sample_start > 0 && c.sample_start >= num_snapshots {
+                return Err(f.invalid(
+                    &format!("captures[{i}].core:sample_start"),
+                    c.sample_start.to_string(),
+                    &format!("a sample of the data file (it holds {num_snapshots})"),
+                ));
+            }
+        }
+        for (i, s) in self.sources.iter().enumerate() {
+            let at = format!("annotations[{i}]");
+            if s.sample_start > num_snapshots {
+                return Err(f.invalid(
+                    &format!("{at}.core:sample_start"),
+                    s.sample_start.to_string(),
+                    &format!("at most the data file's {num_snapshots} samples"),
+                ));
+            }
+            if let Some(n) = s.sample_count
+                && s.sample_start
+                    .checked_add(n)
+                    .is_none_or(|end| end > num_snapshots)
+            {
+                return Err(f.invalid(
+                    &format!("{at}.core:sample_count"),
+                    n.to_string(),
+                    &format!(
+                        "at most {} (the data file holds {num_snapshots} samples from {})",
+                        num_snapshots - s.sample_start,
+                        s.sample_start
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
     fn to_json(&self) -> Value {
         let mut global = Map::new();
         global.insert("core:datatype".into(), json!("cf32_le"));
@@ -330,16 +401,21 @@ pub fn parse_meta(text: &str, file: &str) -> Result<SigmfMeta, SigmfError> {
     }
     f.string(global, "global", "core:version")?;
     let sample_rate_hz = f.number(global, "global", "core:sample_rate")?;
-    if !(sample_rate_hz.is_finite() && sample_rate_hz > 0.0) {
+    if !(sample_rate_hz.is_finite() && sample_rate_hz > 0.0 && sample_rate_hz <= MAX_SAMPLE_RATE_HZ)
+    {
         return Err(f.invalid(
             "global.core:sample_rate",
             sample_rate_hz.to_string(),
-            "a number > 0 (Hz)",
+            "a number of samples/s in (0, 1e11]",
         ));
     }
     let num_channels = f.count(global, "global", "core:num_channels")?;
-    if num_channels == 0 {
-        return Err(f.invalid("global.core:num_channels", "0".into(), "an integer ≥ 1"));
+    if !(1..=MAX_CHANNELS).contains(&num_channels) {
+        return Err(f.invalid(
+            "global.core:num_channels",
+            num_channels.to_string(),
+            "an integer in 1 ..= 1024",
+        ));
     }
     let num_elements = f.count(global, "global", "spatial:num_elements")?;
     if num_elements != num_channels {
@@ -366,12 +442,12 @@ pub fn parse_meta(text: &str, file: &str) -> Result<SigmfMeta, SigmfError> {
     let ifc_chip_rate_hz = match global.get("rfmodel:ifc_chip_rate") {
         None => None,
         Some(v) => match v.as_f64() {
-            Some(r) if r.is_finite() && r > 0.0 => Some(r),
+            Some(r) if r.is_finite() && r > 0.0 && r <= sample_rate_hz => Some(r),
             _ => {
                 return Err(f.invalid(
                     "global.rfmodel:ifc_chip_rate",
                     v.to_string(),
-                    "a positive number of chips/s",
+                    "a number of chips/s in (0, core:sample_rate]",
                 ));
             }
         },
@@ -392,16 +468,25 @@ pub fn parse_meta(text: &str, file: &str) -> Result<SigmfMeta, SigmfError> {
             .as_object()
             .ok_or_else(|| f.invalid(&at, type_name(c), "an object"))?;
         let sample_start = f.count(obj, &at, "core:sample_start")? as u64;
+        if let Some(prev) = captures.last().map(|c: &Capture| c.sample_start)
+            && sample_start <= prev
+        {
+            return Err(f.invalid(
+                &format!("{at}.core:sample_start"),
+                sample_start.to_string(),
+                "more than the previous capture's (captures in sample order)",
+            ));
+        }
         let freq_hz = match obj.get("core:frequency") {
             None => None,
             Some(v) => Some(
                 v.as_f64()
-                    .filter(|x| x.is_finite() && *x > 0.0)
+                    .filter(|x| x.is_finite() && *x > 0.0 && *x <= MAX_FREQ_HZ)
                     .ok_or_else(|| {
                         f.invalid(
                             &format!("{at}.core:frequency"),
                             v.to_string(),
-                            "a number > 0 (Hz)",
+                            "a number of Hz in (0, 3e12]",
                         )
                     })?,
             ),
@@ -423,7 +508,14 @@ pub fn parse_meta(text: &str, file: &str) -> Result<SigmfMeta, SigmfError> {
     }
 
     let mut sources = Vec::new();
-    if let Some(anns) = root.get("annotations").and_then(Value::as_array) {
+    if let Some(anns) = root.get("annotations") {
+        let anns = anns.as_array().ok_or_else(|| {
+            f.invalid(
+                "annotations",
+                type_name(anns),
+                "an array of annotation objects",
+            )
+        })?;
         for (i, a) in anns.iter().enumerate() {
             if let Some(s) = f.annotation(a, i)? {
                 sources.push(s);
@@ -549,12 +641,52 @@ impl Fields<'_> {
                     .filter(|a| a.len() == 3)
                     .ok_or_else(|| self.invalid(&field, p.to_string(), "[x, y, z] in metres"))?;
                 let c: Vec<f64> = pt.iter().filter_map(Value::as_f64).collect();
-                if c.len() != 3 || c.iter().any(|x| !x.is_finite()) {
-                    return Err(self.invalid(&field, p.to_string(), "[x, y, z] in metres"));
+                if c.len() != 3
+                    || c.iter()
+                        .any(|x| !(x.is_finite() && x.abs() <= MAX_ELEMENT_COORD_M))
+                {
+                    return Err(self.invalid(
+                        &field,
+                        p.to_string(),
+                        "[x, y, z] in metres, each finite and within ±1000",
+                    ));
                 }
                 Ok(Vector3::new(c[0], c[1], c[2]))
             })
-            .collect()
+            .collect::<Result<Vec<_>, _>>()
+            .and_then(|pos| {
+                for (j, b) in pos.iter().enumerate() {
+                    if let Some(i) = pos[..j]
+                        .iter()
+                        .position(|a| (a - b).norm() < MIN_ELEMENT_SPACING_M)
+                    {
+                        return Err(self.invalid(
+                            &format!("{at}[{j}].point"),
+                            format!("[{}, {}, {}] (the point of element {i})", b.x, b.y, b.z),
+                            "distinct element positions (at least 1e-6 m apart)",
+                        ));
+                    }
+                }
+                Ok(pos)
+            })
+    }
+
+    /// An optional number field that must be finite and satisfy `ok`.
+    fn opt_number(
+        &self,
+        obj: &Map<String, Value>,
+        at: &str,
+        key: &str,
+        ok: impl Fn(f64) -> bool,
+        expected: &str,
+    ) -> Result<Option<f64>, SigmfError> {
+        match obj.get(key) {
+            None => Ok(None),
+            Some(v) => match v.as_f64() {
+                Some(x) if x.is_finite() && ok(x) => Ok(Some(x)),
+                _ => Err(self.invalid(&format!("{at}.{key}"), v.to_string(), expected)),
+            },
+        }
     }
 
     /// A true-source annotation, or `None` for annotations without a bearing.
@@ -571,13 +703,41 @@ impl Fields<'_> {
             .as_object()
             .ok_or_else(|| self.invalid(&bat, type_name(b), "a bearing object"))?;
         let az = self.number(b, &bat, "azimuth")?;
-        let el = b.get("elevation").and_then(Value::as_f64).unwrap_or(0.0);
+        if !az.is_finite() {
+            return Err(self.invalid(
+                &format!("{bat}.azimuth"),
+                az.to_string(),
+                "a finite number of degrees",
+            ));
+        }
+        let el = self
+            .opt_number(
+                b,
+                &bat,
+                "elevation",
+                |x| (-90.0..=90.0).contains(&x),
+                "a number of degrees in -90 ..= 90",
+            )?
+            .unwrap_or(0.0);
+        let range_m = self.opt_number(b, &bat, "range", |x| x > 0.0, "a number of metres > 0")?;
+        let power_dbm = self.opt_number(
+            obj,
+            &at,
+            "rfmodel:power_dbm",
+            |x| x.abs() <= 1000.0,
+            "a number of dBm within ±1000",
+        )?;
         let waveform = match obj.get("rfmodel:waveform").and_then(Value::as_str) {
             Some("gaussian") => Some(Waveform::Gaussian),
             Some("tone") => Some(Waveform::Tone {
-                freq_offset_hz: obj
-                    .get("rfmodel:freq_offset_hz")
-                    .and_then(Value::as_f64)
+                freq_offset_hz: self
+                    .opt_number(
+                        obj,
+                        &at,
+                        "rfmodel:freq_offset_hz",
+                        |x| x.abs() <= MAX_SAMPLE_RATE_HZ,
+                        "a finite number of Hz",
+                    )?
                     .unwrap_or(0.0),
             }),
             Some("ifc") => {
@@ -600,12 +760,16 @@ impl Fields<'_> {
             }
             None => None,
         };
+        let sample_count = match obj.get("core:sample_count") {
+            None => None,
+            Some(_) => Some(self.count(obj, &at, "core:sample_count")? as u64),
+        };
         Ok(Some(SourceAnnotation {
             sample_start: self.count(obj, &at, "core:sample_start")? as u64,
-            sample_count: obj.get("core:sample_count").and_then(Value::as_u64),
+            sample_count,
             dir: Direction::new(az, el),
-            range_m: b.get("range").and_then(Value::as_f64),
-            power_dbm: obj.get("rfmodel:power_dbm").and_then(Value::as_f64),
+            range_m,
+            power_dbm,
             waveform,
         }))
     }
@@ -637,17 +801,10 @@ impl SigmfReader {
             .metadata()
             .map_err(|e| io_err(&data_path, "read the data file's length", e))?
             .len();
-        let frame_bytes = meta.num_channels as u64 * BYTES_PER_SAMPLE;
-        if bytes % frame_bytes != 0 {
-            return Err(SigmfError::Truncated {
-                file: data_path.display().to_string(),
-                bytes,
-                frame_bytes,
-                channels: meta.num_channels,
-            });
-        }
+        let num_snapshots = meta.snapshots_in(bytes, &data_path.display().to_string())?;
+        meta.check_extent(num_snapshots, &meta_path.display().to_string())?;
         Ok(Self {
-            num_snapshots: bytes / frame_bytes,
+            num_snapshots,
             meta,
             meta_path,
             data_path,
@@ -1014,6 +1171,113 @@ mod tests {
                 .to_string()
                 .contains("captures[0].core:frequency")
         );
+    }
+
+    #[test]
+    fn out_of_range_fields_are_refused_naming_the_field() {
+        let cases: [(&str, Box<dyn Fn(&mut Value)>, &str); 14] = [
+            (
+                "rate-huge",
+                Box::new(|v| v["global"]["core:sample_rate"] = json!(1e308)),
+                "field `global.core:sample_rate` is 100000000000000000000000",
+            ),
+            (
+                "rate-negative",
+                Box::new(|v| v["global"]["core:sample_rate"] = json!(-2e6)),
+                "field `global.core:sample_rate` is -2000000; expected a number of samples/s in (0, 1e11]",
+            ),
+            (
+                "carrier-zero",
+                Box::new(|v| v["captures"][0]["core:frequency"] = json!(0.0)),
+                "field `captures[0].core:frequency` is 0.0; expected a number of Hz in (0, 3e12]",
+            ),
+            (
+                "channels-2e61",
+                Box::new(|v| {
+                    v["global"]["core:num_channels"] = json!(1u64 << 61);
+                    v["global"]["spatial:num_elements"] = json!(1u64 << 61);
+                }),
+                "field `global.core:num_channels` is 2305843009213693952; expected an integer in 1 ..= 1024",
+            ),
+            (
+                "channels-zero",
+                Box::new(|v| v["global"]["core:num_channels"] = json!(0)),
+                "field `global.core:num_channels` is 0; expected an integer in 1 ..= 1024",
+            ),
+            (
+                "coincident",
+                Box::new(|v| {
+                    let g = &mut v["captures"][0]["spatial:element_geometry"];
+                    g[7] = g[2].clone();
+                }),
+                "field `captures[0].spatial:element_geometry[7].point` is",
+            ),
+            (
+                "far-element",
+                Box::new(|v| {
+                    v["captures"][0]["spatial:element_geometry"][3]["point"][1] = json!(1e9)
+                }),
+                "field `captures[0].spatial:element_geometry[3].point` is",
+            ),
+            (
+                "annotation-huge",
+                Box::new(|v| {
+                    v["annotations"][0]["core:sample_count"] = json!(1_000_000_000_000_000_000u64)
+                }),
+                "field `annotations[0].core:sample_count` is 1000000000000000000; expected at most 8 (the data file holds 8 samples from 0)",
+            ),
+            (
+                "annotation-overflow",
+                Box::new(|v| {
+                    v["annotations"][0]["core:sample_start"] = json!(4);
+                    v["annotations"][0]["core:sample_count"] = json!(u64::MAX);
+                }),
+                "field `annotations[0].core:sample_count` is 18446744073709551615; expected at most 4",
+            ),
+            (
+                "annotation-start",
+                Box::new(|v| v["annotations"][0]["core:sample_start"] = json!(9)),
+                "field `annotations[0].core:sample_start` is 9; expected at most the data file's 8 samples",
+            ),
+            (
+                "elevation",
+                Box::new(|v| {
+                    v["annotations"][0]["spatial:signal_bearing"]["elevation"] = json!(95.0)
+                }),
+                "field `annotations[0].spatial:signal_bearing.elevation` is 95.0; expected a number of degrees in -90 ..= 90",
+            ),
+            (
+                "capture-order",
+                Box::new(|v| {
+                    v["captures"]
+                        .as_array_mut()
+                        .unwrap()
+                        .push(json!({"core:sample_start": 0}))
+                }),
+                "field `captures[1].core:sample_start` is 0; expected more than the previous capture's",
+            ),
+            (
+                "capture-beyond",
+                Box::new(|v| {
+                    v["captures"]
+                        .as_array_mut()
+                        .unwrap()
+                        .push(json!({"core:sample_start": 8}))
+                }),
+                "field `captures[1].core:sample_start` is 8; expected a sample of the data file (it holds 8)",
+            ),
+            (
+                "chip-rate",
+                Box::new(|v| v["global"]["rfmodel:ifc_chip_rate"] = json!(4e6)),
+                "field `global.rfmodel:ifc_chip_rate` is 4000000.0; expected a number of chips/s in (0, core:sample_rate]",
+            ),
+        ];
+        for (name, edit, expected) in cases {
+            let (base, _, _) = write_rec(&format!("range-{name}"), 8);
+            let file = edit_meta(&base, edit);
+            let e = open_err(&base);
+            assert!(e.starts_with(&format!("{file}: {expected}")), "{name}: {e}");
+        }
     }
 
     #[test]
