@@ -26,6 +26,9 @@ enum Command {
     /// "spectrum_db":…, "power_dbm":…}, …], "leader":{…}|null}
     /// A block the pipeline refuses (NaN samples, a singular covariance, …) is one
     /// line {"sample_start":…, "error":"…"}; the run goes on and exits with status 2.
+    /// An option out of range or a recording that cannot be opened or is invalid
+    /// also exits with status 2 (nothing is processed); a failure while running
+    /// (reading the data, writing the results) with status 1.
     #[command(verbatim_doc_comment)]
     Doa(DoaArgs),
 
@@ -170,11 +173,49 @@ fn init_logging(level: tracing::Level) {
         .try_init();
 }
 
-fn doa(args: DoaArgs) -> ExitCode {
+/// The `doa` options clap cannot check alone; the message names the option.
+fn check_doa_options(args: &DoaArgs) -> Result<(), String> {
     if let Some(rate) = args.chip_rate
         && !(rate.is_finite() && rate > 0.0)
     {
-        eprintln!("error: --chip-rate {rate}: expected a positive number of chips/s");
+        return Err(format!(
+            "--chip-rate {rate}: expected a positive number of chips/s"
+        ));
+    }
+    for (name, v) in [("--el-min", args.el_min), ("--el-max", args.el_max)] {
+        if !(-90.0..=90.0).contains(&v) {
+            return Err(format!("{name} {v}: expected -90 ..= 90 degrees"));
+        }
+    }
+    if args.el_min > args.el_max {
+        return Err(format!(
+            "--el-min {} is above --el-max {}: expected el_min <= el_max",
+            args.el_min, args.el_max
+        ));
+    }
+    if !(0.0..=10.0).contains(&args.loading) {
+        return Err(format!(
+            "--loading {}: expected 0 ..= 10 (fraction of the mean element power)",
+            args.loading
+        ));
+    }
+    Ok(())
+}
+
+/// Exit status of a failed offline run: 2 for what the command line or the recording
+/// got wrong (clap's convention for usage errors), 1 for a failure while running.
+fn doa_failure(e: &offline::OfflineError) -> ExitCode {
+    use offline::OfflineError as E;
+    use rf_model::sigmf::SigmfError;
+    match e {
+        E::Output(_) | E::Sigmf(SigmfError::Io { .. }) => ExitCode::FAILURE,
+        E::Sigmf(_) | E::Df(_) | E::NoArray { .. } | E::ChannelMismatch { .. } => ExitCode::from(2),
+    }
+}
+
+fn doa(args: DoaArgs) -> ExitCode {
+    if let Err(e) = check_doa_options(&args) {
+        eprintln!("error: {e}");
         return ExitCode::from(2);
     }
     let airframe_array = match &args.airframe {
@@ -182,7 +223,7 @@ fn doa(args: DoaArgs) -> ExitCode {
             Ok(a) => Some(a),
             Err(e) => {
                 eprintln!("error: {e}");
-                return ExitCode::FAILURE;
+                return ExitCode::from(2);
             }
         },
         None => None,
@@ -192,9 +233,10 @@ fn doa(args: DoaArgs) -> ExitCode {
         .map(|a| a.elements.iter().map(|e| e.pos_m).collect());
     let (mut reader, array, source) = match offline::open_recording(&args.sigmf, airframe_array) {
         Ok(x) => x,
+        // A recording that cannot be opened is an input error, whatever the reason.
         Err(e) => {
             eprintln!("error: {e}");
-            return ExitCode::FAILURE;
+            return ExitCode::from(2);
         }
     };
     let same_as_airframe = airframe_positions.is_some_and(|p| {
@@ -240,7 +282,7 @@ fn doa(args: DoaArgs) -> ExitCode {
         }
         Err(e) => {
             eprintln!("error: {e}");
-            return ExitCode::FAILURE;
+            return doa_failure(&e);
         }
     };
     let secs = started.elapsed().as_secs_f64();

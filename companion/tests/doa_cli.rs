@@ -185,7 +185,7 @@ fn bad_command_lines_and_files_get_clear_errors() {
         .arg(&missing)
         .output()
         .expect("run companion");
-    assert!(!out.status.success());
+    assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("nothing.sigmf-meta"), "names the file: {err}");
 
@@ -212,9 +212,76 @@ fn bad_command_lines_and_files_get_clear_errors() {
         .args(["--sources", "16"])
         .output()
         .expect("run companion");
-    assert!(!out.status.success());
+    assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("16"), "says how many were asked for: {err}");
+}
+
+/// `companion doa` with `extra` options on a valid recording: the exit status and
+/// stderr.
+fn doa_refusal(base: &Path, extra: &[&str]) -> (Option<i32>, String) {
+    let out = companion()
+        .arg("doa")
+        .arg("--sigmf")
+        .arg(base)
+        .args(extra)
+        .output()
+        .expect("run companion");
+    assert!(
+        out.stdout.is_empty(),
+        "{extra:?}: nothing processed, got {}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn usage_and_input_errors_exit_2_naming_the_cause() {
+    let dir = workdir("usage");
+    let base = dir.join("rec");
+    write_case1(&base, 256, None);
+    for (extra, says) in [
+        (
+            &["--sources", "100"][..],
+            "100 sources is more than the array can resolve: 16 elements resolve at most",
+        ),
+        (
+            &["--el-min", "30", "--el-max", "10"][..],
+            "--el-min 30 is above --el-max 10",
+        ),
+        (
+            &["--el-max", "95"][..],
+            "--el-max 95: expected -90 ..= 90 degrees",
+        ),
+        (
+            &["--loading", "NaN"][..],
+            "--loading NaN: expected 0 ..= 10",
+        ),
+        (&["--chip-rate=-1"][..], "--chip-rate -1"),
+    ] {
+        let (code, err) = doa_refusal(&base, extra);
+        assert_eq!(code, Some(2), "{extra:?}: {err}");
+        assert!(err.contains(says), "{extra:?}: {err}");
+    }
+
+    // A recording whose metadata is out of range, and one that is missing.
+    let meta = base.with_extension("sigmf-meta");
+    let text = std::fs::read_to_string(&meta).expect("meta");
+    let mut v: serde_json::Value = serde_json::from_str(&text).expect("json");
+    v["global"]["core:sample_rate"] = serde_json::json!(-1.0);
+    std::fs::write(&meta, v.to_string()).expect("write meta");
+    let (code, err) = doa_refusal(&base, &[]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("field `global.core:sample_rate` is -1"),
+        "{err}"
+    );
+    let (code, err) = doa_refusal(&dir.join("absent"), &[]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("absent.sigmf-meta"), "{err}");
 }
 
 #[test]

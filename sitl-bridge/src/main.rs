@@ -10,7 +10,7 @@ use std::time::Duration;
 use clap::{Args, Parser, Subcommand};
 
 use sitl_bridge::clock::ClockMode;
-use sitl_bridge::net::bridge::{Bridge, BridgeConfig};
+use sitl_bridge::net::bridge::{Bridge, BridgeConfig, BridgeError};
 use sitl_bridge::net::endpoint::{DEFAULT_BASE_PORT, EndpointConfig};
 use sitl_bridge::net::radio::{DEFAULT_RADIO_BASE_PORT, RadioConfig}; // radio:
 use sitl_bridge::rf::{DEFAULT_RF_BASE_PORT, RfConfig};
@@ -168,7 +168,11 @@ fn main() -> ExitCode {
         Command::Run(args) => sitl_bridge::scenario::cli::main(args),
         Command::Serve(args) => match serve(args) {
             Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
+            Err(ServeError::Input(e)) => {
+                eprintln!("sitl-bridge: {e}");
+                ExitCode::from(2)
+            }
+            Err(ServeError::Runtime(e)) => {
                 eprintln!("sitl-bridge: {e}");
                 ExitCode::FAILURE
             }
@@ -176,11 +180,45 @@ fn main() -> ExitCode {
     }
 }
 
-fn serve(args: ServeArgs) -> Result<(), String> {
+/// Why `serve` stopped: exit status 2 for what the command line or its files got
+/// wrong (clap's convention for usage errors), 1 for a failure while starting or
+/// running (a port in use, a log that cannot be written).
+enum ServeError {
+    Input(String),
+    Runtime(String),
+}
+
+impl From<String> for ServeError {
+    /// Failures while running are the default; input errors are marked where found.
+    fn from(e: String) -> Self {
+        Self::Runtime(e)
+    }
+}
+
+fn input<E: std::fmt::Display>(e: E) -> ServeError {
+    ServeError::Input(e.to_string())
+}
+
+/// Whether the bridge refused its configuration (a usage error) rather than failed
+/// to start.
+fn bridge_input_error(e: &BridgeError) -> bool {
+    use sitl_bridge::net::endpoint::EndpointError;
+    use sitl_bridge::net::radio::RadioError;
+    use sitl_bridge::rf::{RfError, RfPortError};
+    match e {
+        BridgeError::Endpoint(EndpointError::PortRange { .. })
+        | BridgeError::Rf(RfError::Config(_) | RfError::Port(RfPortError::PortRange { .. }))
+        | BridgeError::VehicleCount { .. } => true,
+        BridgeError::Radio(r) => !matches!(r, RadioError::Bind { .. } | RadioError::GcsBind { .. }),
+        _ => false,
+    }
+}
+
+fn serve(args: ServeArgs) -> Result<(), ServeError> {
     let (airframe_text, airframe_name) = match &args.airframe {
         Some(path) => (
             std::fs::read_to_string(path)
-                .map_err(|e| format!("cannot read the airframe {}: {e}", path.display()))?,
+                .map_err(|e| input(format!("cannot read the airframe {}: {e}", path.display())))?,
             path.display().to_string(),
         ),
         None => (
@@ -188,26 +226,24 @@ fn serve(args: ServeArgs) -> Result<(), String> {
             "config/airframes/default.toml".to_string(),
         ),
     };
-    let airframe =
-        Airframe::from_toml_str(&airframe_text, &airframe_name).map_err(|e| e.to_string())?;
+    let airframe = Airframe::from_toml_str(&airframe_text, &airframe_name).map_err(input)?;
     // The array (with its element errors) every vehicle's RF feed receives on.
-    let array = rf_model::parse_airframe_array(&airframe_text, &airframe_name)
-        .map_err(|e| e.to_string())?;
+    let array = rf_model::parse_airframe_array(&airframe_text, &airframe_name).map_err(input)?;
     let rf = RfConfig {
         enabled: !args.rf.no_rf,
         base_port: args.rf.rf_base_port,
         frame_hz: args.rf.rf_hz,
         ..RfConfig::new(array)
     };
-    rf.validate().map_err(|e| e.to_string())?;
+    rf.validate().map_err(input)?;
     let clock = if args.lockstep {
         ClockMode::Lockstep
     } else {
-        ClockMode::real_time(args.speedup).map_err(|e| format!("--speedup: {e}"))?
+        ClockMode::real_time(args.speedup).map_err(|e| input(format!("--speedup: {e}")))?
     };
     let mut wc = WorldConfig::new(args.vehicles, args.home, airframe);
     wc.ekf_origin_delay_s = vec![args.ekf_origin_delay; args.vehicles];
-    let world = World::new(&wc).map_err(|e| e.to_string())?;
+    let world = World::new(&wc).map_err(input)?;
     let cfg = BridgeConfig {
         logs_dir: Some(args.logs.clone()),
         duration_s: args.duration,
@@ -223,7 +259,13 @@ fn serve(args: ServeArgs) -> Result<(), String> {
             clock,
         )
     };
-    let bridge = Bridge::start(world, &cfg).map_err(|e| e.to_string())?;
+    let bridge = Bridge::start(world, &cfg).map_err(|e| {
+        if bridge_input_error(&e) {
+            input(e)
+        } else {
+            ServeError::Runtime(e.to_string())
+        }
+    })?;
     for (i, p) in bridge.ports().iter().enumerate() {
         print!(
             "vehicle {} sysid {} gcs tcp:{} companion tcp:{}",
@@ -255,7 +297,9 @@ fn serve(args: ServeArgs) -> Result<(), String> {
 
     wait_for_signal_or_end(&bridge)?;
     bridge.stop();
-    let summary = bridge.join().map_err(|e| e.to_string())?;
+    let summary = bridge
+        .join()
+        .map_err(|e| ServeError::Runtime(e.to_string()))?;
     println!(
         "stopped at t = {:.2} s simulated ({} steps); frames in {}, out {}, dropped {}, rejected {}",
         summary.sim_time_s,

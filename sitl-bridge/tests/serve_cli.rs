@@ -149,13 +149,20 @@ fn ctrl_c_stops_the_bridge_cleanly_and_flushes_the_log() {
     let _ = std::fs::remove_dir_all(&logs);
 }
 
-fn refused(args: &[&str]) -> String {
+/// Runs `sitl-bridge ARGS`, expecting it to stop with exit status `code`; its stderr.
+fn exits(code: i32, args: &[&str]) -> String {
     let out = Command::new(BIN)
         .args(args)
         .output()
         .expect("run sitl-bridge");
-    assert!(!out.status.success(), "{args:?} was accepted");
-    String::from_utf8_lossy(&out.stderr).into_owned()
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(code), "{args:?}: {err}");
+    err
+}
+
+/// A usage or input error: exit status 2 (clap's convention).
+fn refused(args: &[&str]) -> String {
+    exits(2, args)
 }
 
 #[test]
@@ -188,13 +195,27 @@ fn bad_options_are_refused_with_the_accepted_range() {
     assert!(e.contains("/nonexistent/frame.toml"), "{e}");
     let e = refused(&["serve", "--base-port", "65530", "--vehicles", "2"]);
     assert!(e.contains("ports up to 65542 are needed"), "{e}");
+    let bad_airframe = std::env::temp_dir().join(format!("serve-bad-{}.toml", std::process::id()));
+    std::fs::write(&bad_airframe, "this is = = not toml").expect("write");
+    let e = refused(&[
+        "serve",
+        "--airframe",
+        bad_airframe.to_str().expect("utf-8 path"),
+        "--duration",
+        "1",
+    ]);
+    assert!(e.contains(&*bad_airframe.to_string_lossy()), "{e}");
 }
 
 #[test]
 fn a_port_in_use_is_named() {
     let taken = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
     let port = taken.local_addr().expect("addr").port();
-    let e = refused(&["serve", "--base-port", &port.to_string(), "--duration", "1"]);
+    // A failure to start, not a usage error: exit status 1.
+    let e = exits(
+        1,
+        &["serve", "--base-port", &port.to_string(), "--duration", "1"],
+    );
     assert!(
         e.contains(&format!(
             "cannot listen on 127.0.0.1:{port} (vehicle 0, GCS port)"

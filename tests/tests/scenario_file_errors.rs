@@ -13,7 +13,17 @@ fn variant(
     name: &str,
     edit: impl Fn(String) -> String,
 ) -> std::path::PathBuf {
-    let text = std::fs::read_to_string(scenario("arrow")).expect("arrow.toml");
+    variant_of("arrow", dir, name, edit)
+}
+
+/// The shipped scenario `base` with `edit` applied (see [`variant`]).
+fn variant_of(
+    base: &str,
+    dir: &std::path::Path,
+    name: &str,
+    edit: impl Fn(String) -> String,
+) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(scenario(base)).expect("shipped scenario");
     let af = workspace_root().join("config/airframes/default.toml");
     let text = text.replace(
         "airframe = \"default\"",
@@ -181,5 +191,116 @@ fn every_shipped_scenario_loads() {
         );
         let text = String::from_utf8_lossy(&o.stdout).to_string();
         assert!(text.starts_with(&format!("{name}:")), "{text}");
+    }
+}
+
+/// `sitl-bridge run --check FILE`, expected to refuse it with exit status 2; stderr.
+fn check_refused(path: &std::path::Path) -> String {
+    let bridge = swarm_e2e::workspace_bin("sitl-bridge", "sitl-bridge");
+    let o = std::process::Command::new(bridge)
+        .args(["run", "--check"])
+        .arg(path)
+        .output()
+        .expect("run");
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    assert_eq!(o.status.code(), Some(2), "a bad file exits 2: {err}");
+    err
+}
+
+#[test]
+fn check_refuses_a_leaders_code_on_two_vehicles_at_the_second() {
+    let dir = temp_dir("dup-ifc");
+    // Group 2's leader given group 1's code: 2.1 is followed by the 3.1 vehicles.
+    let p = variant_of("tiers", &dir, "dup", |t| {
+        t.replacen("ifc = \"2.2\"", "ifc = \"2.1\"", 1)
+    });
+    let err = check_refused(&p);
+    let line = line_of(&p, "ifc = \"2.1\"");
+    assert!(err.contains(&format!("dup.toml:{line}")), "{err}");
+    assert!(
+        err.contains("`vehicle[2].ifc` = \"2.1\"")
+            && err.contains(
+                "a leader's code on one vehicle only: vehicle 1 has IFC 2.1 (vehicle 4 follows it)"
+            ),
+        "{err}"
+    );
+    // A second swarm leader, which nobody needs to follow to be on the air.
+    let p = variant(&dir, "two-leaders", |t| {
+        t + "\n[[vehicle]]\nifc = \"1.0\"\nspawn_ned_m = [30.0, 30.0, 0.0]\n"
+    });
+    let err = check_refused(&p);
+    let line = line_of(&p, "ifc = \"1.0\"");
+    assert!(err.contains(&format!("two-leaders.toml:{line}")), "{err}");
+    assert!(
+        err.contains("`vehicle[3].ifc` = \"1.0\"") && err.contains("the swarm leader's code"),
+        "{err}"
+    );
+}
+
+/// The arrow scenario with one `param_set` event of `name` = `value` appended.
+fn with_param_event(
+    dir: &std::path::Path,
+    file: &str,
+    name: &str,
+    value: &str,
+) -> std::path::PathBuf {
+    variant(dir, file, |t| {
+        t + &format!(
+            "\n[[event]]\nat_s = 30.0\naction = \"param_set\"\nvehicle = 1\nname = \"{name}\"\nvalue = {value}\n"
+        )
+    })
+}
+
+#[test]
+fn check_refuses_a_parameter_the_companion_does_not_have() {
+    let dir = temp_dir("param-name");
+    let p = with_param_event(&dir, "pname", "FOLL_OFS_Q", "1.0");
+    let err = check_refused(&p);
+    let line = line_of(&p, "FOLL_OFS_Q");
+    assert!(err.contains(&format!("pname.toml:{line}")), "{err}");
+    assert!(
+        err.contains("`event[0].name` = \"FOLL_OFS_Q\"")
+            && err.contains("expected one of the companion's parameters: IFC_TG, FOLL_TG"),
+        "{err}"
+    );
+    // Every name the bridge accepts is one of the companion's, and none is missing.
+    let mut bridge = sitl_bridge::scenario::spec::COMPANION_PARAMS.to_vec();
+    let mut companion: Vec<&str> = companion::params::PARAMS.iter().map(|p| p.name).collect();
+    bridge.sort_unstable();
+    companion.sort_unstable();
+    assert_eq!(bridge, companion);
+}
+
+#[test]
+fn check_refuses_an_ifc_tg_outside_the_family() {
+    let dir = temp_dir("ifc-tg");
+    for (value, ok) in [
+        ("5000", false),
+        ("201.5", false),
+        ("117", false),
+        ("302", true),
+    ] {
+        let p = with_param_event(&dir, &format!("tg-{value}"), "IFC_TG", value);
+        if ok {
+            let bridge = swarm_e2e::workspace_bin("sitl-bridge", "sitl-bridge");
+            let o = std::process::Command::new(bridge)
+                .args(["run", "--check"])
+                .arg(&p)
+                .output()
+                .expect("run");
+            assert!(o.status.success(), "{value}: {o:?}");
+            continue;
+        }
+        let err = check_refused(&p);
+        let line = line_of(&p, &format!("value = {value}"));
+        assert!(
+            err.contains(&format!("tg-{value}.toml:{line}")),
+            "{value}: {err}"
+        );
+        assert!(
+            err.contains(&format!("`event[0].value` = {value}"))
+                && err.contains("expected tier·100 + group of an IFC code"),
+            "{value}: {err}"
+        );
     }
 }

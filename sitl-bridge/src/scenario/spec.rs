@@ -1024,22 +1024,43 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
             ekf_origin_s,
         });
     }
-    // Leaders from codes: the vehicle transmitting the code it follows.
-    let mut by_code: BTreeMap<IfcId, Vec<usize>> = BTreeMap::new();
+    // Leaders from codes: the vehicle transmitting the code it follows. A code is a
+    // leader's identity when someone follows it (its beacon is the one they steer
+    // by, its ATCC is bound to its system id) or when it is the swarm leader's
+    // (tier 1, always on the air): such a code on two vehicles is refused, at the
+    // second. Followers nobody follows share their group's code (the tier rule:
+    // every 3.G follows 2.G; tiers.toml, scale.toml).
+    let wanted: Vec<Option<IfcId>> = vehicles
+        .iter()
+        .map(|v| v.follow_override.or_else(|| leader_code(v.ifc)))
+        .collect();
+    let mut by_code: BTreeMap<IfcId, usize> = BTreeMap::new();
     for (i, v) in vehicles.iter().enumerate() {
-        by_code.entry(v.ifc).or_default().push(i);
+        let Some(&first) = by_code.get(&v.ifc) else {
+            by_code.insert(v.ifc, i);
+            continue;
+        };
+        let why = match wanted.iter().position(|w| *w == Some(v.ifc)) {
+            _ if v.ifc.tier == 1 => "the swarm leader's code, always on the air".to_string(),
+            Some(f) => format!("vehicle {f} follows it"),
+            None => continue,
+        };
+        return Err(cx.err_at(
+            &format!("vehicle[{i}].ifc"),
+            raw.vehicles[i].get_ref().ifc.span(),
+            format!("\"{}\"", v.ifc),
+            format!(
+                "expected a leader's code on one vehicle only: vehicle {first} has IFC {} ({why})",
+                v.ifc
+            ),
+        ));
     }
     for (i, (v, raw_v)) in vehicles.iter_mut().zip(&raw.vehicles).enumerate() {
-        let wanted = match v.follow_override {
-            Some(f) => Some(f),
-            None => leader_code(v.ifc),
-        };
-        let Some(code) = wanted else { continue };
+        let Some(code) = wanted[i] else { continue };
         let line = cx.line_of(raw_v.span());
-        let leaders = by_code.get(&code).map(Vec::as_slice).unwrap_or(&[]);
-        match leaders {
-            [l] if *l != i => v.leader = Some(*l),
-            [] => {
+        match by_code.get(&code) {
+            Some(&l) if l != i => v.leader = Some(l),
+            None => {
                 return Err(ScenarioError::Formation {
                     path: path.to_path_buf(),
                     message: format!(
@@ -1048,18 +1069,10 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
                     ),
                 });
             }
-            [_] => {
+            Some(_) => {
                 return Err(ScenarioError::Formation {
                     path: path.to_path_buf(),
                     message: format!("line {line}: vehicle {i} would follow itself (IFC {code})"),
-                });
-            }
-            many => {
-                return Err(ScenarioError::Formation {
-                    path: path.to_path_buf(),
-                    message: format!(
-                        "line {line}: vehicle {i} follows IFC {code}, which vehicles {many:?} all have: a leader's code must be unique"
-                    ),
                 });
             }
         }
@@ -1309,7 +1322,24 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
                         "expected a parameter name of 1 ..= 16 ASCII characters",
                     ));
                 }
+                if !COMPANION_PARAMS.contains(&pname.as_str()) {
+                    return Err(cx.err_at(
+                        &key("name"),
+                        name.span(),
+                        format!("\"{pname}\""),
+                        format!(
+                            "expected one of the companion's parameters: {}",
+                            COMPANION_PARAMS.join(", ")
+                        ),
+                    ));
+                }
                 let value = e.value.as_ref().ok_or_else(|| missing("value"))?;
+                match pname.as_str() {
+                    "IFC_TG" => tg_code(*value.get_ref()).map(|_| ()),
+                    "FOLL_TG" if *value.get_ref() != 0.0 => tg_code(*value.get_ref()).map(|_| ()),
+                    _ => Ok(()),
+                }
+                .map_err(|expected| cx.value_err(&key("value"), value, expected))?;
                 let via = match e.via.as_ref().map(|v| (v.get_ref().as_str(), v.span())) {
                     None | Some(("gcs", _)) => Via::Gcs,
                     Some(("radio", _)) => Via::Radio,
@@ -1418,6 +1448,48 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
     };
     check_spacing(&scenario)?;
     Ok(scenario)
+}
+
+/// The companion's parameters (companion/src/params.rs), the names a `param_set`
+/// event may set: the events go to the companion's component.
+pub const COMPANION_PARAMS: &[&str] = &[
+    "IFC_TG",
+    "FOLL_TG",
+    "FOLL_OFS_X",
+    "FOLL_OFS_Y",
+    "FOLL_OFS_Z",
+    "FOLL_TIMEOUT",
+    "FOLL_FS_TIMEOUT",
+    "FOLL_FS_ACTION",
+    "FOLL_MIN_SEP",
+    "FOLL_SLOT_ACC",
+    "FOLL_GUIDANCE",
+    "FOLL_SP_RATE",
+    "BCN_ENABLE",
+    "BCN_POWER",
+    "ATCC_RATE",
+    "FOLL_RANGE_W",
+    "FOLL_SP_FRAME",
+    "FOLL_SYSID",
+    "FOLL_TKOFF_ALT",
+    "FOLL_AUTO_TKOFF",
+];
+
+/// The code an IFC_TG (or non-zero FOLL_TG) value T·100 + G stands for, as the
+/// companion decodes it; the error says what is accepted.
+pub fn tg_code(value: f64) -> Result<IfcId, String> {
+    let expected = || {
+        format!(
+            "expected tier·100 + group of an IFC code: 100 (1.0), or T·100 + G for tier T in 2 ..= {} and group G in 1 ..= {}",
+            rf_model::ifc::MAX_TIER,
+            rf_model::ifc::GROUPS_PER_TIER
+        )
+    };
+    if !(value.is_finite() && value.fract() == 0.0 && (0.0..=25_599.0).contains(&value)) {
+        return Err(expected());
+    }
+    let v = value as u32;
+    IfcId::new((v / 100) as u8, (v % 100) as u8).map_err(|_| expected())
 }
 
 /// The code a vehicle follows by the tier rule (docs/conventions.md): T ≥ 3 follows
