@@ -47,13 +47,12 @@ impl Direction {
         Self::new(v.y.atan2(v.x).to_degrees(), el_deg)
     }
 
-    /// Great-circle angle between two directions, degrees.
+    /// Great-circle angle between two directions, degrees: `atan2(|u×v|, u·v)`, exact
+    /// to rounding at every angle (`acos(u·v)` loses half the digits near 0° and 180°:
+    /// 1e-6° of noise for equal directions).
     pub fn angle_to_deg(&self, other: &Direction) -> f64 {
-        let d = self
-            .unit_vector()
-            .dot(&other.unit_vector())
-            .clamp(-1.0, 1.0);
-        d.acos().to_degrees()
+        let (u, v) = (self.unit_vector(), other.unit_vector());
+        u.cross(&v).norm().atan2(u.dot(&v)).to_degrees()
     }
 }
 
