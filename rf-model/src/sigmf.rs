@@ -214,7 +214,7 @@ impl SigmfMeta {
     pub fn snapshots_in(&self, bytes: u64, file: &str) -> Result<u64, SigmfError> {
         // num_channels ≤ MAX_CHANNELS (parse_meta), so neither overflows nor is 0.
         let frame_bytes = self.num_channels as u64 * BYTES_PER_SAMPLE;
-        if frame_bytes == 0 || bytes % frame_bytes != 0 {
+        if frame_bytes == 0 || !bytes.is_multiple_of(frame_bytes) {
             return Err(SigmfError::Truncated {
                 file: file.to_string(),
                 bytes,
@@ -1173,9 +1173,12 @@ mod tests {
         );
     }
 
+    /// A change to a valid recording's metadata.
+    type Edit = Box<dyn Fn(&mut Value)>;
+
     #[test]
     fn out_of_range_fields_are_refused_naming_the_field() {
-        let cases: [(&str, Box<dyn Fn(&mut Value)>, &str); 14] = [
+        let cases: [(&str, Edit, &str); 14] = [
             (
                 "rate-huge",
                 Box::new(|v| v["global"]["core:sample_rate"] = json!(1e308)),
