@@ -84,8 +84,12 @@ fuzz_target!(|data: &[u8]| {
         let chan = if r.sysid == 255 { 0 } else { 1 };
         world.handle_msg(0, chan, &header, &r.msg, &mut outs[0]);
         check(&world, &mut outs[0]);
-        let n = steps.get(i).map_or(1, |s| usize::from(s % 64));
-        for _ in 0..n.min(MAX_STEPS - total) {
+        // At most MAX_STEPS in all (the total never passes it).
+        let n = steps
+            .get(i)
+            .map_or(1, |s| usize::from(s % 64))
+            .min(MAX_STEPS - total);
+        for _ in 0..n {
             world.step(&mut outs);
             check(&world, &mut outs[0]);
         }
