@@ -644,6 +644,10 @@ fn a_climbing_follower_in_a_tight_lattice_keeps_its_setpoint_near_its_slot() {
         offset: Offset::new(-3.0, 0.0, -1.0),
         mode: GuidanceMode::GpsOnly,
         min_separation_m: 1.5,
+        // The lattice is drawn as tight as the keep-outs without the autopilot's
+        // tracking margin: with it no setpoint is clear of all, and which
+        // compromise wins is not what this checks.
+        separation_margin_m: 0.0,
         ..GuidanceConfig::default()
     };
     let mut g = Guidance::new(cfg);
@@ -661,7 +665,7 @@ fn a_climbing_follower_in_a_tight_lattice_keeps_its_setpoint_near_its_slot() {
         (12, Vector3::new(14.0, -2.0, -8.0)),
         (13, Vector3::new(14.0, 2.0, -8.0)),
     ] {
-        g.on_neighbour(id, frame.geo_of(&nb), climbing, 1.0);
+        g.on_neighbour(id, frame.geo_of(&nb), climbing, None, 1.0);
     }
     // Own: 2 m below the slot, climbing.
     let own = OwnState {
@@ -688,7 +692,7 @@ fn a_climbing_follower_in_a_tight_lattice_keeps_its_setpoint_near_its_slot() {
         let a = k as f64 * std::f64::consts::FRAC_PI_4;
         for dz in [-1.0, 0.0, 1.0] {
             let nb = slot + Vector3::new(2.0 * a.cos(), 2.0 * a.sin(), dz);
-            g.on_neighbour(id, frame.geo_of(&nb), Vector3::zeros(), 1.0);
+            g.on_neighbour(id, frame.geo_of(&nb), Vector3::zeros(), None, 1.0);
             id += 1;
         }
     }
@@ -697,6 +701,7 @@ fn a_climbing_follower_in_a_tight_lattice_keeps_its_setpoint_near_its_slot() {
             id,
             frame.geo_of(&(slot + Vector3::new(0.0, 0.0, dz))),
             Vector3::zeros(),
+            None,
             1.0,
         );
         id += 1;
@@ -740,7 +745,7 @@ fn a_leader_does_not_move_for_its_own_follower() {
 
     let mut g = Guidance::new(cfg);
     g.on_atcc(&tr, 1.0);
-    g.on_neighbour(7, frame.geo_of(&behind), Vector3::zeros(), 1.0);
+    g.on_neighbour(7, frame.geo_of(&behind), Vector3::zeros(), None, 1.0);
     let p = setpoint(&mut g);
     assert!((p - slot).norm() > 0.3, "a neighbour pushes: {p}");
 
@@ -841,6 +846,7 @@ fn siblings_are_kept_apart_by_their_arrays_not_by_their_gps() {
         7,
         frame.geo_of(&Vector3::new(17.0, 2.6, -10.0)),
         Vector3::zeros(),
+        None,
         t,
     );
     g.on_neighbour_relative(7, rel(1.2), t);
@@ -858,6 +864,68 @@ fn siblings_are_kept_apart_by_their_arrays_not_by_their_gps() {
     g.on_neighbour_relative(7, rel(1.2), t - 1.0);
     let p = ned(&g.update(&own, t).setpoint.expect("following"));
     assert!((p - slot).norm() < 1e-3, "{p}");
+}
+
+#[test]
+fn a_neighbouring_groups_follower_is_placed_through_the_formation_tree() {
+    // Our leader (system 2, at 20 m north) follows system 9, 4 m west of it; a
+    // follower of another group (system 7) follows 9 too. Its GPS says 2.6 m east
+    // of our slot (clear of 1.5 m + σ); the arrays along the tree (ours to our
+    // leader, our leader's to 9, its own to 9) say 1.2 m: believe the arrays.
+    let frame = LocalFrame::new(HOME);
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, 0.0),
+        min_separation_m: 1.5,
+        ..GuidanceConfig::default()
+    };
+    let t = 2.0;
+    let own = own_at(17.0, t);
+    let slot = Vector3::new(17.0, 0.0, -10.0);
+    let top = Vector3::new(20.0, -4.0, -10.0);
+    let report = |from_top: Vector3<f64>| LeaderRelative {
+        pos_ned_m: from_top,
+        vel_ned_mps: Vector3::zeros(),
+        cov_ned_m2: Matrix3::from_diagonal_element(0.1f64.powi(2)),
+        time_ms: 0,
+    };
+    let cousin_truth = Vector3::new(17.0, 1.2, -10.0);
+    let setup = |leader_follows: Option<u8>, cousin_follows: Option<u8>| {
+        let mut g = following_on_the_array(cfg);
+        g.on_leader_ids(2, leader_follows);
+        g.on_neighbour(9, frame.geo_of(&top), Vector3::zeros(), None, t);
+        g.on_neighbour_relative(2, report(Vector3::new(20.0, 0.0, -10.0) - top), t);
+        g.on_neighbour(
+            7,
+            frame.geo_of(&Vector3::new(17.0, 2.6, -10.0)),
+            Vector3::zeros(),
+            cousin_follows,
+            t,
+        );
+        g.on_neighbour_relative(7, report(cousin_truth - top), t);
+        g
+    };
+
+    let mut g = setup(Some(9), Some(9));
+    let out = g.update(&own, t);
+    let p = ned(&out.setpoint.expect("following"));
+    assert!(
+        (p - cousin_truth).norm() >= 1.5 && p.y < 0.0,
+        "pushed west, clear of where the arrays put it: {p}"
+    );
+    let shift = out.separation.expect("the guard moved the setpoint");
+    assert_eq!(shift.by_sysid, Some(7), "{shift:?}");
+    assert!(
+        (shift.shift_m - (p - slot).norm()).abs() < 1e-6,
+        "{shift:?}"
+    );
+
+    // Without the way up (whom our leader follows unknown) the chain is broken:
+    // the GPS places it, clear of our slot.
+    let mut g = setup(None, Some(9));
+    let out = g.update(&own, t);
+    let p = ned(&out.setpoint.expect("following"));
+    assert!((p - slot).norm() < 1e-3, "{p}");
+    assert_eq!(out.separation, None);
 }
 
 #[test]
@@ -899,6 +967,59 @@ fn our_followers_are_placed_by_their_arrays() {
 }
 
 #[test]
+fn a_follower_closing_faster_than_it_can_stop_is_held_back() {
+    // The leader cruises north at 2 m/s, 3 m ahead; we catch up at 4.5 m/s on a
+    // slot 2.5 m behind it. Reacting (0.5 s) then braking at 2.5 m/s² we need
+    // 2.5 m to stop closing, and the keep-out (2 m) is 1.1 m away: the setpoint
+    // asks for no closing (no nearer the leader than we are, no faster than it).
+    let cfg = GuidanceConfig {
+        offset: Offset::new(-2.5, 0.0, 0.0),
+        mode: GuidanceMode::GpsOnly,
+        min_separation_m: 2.0,
+        separation_sigmas: 0.0,
+        ..GuidanceConfig::default()
+    };
+    let mut tr = track(1.0, 20.0);
+    tr.vel_ned_mps = Vector3::new(2.0, 0.0, 0.0);
+    let run = |own_vel_north: f64| {
+        let mut g = Guidance::new(cfg);
+        g.on_atcc(&tr, 1.0);
+        let own = OwnState {
+            vel_ned_mps: Vector3::new(own_vel_north, 0.0, 0.0),
+            ..own_at(17.0, 1.0)
+        };
+        let out = g.update(&own, 1.0);
+        (out, g.counters().separation_brakes)
+    };
+    let (out, brakes) = run(4.5);
+    let sp = out.setpoint.expect("following");
+    let p = ned(&sp);
+    assert!((p.x - 17.0).abs() < 0.01, "held at our distance: {p}");
+    assert!(
+        sp.vel_ned_mps.x <= 2.0 + 1e-9,
+        "no faster than the leader: {sp:?}"
+    );
+    // Closing at 2.5 m/s with 1.1 m to go: the full 2.5 m/s² of braking.
+    assert!(
+        (sp.accel_ned_mss.x + 2.5).abs() < 1e-6,
+        "braking fed forward: {sp:?}"
+    );
+    assert_eq!(brakes, 1);
+    let shift = out.separation.expect("moved");
+    assert_eq!(shift.by_sysid, None, "for the leader: {shift:?}");
+
+    // Matching its speed, the slot is flown as drawn.
+    let (out, brakes) = run(2.0);
+    let p = ned(&out.setpoint.expect("following"));
+    assert!(
+        (p.x - (20.0 + 2.0 * cfg.link_latency_s - 2.5)).abs() < 0.01,
+        "{p}"
+    );
+    assert_eq!(brakes, 0);
+    assert_eq!(out.separation, None);
+}
+
+#[test]
 fn setpoints_never_land_inside_the_minimum_separation() {
     let frame = LocalFrame::new(HOME);
     let cfg = GuidanceConfig {
@@ -908,6 +1029,7 @@ fn setpoints_never_land_inside_the_minimum_separation() {
         // The geometry of the push alone (the widening by the GPS σ is tested in
         // the_keep_out_widens_with_the_gps_sigma).
         separation_sigmas: 0.0,
+        separation_margin_m: 0.0,
         ..GuidanceConfig::default()
     };
     let mut g = Guidance::new(cfg);
@@ -916,7 +1038,7 @@ fn setpoints_never_land_inside_the_minimum_separation() {
     g.on_atcc(&tr, 1.0);
     // A neighbour hovering 0.4 m from where the follower wants to be (17 m north).
     let nb = Vector3::new(17.0, 0.4, -10.0);
-    g.on_neighbour(7, frame.geo_of(&nb), Vector3::zeros(), 1.0);
+    g.on_neighbour(7, frame.geo_of(&nb), Vector3::zeros(), None, 1.0);
     let out = g.update(&own_at(10.0, 1.0), 1.0);
     let p = ned(&out.setpoint.expect("following"));
     let d = (p - nb).norm();
@@ -946,8 +1068,8 @@ fn setpoints_never_land_inside_the_minimum_separation() {
     g.on_atcc(&tr, 1.0);
     let a = Vector3::new(17.0, -0.6, -10.0);
     let b = Vector3::new(17.0, 0.6, -10.0);
-    g.on_neighbour(7, frame.geo_of(&a), Vector3::zeros(), 1.0);
-    g.on_neighbour(8, frame.geo_of(&b), Vector3::zeros(), 1.0);
+    g.on_neighbour(7, frame.geo_of(&a), Vector3::zeros(), None, 1.0);
+    g.on_neighbour(8, frame.geo_of(&b), Vector3::zeros(), None, 1.0);
     let p = ned(&g
         .update(&own_at(10.0, 1.0), 1.0)
         .setpoint
@@ -957,7 +1079,7 @@ fn setpoints_never_land_inside_the_minimum_separation() {
 
     // Neighbours are forgotten after neighbour_timeout_s: no push any more.
     let mut g = Guidance::new(cfg);
-    g.on_neighbour(7, frame.geo_of(&nb), Vector3::zeros(), 1.0);
+    g.on_neighbour(7, frame.geo_of(&nb), Vector3::zeros(), None, 1.0);
     let mut tr2 = track(5.0, 20.0);
     tr2.vel_ned_mps = Vector3::zeros();
     g.on_atcc(&tr2, 5.0);
@@ -1477,6 +1599,8 @@ fn the_keep_out_widens_with_the_gps_sigma() {
             offset: Offset::new(-8.0, 0.0, 0.0),
             mode: GuidanceMode::GpsOnly,
             min_separation_m: 1.5,
+            // The widening by σ alone (the tracking margin adds to every keep-out).
+            separation_margin_m: 0.0,
             position_sigma_m: sigma,
             ..GuidanceConfig::default()
         });
@@ -1484,7 +1608,7 @@ fn the_keep_out_widens_with_the_gps_sigma() {
             g.on_gps_fix(6);
         }
         g.on_atcc(&tr, 1.0);
-        g.on_neighbour(7, frame.geo_of(&nb), Vector3::zeros(), 1.0);
+        g.on_neighbour(7, frame.geo_of(&nb), Vector3::zeros(), None, 1.0);
         let p = ned(&g
             .update(&own_at(11.0, 1.0), 1.0)
             .setpoint

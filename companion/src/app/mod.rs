@@ -24,7 +24,7 @@ pub mod telemetry;
 pub mod timebase;
 pub mod vehicle;
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -59,7 +59,7 @@ use radio::{RefusalLog, SigningPolicy};
 use status::{Drops, StatusInputs};
 use takeoff::{Flight, Takeoff};
 use target_check::TargetCheck;
-use telemetry::{FrameRecord, LeaderRecord, SourceRecord, Telemetry};
+use telemetry::{FrameRecord, LeaderRecord, SeparationRecord, SourceRecord, Telemetry};
 use timebase::TimeBase;
 use vehicle::{COPTER_LAND, COPTER_RTL, CommandOutcome, Commands, VehicleState};
 
@@ -69,6 +69,8 @@ pub const STREAM_RATE_HZ: f64 = 50.0;
 pub const SYNC_TIMEOUT: Duration = Duration::from_secs(1);
 /// A follower counts for BCN_ENABLE auto while its ATCC was heard this recently, s.
 pub const FOLLOWER_WINDOW_S: f64 = 3.0;
+/// How long a code's sender counts as its owner after its last ATCC, s.
+const CODE_OWNER_WINDOW_S: f64 = 3.0;
 /// The leader counts as seen on the array while a fix is this recent, s.
 pub const SEEN_WINDOW_S: f64 = 1.0;
 /// Autopilot replies (COMMAND_ACK, PARAM_VALUE, …) go back to the radio for this long
@@ -160,6 +162,10 @@ pub struct App {
     last_fix: Option<DoaFix>,
     leader_heard_s: Option<f64>,
     followers: HashMap<u8, f64>,
+    /// Who radioed each code lately (system id → our clock), to tell whom a
+    /// neighbour follows: its ATCC names a code, the formation tree needs a
+    /// system id.
+    code_owners: BTreeMap<IfcId, BTreeMap<u8, f64>>,
     beacon: Option<BeaconSettings>,
     setpoint_times: VecDeque<f64>,
     drops: Drops,
@@ -419,6 +425,7 @@ impl App {
             last_fix: None,
             leader_heard_s: None,
             followers: HashMap::new(),
+            code_owners: BTreeMap::new(),
             beacon: None,
             setpoint_times: VecDeque::new(),
             drops: Drops::default(),
@@ -830,6 +837,10 @@ impl App {
                 return;
             }
         };
+        self.code_owners
+            .entry(atcc.ifc)
+            .or_default()
+            .insert(sysid, now);
         let follows_us = atcc.follow == Some(self.role.own);
         if follows_us {
             self.followers.insert(sysid, now);
@@ -860,6 +871,8 @@ impl App {
             let mut track = atcc.leader_track(now);
             track.sender_time_s = sender_s;
             self.guidance.on_atcc(&track, now);
+            let follows = atcc.follow.and_then(|c| self.code_owner(c, now));
+            self.guidance.on_leader_ids(sysid, follows);
             self.leader_heard_s = Some(now);
             self.leader_airborne = atcc.flags.airborne;
         } else if follows_us {
@@ -869,8 +882,21 @@ impl App {
             self.guidance
                 .on_sibling(sysid, atcc.pos, atcc.vel_ned_mps, now);
         } else {
+            let leader = atcc.follow.and_then(|c| self.code_owner(c, now));
             self.guidance
-                .on_neighbour(sysid, atcc.pos, atcc.vel_ned_mps, now);
+                .on_neighbour(sysid, atcc.pos, atcc.vel_ned_mps, leader, now);
+        }
+    }
+
+    /// The one system that radioed `code` within the last CODE_OWNER_WINDOW_S;
+    /// none when nobody or several did (followers of one group share a code).
+    fn code_owner(&mut self, code: IfcId, now: f64) -> Option<u8> {
+        let owners = self.code_owners.get_mut(&code)?;
+        owners.retain(|_, t| now - *t <= CODE_OWNER_WINDOW_S);
+        let mut live = owners.keys();
+        match (live.next(), live.next()) {
+            (Some(&id), None) => Some(id),
+            _ => None,
         }
     }
 
@@ -1134,6 +1160,15 @@ impl App {
             guidance: mode_name(self.guidance_mode()),
             fusion: self.last_output.map(|o| o.rel_source.name()),
             setpoint,
+            separation: self
+                .last_output
+                .and_then(|o| o.separation)
+                .map(|s| SeparationRecord {
+                    shift_m: s.shift_m,
+                    by_sysid: s.by_sysid,
+                    keep_out_m: s.keep_out_m,
+                    distance_m: s.distance_m,
+                }),
             ifc: self.role.own.to_string(),
         };
         let spectrum = match (result, self.telemetry.as_ref()) {

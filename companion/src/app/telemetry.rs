@@ -60,7 +60,22 @@ pub struct FrameRecord {
     /// none before the first.
     pub fusion: Option<&'static str>,
     pub setpoint: bool,
+    /// The separation guard's move of the last setpoint; absent when it did not
+    /// move it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub separation: Option<SeparationRecord>,
     pub ifc: String,
+}
+
+/// frames.jsonl `separation`: how far the guard moved the setpoint, for whom.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SeparationRecord {
+    pub shift_m: f64,
+    /// The vehicle (MAVLink system id) whose keep-out moved it most; null for the
+    /// leader.
+    pub by_sysid: Option<u8>,
+    pub keep_out_m: f64,
+    pub distance_m: f64,
 }
 
 /// spectrum.json.

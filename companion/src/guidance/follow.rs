@@ -12,7 +12,7 @@ use crate::atcc::LeaderRelative;
 use super::frames::{free_space_range_m, heading_to_ned};
 use super::{
     DoaFix, FollowState, FsAction, GuidanceConfig, GuidanceMode, GuidanceOutput, LeaderTrack,
-    OwnState, RelSource, Setpoint,
+    OwnState, RelSource, SeparationShift, Setpoint,
 };
 
 /// How far back own states are kept to find the attitude at a frame's time, s.
@@ -62,6 +62,9 @@ pub struct GuidanceCounters {
     /// Keep-outs placed by a relative measurement (a neighbour's position from our
     /// common leader, or a follower's from us), not by the two GPS positions.
     pub separation_relative: u64,
+    /// Setpoints held back because we closed on a vehicle faster than we could
+    /// stop outside its keep-out.
+    pub separation_brakes: u64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -151,6 +154,8 @@ struct Consistency {
 /// Another vehicle the setpoint and its path must keep clear of.
 #[derive(Debug, Clone, Copy)]
 struct Obstacle {
+    /// Its MAVLink system id; none for the leader.
+    sysid: Option<u8>,
     ned_m: Vector3<f64>,
     vel_ned_mps: Vector3<f64>,
     /// Covariance of its position relative to ours, NED m².
@@ -171,8 +176,9 @@ struct Neighbour {
 /// How another vehicle stands to us, from its ATCC.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Kin {
-    /// Neither of the below.
-    Other,
+    /// Neither of the below; it follows the vehicle of this system id, when that
+    /// is known.
+    Other { leader: Option<u8> },
     /// It follows us (its ATCC names our code).
     Follower,
     /// It follows our leader: its position from the leader, measured by its array,
@@ -231,6 +237,8 @@ pub struct Guidance {
     fs_sent: bool,
     neighbours: BTreeMap<u8, Neighbour>,
     neighbour_rel: BTreeMap<u8, RelReport>,
+    /// The leader's system id and that of the vehicle it follows, when known.
+    leader_ids: Option<(u8, Option<u8>)>,
     rel_out: Option<RelOut>,
     counters: GuidanceCounters,
 }
@@ -263,6 +271,7 @@ impl Guidance {
             fs_sent: false,
             neighbours: BTreeMap::new(),
             neighbour_rel: BTreeMap::new(),
+            leader_ids: None,
             rel_out: None,
             counters: GuidanceCounters::default(),
         }
@@ -441,9 +450,25 @@ impl Guidance {
         self.rtk = fix_type == 6;
     }
 
-    /// Another vehicle's position (from its ATCC) for the separation guard.
-    pub fn on_neighbour(&mut self, id: u8, pos: GeoPoint, vel_ned_mps: Vector3<f64>, now_s: f64) {
-        self.insert_neighbour(id, pos, vel_ned_mps, Kin::Other, now_s);
+    /// Another vehicle's position (from its ATCC) for the separation guard, and the
+    /// system id of the vehicle it follows when known: through the formation tree
+    /// its keep-out is then placed by the arrays along the way (see
+    /// [`Guidance::on_neighbour_relative`]), not by the two GPS positions.
+    pub fn on_neighbour(
+        &mut self,
+        id: u8,
+        pos: GeoPoint,
+        vel_ned_mps: Vector3<f64>,
+        leader: Option<u8>,
+        now_s: f64,
+    ) {
+        self.insert_neighbour(id, pos, vel_ned_mps, Kin::Other { leader }, now_s);
+    }
+
+    /// Our leader's system id and that of the vehicle it follows (none for the
+    /// swarm leader or when not known), from its ATCC: the formation tree's way up.
+    pub fn on_leader_ids(&mut self, sysid: u8, follows: Option<u8>) {
+        self.leader_ids = Some((sysid, follows));
     }
 
     /// A vehicle that follows our leader reported its position (its ATCC names our
@@ -454,7 +479,9 @@ impl Guidance {
     }
 
     /// Another vehicle's position from its leader, as its array measured it (sent
-    /// after its ATCC). Used for a sibling or a follower of ours only.
+    /// after its ATCC). Chained through the formation tree (ours to our leader,
+    /// our leader's to its leader, and down again), these place every vehicle
+    /// whose chain is complete to the arrays' accuracy.
     pub fn on_neighbour_relative(&mut self, id: u8, rel: LeaderRelative, now_s: f64) {
         if now_s.is_finite() {
             self.neighbour_rel
@@ -845,6 +872,7 @@ impl Guidance {
             action: None,
             est_offset_error_m: f64::NAN,
             rel_source: RelSource::Gps,
+            separation: None,
         };
         let (Some(frame), Some(leader)) = (self.frame, self.leader) else {
             self.state = FollowState::Idle;
@@ -981,6 +1009,7 @@ impl Guidance {
                 Vector3::zeros()
             };
             obstacles.push(Obstacle {
+                sysid: None,
                 ned_m: leader_ned,
                 vel_ned_mps: leader_vel,
                 cov_ned_m2: cov,
@@ -1004,6 +1033,7 @@ impl Guidance {
             });
             let leader_ned = leader_now.ned_m;
             obstacles.push(Obstacle {
+                sysid: None,
                 ned_m: leader_ned,
                 vel_ned_mps: Vector3::zeros(),
                 cov_ned_m2: gps_cov,
@@ -1037,8 +1067,11 @@ impl Guidance {
         }
         self.state = state;
         let fly = !matches!(state, FollowState::Failsafe(FsAction::Rtl | FsAction::Land));
+        let mut separation = None;
         let setpoint = fly.then(|| {
-            let (p, v, a) = self.separate(sp_ned, vel, accel, own_ned, &obstacles);
+            let (p, v, a, shift) =
+                self.separate(sp_ned, vel, accel, own_ned, own.vel_ned_mps, &obstacles);
+            separation = shift;
             Setpoint {
                 pos: frame.geo_of(&p),
                 vel_ned_mps: v,
@@ -1052,6 +1085,7 @@ impl Guidance {
             action,
             est_offset_error_m: err,
             rel_source: rel,
+            separation,
         }
     }
 
@@ -1194,10 +1228,80 @@ impl Guidance {
         }
     }
 
+    /// Every vehicle the formation tree places relative to us, by system id: its
+    /// position minus ours (NED, m) and that vector's covariance. Each follower
+    /// reports its position from its leader as its array measured it; with our
+    /// own fix of our leader, the chain up (our leader to its leader, and so on)
+    /// and down again (a vehicle from the one it follows) places every vehicle
+    /// whose chain is complete to the arrays' accuracy, the covariances added
+    /// along the way. A follower of ours hangs from us directly.
+    fn tree_anchors(
+        &self,
+        own_rel: Option<&RelOut>,
+        now_s: f64,
+    ) -> BTreeMap<u8, (Vector3<f64>, Matrix3<f64>)> {
+        let latency = self.cfg.link_latency_s;
+        let max_age = self.cfg.doa_max_age_s;
+        // A report carried over its age by the sender's velocity relative to its
+        // leader.
+        let report = |id: u8| {
+            let r = self
+                .neighbour_rel
+                .get(&id)
+                .filter(|r| now_s - r.rx_s <= max_age)?;
+            let dt = self.clamp_extrapolation(now_s - r.rx_s + latency);
+            Some((r.rel.pos_ned_m + r.rel.vel_ned_mps * dt, r.rel.cov_ned_m2))
+        };
+        let leader = own_rel.map(|o| (o.r_ned_m, o.cov_ned_m2));
+        let mut anchors = BTreeMap::new();
+        // Up from our leader.
+        if let (Some((id, follows)), Some(l)) = (self.leader_ids, leader) {
+            anchors.insert(id, l);
+            let (mut id, mut follows) = (id, follows);
+            while let Some(next) = follows {
+                if anchors.contains_key(&next) {
+                    break;
+                }
+                let (Some(&(a, c)), Some((r, rc))) = (anchors.get(&id), report(id)) else {
+                    break;
+                };
+                anchors.insert(next, (a - r, c + rc));
+                follows = match self.neighbours.get(&next).map(|n| n.kin) {
+                    Some(Kin::Other { leader }) => leader,
+                    _ => None,
+                };
+                id = next;
+            }
+        }
+        // Down from every placed vehicle, a tier per pass.
+        for _ in 0..8 {
+            let mut added = false;
+            for (&id, n) in &self.neighbours {
+                if anchors.contains_key(&id) {
+                    continue;
+                }
+                let base = match n.kin {
+                    Kin::Follower => Some((Vector3::zeros(), Matrix3::zeros())),
+                    Kin::Sibling => leader,
+                    Kin::Other { leader: Some(l) } => anchors.get(&l).copied(),
+                    Kin::Other { leader: None } => None,
+                };
+                if let (Some((a, c)), Some((r, rc))) = (base, report(id)) {
+                    anchors.insert(id, (a + r, c + rc));
+                    added = true;
+                }
+            }
+            if !added {
+                break;
+            }
+        }
+        anchors
+    }
+
     /// Every neighbour as an obstacle: where its ATCC puts it (both GPS errors
-    /// in its covariance), or, for a sibling while both arrays see our leader and
-    /// for a follower of ours, where its [`LeaderRelative`] puts it (the arrays'
-    /// errors only).
+    /// in its covariance), or where the formation tree puts it
+    /// ([`Guidance::tree_anchors`]: the arrays' errors only) when that is the
+    /// tighter of the two.
     fn neighbour_obstacles(
         &mut self,
         frame: &LocalFrame,
@@ -1206,36 +1310,22 @@ impl Guidance {
         now_s: f64,
     ) -> Vec<Obstacle> {
         let latency = self.cfg.link_latency_s;
-        let max_age = self.cfg.doa_max_age_s;
         let cov = self.position_cov();
+        let anchors = self.tree_anchors(own_rel, now_s);
         let neighbours: Vec<(u8, Neighbour)> =
             self.neighbours.iter().map(|(id, n)| (*id, *n)).collect();
         let mut out = Vec::with_capacity(neighbours.len());
         for (id, n) in neighbours {
             let gives_way = n.kin == Kin::Follower;
-            // From a relative report: the sender's position from its leader,
-            // carried over its age by its velocity relative to the leader.
-            let relative = self
-                .neighbour_rel
+            let relative = anchors
                 .get(&id)
-                .filter(|r| now_s - r.rx_s <= max_age)
-                .copied()
-                .and_then(|r| {
-                    let dt = self.clamp_extrapolation(now_s - r.rx_s + latency);
-                    let from_leader = r.rel.pos_ned_m + r.rel.vel_ned_mps * dt;
-                    match (n.kin, own_rel) {
-                        (Kin::Follower, _) => Some((own_ned + from_leader, r.rel.cov_ned_m2)),
-                        (Kin::Sibling, Some(o)) => Some((
-                            own_ned + o.r_ned_m + from_leader,
-                            o.cov_ned_m2 + r.rel.cov_ned_m2,
-                        )),
-                        _ => None,
-                    }
-                });
+                .filter(|(_, c)| c.trace() < cov.trace())
+                .map(|(a, c)| (own_ned + a, *c));
             let obstacle = match relative {
                 Some((ned_m, cov_ned_m2)) => {
                     self.counters.separation_relative += 1;
                     Obstacle {
+                        sysid: Some(id),
                         ned_m,
                         vel_ned_mps: n.vel_ned_mps,
                         cov_ned_m2,
@@ -1249,6 +1339,7 @@ impl Guidance {
                         self.counters.extrapolation_clamped += 1;
                     }
                     Obstacle {
+                        sysid: Some(id),
                         ned_m: frame.ned_of(&n.pos) + n.vel_ned_mps * dt,
                         vel_ned_mps: n.vel_ned_mps,
                         cov_ned_m2: cov,
@@ -1262,14 +1353,16 @@ impl Guidance {
     }
 
     /// The keep-out radius of `o` seen along the unit vector `n` (from it towards
-    /// us): the minimum separation plus `separation_sigmas` σ of its position
-    /// relative to ours along that line.
+    /// us): the minimum separation, plus the autopilot's tracking margin, plus
+    /// `separation_sigmas` σ of its position relative to ours along that line.
     fn keep_out(cfg: &GuidanceConfig, o: &Obstacle, n: &Vector3<f64>) -> f64 {
         if o.gives_way {
             return 0.5 * cfg.min_separation_m;
         }
         let var = n.dot(&(o.cov_ned_m2 * n)).max(0.0);
-        cfg.min_separation_m + cfg.separation_sigmas.max(0.0) * var.sqrt()
+        cfg.min_separation_m
+            + cfg.separation_margin_m.max(0.0)
+            + cfg.separation_sigmas.max(0.0) * var.sqrt()
     }
 
     /// Keeps the setpoint `p` and the straight path to it clear of every obstacle's
@@ -1286,11 +1379,17 @@ impl Guidance {
         vel: Vector3<f64>,
         accel: Vector3<f64>,
         own_ned: Vector3<f64>,
+        own_vel: Vector3<f64>,
         obstacles: &[Obstacle],
-    ) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+    ) -> (
+        Vector3<f64>,
+        Vector3<f64>,
+        Vector3<f64>,
+        Option<SeparationShift>,
+    ) {
         let min = self.cfg.min_separation_m;
         if min.is_nan() || min <= 0.0 || obstacles.is_empty() {
-            return (p, vel, accel);
+            return (p, vel, accel, None);
         }
         // Slightly beyond, so that rounding in the global conversion stays outside.
         let beyond = |r: f64| r * (1.0 + 1e-6) + 1e-6;
@@ -1316,7 +1415,56 @@ impl Guidance {
         let mut q = p;
         let mut pushed = false;
         let mut path_pushed = false;
+        // The largest single push and the obstacle that made it.
+        let mut largest: Option<(f64, &Obstacle)> = None;
+        fn note<'a>(amount: f64, o: &'a Obstacle, largest: &mut Option<(f64, &'a Obstacle)>) {
+            if largest.is_none_or(|(a, _)| amount > a) {
+                *largest = Some((amount, o));
+            }
+        }
         let horizon = self.cfg.separation_horizon_s.max(0.0);
+        // Closing too fast to stop outside a keep-out (the autopilot's reaction,
+        // then braking at its deceleration): the setpoint asks for no more
+        // closing, no nearer that vehicle than we are, so that the autopilot
+        // brakes now. A follower catching up on a leader that slows overshoots
+        // its slot otherwise (a string of tiers amplifies it: 2.5, 3.3, 4.2 m/s
+        // for a 2 m/s mission in `tiers`).
+        // Each vehicle we brake for, with the deceleration that stops our closing
+        // at its keep-out.
+        let mut braking: Vec<(&Obstacle, f64)> = Vec::new();
+        let brake = self.cfg.separation_brake_mss;
+        if brake > 0.0 {
+            for o in obstacles.iter().filter(|o| !o.gives_way) {
+                let rel = own_ned - o.ned_m;
+                let dist = rel.norm();
+                if dist < 1e-6 {
+                    continue;
+                }
+                let n = rel / dist;
+                let closing = -(own_vel - o.vel_ned_mps).dot(&n);
+                if closing <= 0.0 {
+                    continue;
+                }
+                let stop = closing * self.cfg.separation_react_s.max(0.0)
+                    + closing * closing / (2.0 * brake);
+                let gap = dist - radius(&own_ned, o);
+                if stop <= gap {
+                    continue;
+                }
+                let short = dist - (q - o.ned_m).dot(&n);
+                if short > 0.0 {
+                    q += n * short;
+                }
+                note(short.max(0.0), o, &mut largest);
+                // Inside already: all the braking there is.
+                let decel = if gap <= 0.0 {
+                    brake
+                } else {
+                    (closing * closing / (2.0 * gap)).min(brake)
+                };
+                braking.push((o, decel));
+            }
+        }
         // Two paths: the straight one, and the one an autopilot still busy with its
         // altitude (a takeoff climb) flies, horizontal first at its own height.
         for o in obstacles {
@@ -1366,7 +1514,9 @@ impl Guidance {
                 // Moving the end by δ moves the closest point by s·δ: the path then
                 // passes at the keep-out (an end far past the obstacle moves little),
                 // by no more than the keep-out itself.
-                q += n * ((beyond(r_keep) - d.norm()) / s.max(0.2)).min(r_keep);
+                let amount = ((beyond(r_keep) - d.norm()) / s.max(0.2)).min(r_keep);
+                q += n * amount;
+                note(amount, o, &mut largest);
                 path_pushed = true;
             }
         }
@@ -1375,6 +1525,7 @@ impl Guidance {
             for o in obstacles {
                 let r_keep = radius(&q, o);
                 if (q - o.ned_m).norm() < r_keep {
+                    note(r_keep - (q - o.ned_m).norm(), o, &mut largest);
                     q = o.ned_m + away(&q, &o.ned_m) * beyond(r_keep);
                     moved = true;
                     pushed = true;
@@ -1401,8 +1552,11 @@ impl Guidance {
                 self.counters.separation_unresolved += 1;
             }
         }
-        if !pushed && !path_pushed {
-            return (p, vel, accel);
+        if !pushed && !path_pushed && braking.is_empty() {
+            return (p, vel, accel, None);
+        }
+        if !braking.is_empty() {
+            self.counters.separation_brakes += 1;
         }
         // Never more than one keep-out from where the guidance wanted to be: in a
         // crowd the pushes of many vehicles add up (setpoints 5–17 m away in
@@ -1423,7 +1577,9 @@ impl Guidance {
         let (mut v, mut a) = (vel, accel);
         for o in obstacles {
             let d = q - o.ned_m;
-            if d.norm() < radius(&q, o) * 1.01 && d.norm() > 1e-9 {
+            let near =
+                d.norm() < radius(&q, o) * 1.01 || braking.iter().any(|(b, _)| std::ptr::eq(*b, o));
+            if near && d.norm() > 1e-9 {
                 let n = d.normalize();
                 let closing = (v - o.vel_ned_mps).dot(&n);
                 if closing < 0.0 {
@@ -1435,7 +1591,25 @@ impl Guidance {
                 }
             }
         }
-        (q, v, a)
+        // Braking: at least the deceleration that stops our closing in time, away
+        // from the vehicle along the line from it to us.
+        for (o, decel) in &braking {
+            let d = own_ned - o.ned_m;
+            if d.norm() > 1e-9 {
+                let n = d.normalize();
+                let along = a.dot(&n);
+                if along < *decel {
+                    a += n * (decel - along);
+                }
+            }
+        }
+        let shift = largest.map(|(_, o)| SeparationShift {
+            shift_m: (q - p).norm(),
+            by_sysid: o.sysid,
+            keep_out_m: radius(&q, o),
+            distance_m: (q - o.ned_m).norm(),
+        });
+        (q, v, a, shift)
     }
 }
 

@@ -316,9 +316,21 @@ pub struct GuidanceConfig {
     /// position relative to ours along the line between us (GPS σ of both for a
     /// neighbour, the fused array/GPS σ for the leader).
     pub separation_sigmas: f64,
+    /// How far the autopilot strays from a setpoint it holds (gusts, the stop at
+    /// a waypoint), m: added to every keep-out, so that a vehicle holding a
+    /// setpoint just outside one stays outside the minimum separation in truth.
+    pub separation_margin_m: f64,
     /// How far ahead the straight path to the setpoint is checked against the other
     /// vehicles moving with their velocities, s.
     pub separation_horizon_s: f64,
+    /// The deceleration the autopilot brakes with (ArduCopter's PSC_ACCEL_XY-class
+    /// limit), m/s²: while our stopping distance at it, after
+    /// `separation_react_s`, reaches into a keep-out, the setpoint asks for no
+    /// closing on that vehicle. 0: off.
+    pub separation_brake_mss: f64,
+    /// The autopilot's reaction to a new setpoint before it brakes in earnest
+    /// (jerk-limited), s.
+    pub separation_react_s: f64,
     /// Highest acceleration of the slot round the leader when the leader turns
     /// (FOLL_SLOT_ACC), m/s²: the slot is carried round on its arc the way the
     /// leader turned (never cut across) within it, and settles on the leader's
@@ -387,7 +399,10 @@ impl Default for GuidanceConfig {
             rssi_gain_db: 0.0,
             min_separation_m: 1.0,
             separation_sigmas: 1.0,
+            separation_margin_m: 0.1,
             separation_horizon_s: 1.0,
+            separation_brake_mss: 2.5,
+            separation_react_s: 0.5,
             slot_accel_mss: 1.0,
             follow_timeout_s: 3.0,
             fs_timeout_s: 10.0,
@@ -430,6 +445,24 @@ pub struct GuidanceOutput {
     pub est_offset_error_m: f64,
     /// Where the relative vector came from.
     pub rel_source: RelSource,
+    /// How far the separation guard moved the setpoint, and for whom; none when it
+    /// did not.
+    pub separation: Option<SeparationShift>,
+}
+
+/// The separation guard's move of one setpoint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SeparationShift {
+    /// How far the setpoint was moved, m.
+    pub shift_m: f64,
+    /// The vehicle whose keep-out moved it most (MAVLink system id); none for the
+    /// leader.
+    pub by_sysid: Option<u8>,
+    /// That vehicle's keep-out radius towards the moved setpoint, m: the minimum
+    /// separation widened by the relative position's uncertainty.
+    pub keep_out_m: f64,
+    /// The moved setpoint's distance from that vehicle, m.
+    pub distance_m: f64,
 }
 
 #[cfg(test)]
