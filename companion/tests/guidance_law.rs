@@ -968,9 +968,10 @@ fn our_followers_are_placed_by_their_arrays() {
 
 #[test]
 fn a_follower_closing_faster_than_it_can_stop_is_held_back() {
-    // The leader cruises north at 2 m/s, 3 m ahead; we catch up at 4.5 m/s on a
-    // slot 2.5 m behind it. Reacting (0.5 s) then braking at 2.5 m/s² we need
-    // 2.5 m to stop closing, and the keep-out (2 m) is 1.1 m away: the setpoint
+    // The leader cruises north at 2 m/s, 3.1 m ahead; we catch up at 4.5 m/s on a
+    // slot 2.5 m behind it. Closing at 2.3 m/s beyond the velocities' noise,
+    // reacting (0.5 s) then braking at 2.5 m/s² we need 2.2 m to stop closing, and
+    // the keep-out (2 m + the 0.1 m tracking margin) is 1.0 m away: the setpoint
     // asks for no closing (no nearer the leader than we are, no faster than it).
     let cfg = GuidanceConfig {
         offset: Offset::new(-2.5, 0.0, 0.0),
@@ -999,7 +1000,7 @@ fn a_follower_closing_faster_than_it_can_stop_is_held_back() {
         sp.vel_ned_mps.x <= 2.0 + 1e-9,
         "no faster than the leader: {sp:?}"
     );
-    // Closing at 2.5 m/s with 1.1 m to go: the full 2.5 m/s² of braking.
+    // 2.3²/(2·1.0) = 2.6 m/s² would stop it at the keep-out: all the 2.5 there is.
     assert!(
         (sp.accel_ned_mss.x + 2.5).abs() < 1e-6,
         "braking fed forward: {sp:?}"

@@ -151,6 +151,12 @@ struct Consistency {
     consistent: bool,
 }
 
+/// Closing speed the velocities' noise (GPS velocity, both ends) makes of two
+/// vehicles holding station, m/s: the braking check counts only what is beyond it.
+const CLOSING_NOISE_MPS: f64 = 0.2;
+/// Braking inside a keep-out aims to stop within this, m.
+const BRAKE_MIN_GAP_M: f64 = 0.1;
+
 /// Another vehicle the setpoint and its path must keep clear of.
 #[derive(Debug, Clone, Copy)]
 struct Obstacle {
@@ -1441,7 +1447,8 @@ impl Guidance {
                     continue;
                 }
                 let n = rel / dist;
-                let closing = -(own_vel - o.vel_ned_mps).dot(&n);
+                // Less what the two velocities' noise can make of nothing.
+                let closing = -(own_vel - o.vel_ned_mps).dot(&n) - CLOSING_NOISE_MPS;
                 if closing <= 0.0 {
                     continue;
                 }
@@ -1456,12 +1463,9 @@ impl Guidance {
                     q += n * short;
                 }
                 note(short.max(0.0), o, &mut largest);
-                // Inside already: all the braking there is.
-                let decel = if gap <= 0.0 {
-                    brake
-                } else {
-                    (closing * closing / (2.0 * gap)).min(brake)
-                };
+                // Stop at the keep-out; inside it already, within a short distance
+                // (not all the braking there is for a drift of centimetres a second).
+                let decel = (closing * closing / (2.0 * gap.max(BRAKE_MIN_GAP_M))).min(brake);
                 braking.push((o, decel));
             }
         }
