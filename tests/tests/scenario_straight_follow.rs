@@ -36,5 +36,14 @@ fn straight_follow_chain_holds_with_f2_following_f1() {
         let sp = setpoint_rate_from_tlog(&out, v, 20.0);
         assert!(sp >= 10.0, "vehicle {v}: {sp:.1} setpoints/s");
     }
+    // The slots are 1.12 m apart and min_separation_m is 1.0 m: the keep-out's
+    // tracking margin and braking hold it at the corner stops (0.97 m without them;
+    // 1.06 m measured on 2026-12-18).
+    let sep = &s["separation"];
+    let closest = sep["closest"]["distance_m"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("separation.closest.distance_m in {sep:#}"));
+    assert!(closest >= 1.0, "closest pass {closest:.3} m: {sep:#}");
+    assert_eq!(sep["near_miss_pairs"], 0, "{sep:#}");
     let _ = std::fs::remove_dir_all(&out);
 }
