@@ -785,26 +785,37 @@ fn following_on_the_array(cfg: GuidanceConfig) -> Guidance {
     g
 }
 
+/// A follower 3 m behind its leader (at 20 m north, `following_on_the_array`) with
+/// FOLL_MIN_SEP `min_separation_m`.
+fn three_metres_behind(min_separation_m: f64) -> GuidanceConfig {
+    GuidanceConfig {
+        offset: Offset::new(-3.0, 0.0, 0.0),
+        min_separation_m,
+        ..GuidanceConfig::default()
+    }
+}
+
+/// A vehicle's position from its leader as its array reports it: still, σ per axis.
+fn array_report(pos_ned_m: Vector3<f64>, sigma_m: f64) -> LeaderRelative {
+    LeaderRelative {
+        pos_ned_m,
+        vel_ned_mps: Vector3::zeros(),
+        cov_ned_m2: Matrix3::from_diagonal_element(sigma_m.powi(2)),
+        time_ms: 0,
+    }
+}
+
 #[test]
 fn siblings_are_kept_apart_by_their_arrays_not_by_their_gps() {
     // Two followers of one leader, 3 m behind it. The sibling's GPS and its array
     // disagree by 1.4 m (both receivers' private errors are 0.6 m per axis): the
     // guard must believe the arrays, which measure both from the same leader.
     let frame = LocalFrame::new(HOME);
-    let cfg = GuidanceConfig {
-        offset: Offset::new(-3.0, 0.0, 0.0),
-        min_separation_m: 1.5,
-        ..GuidanceConfig::default()
-    };
+    let cfg = three_metres_behind(1.5);
     let t = 2.0;
     let own = own_at(17.0, t);
     let slot = Vector3::new(17.0, 0.0, -10.0);
-    let rel = |east_m: f64| LeaderRelative {
-        pos_ned_m: Vector3::new(-3.0, east_m, 0.0),
-        vel_ned_mps: Vector3::zeros(),
-        cov_ned_m2: Matrix3::from_diagonal_element(0.1f64.powi(2)),
-        time_ms: 0,
-    };
+    let rel = |east_m: f64| array_report(Vector3::new(-3.0, east_m, 0.0), 0.1);
     let mut g = following_on_the_array(cfg);
     let mine = g.leader_relative(t).expect("flying on the array");
     assert!(
@@ -873,21 +884,12 @@ fn a_neighbouring_groups_follower_is_placed_through_the_formation_tree() {
     // of our slot (clear of 1.5 m + σ); the arrays along the tree (ours to our
     // leader, our leader's to 9, its own to 9) say 1.2 m: believe the arrays.
     let frame = LocalFrame::new(HOME);
-    let cfg = GuidanceConfig {
-        offset: Offset::new(-3.0, 0.0, 0.0),
-        min_separation_m: 1.5,
-        ..GuidanceConfig::default()
-    };
+    let cfg = three_metres_behind(1.5);
     let t = 2.0;
     let own = own_at(17.0, t);
     let slot = Vector3::new(17.0, 0.0, -10.0);
     let top = Vector3::new(20.0, -4.0, -10.0);
-    let report = |from_top: Vector3<f64>| LeaderRelative {
-        pos_ned_m: from_top,
-        vel_ned_mps: Vector3::zeros(),
-        cov_ned_m2: Matrix3::from_diagonal_element(0.1f64.powi(2)),
-        time_ms: 0,
-    };
+    let report = |from_top: Vector3<f64>| array_report(from_top, 0.1);
     let cousin_truth = Vector3::new(17.0, 1.2, -10.0);
     let setup = |leader_follows: Option<u8>, cousin_follows: Option<u8>| {
         let mut g = following_on_the_array(cfg);
@@ -933,11 +935,7 @@ fn our_followers_are_placed_by_their_arrays() {
     // Our follower's GPS says 3 m behind us; its array, 0.8 m: inside the
     // emergency bubble (half of 2 m), so we move.
     let frame = LocalFrame::new(HOME);
-    let cfg = GuidanceConfig {
-        offset: Offset::new(-3.0, 0.0, 0.0),
-        min_separation_m: 2.0,
-        ..GuidanceConfig::default()
-    };
+    let cfg = three_metres_behind(2.0);
     let t = 2.0;
     let own = own_at(17.0, t);
     let mut g = following_on_the_array(cfg);
@@ -949,16 +947,7 @@ fn our_followers_are_placed_by_their_arrays() {
     );
     let p = ned(&g.update(&own, t).setpoint.expect("following"));
     assert!((p - Vector3::new(17.0, 0.0, -10.0)).norm() < 1e-3, "{p}");
-    g.on_neighbour_relative(
-        9,
-        LeaderRelative {
-            pos_ned_m: Vector3::new(-0.8, 0.0, 0.0),
-            vel_ned_mps: Vector3::zeros(),
-            cov_ned_m2: Matrix3::from_diagonal_element(0.05f64.powi(2)),
-            time_ms: 0,
-        },
-        t,
-    );
+    g.on_neighbour_relative(9, array_report(Vector3::new(-0.8, 0.0, 0.0), 0.05), t);
     let p = ned(&g.update(&own, t).setpoint.expect("following"));
     assert!(
         (p - Vector3::new(16.2, 0.0, -10.0)).norm() >= 1.0 - 1e-6,

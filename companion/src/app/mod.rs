@@ -59,7 +59,7 @@ use radio::{RefusalLog, SigningPolicy};
 use status::{Drops, StatusInputs};
 use takeoff::{Flight, Takeoff};
 use target_check::TargetCheck;
-use telemetry::{FrameRecord, LeaderRecord, SeparationRecord, SourceRecord, Telemetry};
+use telemetry::{FrameRecord, LeaderRecord, SourceRecord, Telemetry};
 use timebase::TimeBase;
 use vehicle::{COPTER_LAND, COPTER_RTL, CommandOutcome, Commands, VehicleState};
 
@@ -841,6 +841,8 @@ impl App {
             .entry(atcc.ifc)
             .or_default()
             .insert(sysid, now);
+        // Whom it follows, as a system id (the formation tree's link).
+        let follows_sysid = atcc.follow.and_then(|c| self.code_owner(c, now));
         let follows_us = atcc.follow == Some(self.role.own);
         if follows_us {
             self.followers.insert(sysid, now);
@@ -871,8 +873,7 @@ impl App {
             let mut track = atcc.leader_track(now);
             track.sender_time_s = sender_s;
             self.guidance.on_atcc(&track, now);
-            let follows = atcc.follow.and_then(|c| self.code_owner(c, now));
-            self.guidance.on_leader_ids(sysid, follows);
+            self.guidance.on_leader_ids(sysid, follows_sysid);
             self.leader_heard_s = Some(now);
             self.leader_airborne = atcc.flags.airborne;
         } else if follows_us {
@@ -882,9 +883,8 @@ impl App {
             self.guidance
                 .on_sibling(sysid, atcc.pos, atcc.vel_ned_mps, now);
         } else {
-            let leader = atcc.follow.and_then(|c| self.code_owner(c, now));
             self.guidance
-                .on_neighbour(sysid, atcc.pos, atcc.vel_ned_mps, leader, now);
+                .on_neighbour(sysid, atcc.pos, atcc.vel_ned_mps, follows_sysid, now);
         }
     }
 
@@ -1160,15 +1160,7 @@ impl App {
             guidance: mode_name(self.guidance_mode()),
             fusion: self.last_output.map(|o| o.rel_source.name()),
             setpoint,
-            separation: self
-                .last_output
-                .and_then(|o| o.separation)
-                .map(|s| SeparationRecord {
-                    shift_m: s.shift_m,
-                    by_sysid: s.by_sysid,
-                    keep_out_m: s.keep_out_m,
-                    distance_m: s.distance_m,
-                }),
+            separation: self.last_output.and_then(|o| o.separation),
             ifc: self.role.own.to_string(),
         };
         let spectrum = match (result, self.telemetry.as_ref()) {

@@ -10,6 +10,7 @@ use serde::Serialize;
 
 use crate::df::mvdr::gain_db;
 use crate::df::{BeamPattern, CVector, Estimator, HermitianEigen, Music2d, MusicConfig};
+use crate::guidance::SeparationShift;
 use rf_model::{ArrayGeometry, Direction};
 
 /// One source in a frame line.
@@ -63,19 +64,8 @@ pub struct FrameRecord {
     /// The separation guard's move of the last setpoint; absent when it did not
     /// move it.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub separation: Option<SeparationRecord>,
+    pub separation: Option<SeparationShift>,
     pub ifc: String,
-}
-
-/// frames.jsonl `separation`: how far the guard moved the setpoint, for whom.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct SeparationRecord {
-    pub shift_m: f64,
-    /// The vehicle (MAVLink system id) whose keep-out moved it most; null for the
-    /// leader.
-    pub by_sysid: Option<u8>,
-    pub keep_out_m: f64,
-    pub distance_m: f64,
 }
 
 /// spectrum.json.

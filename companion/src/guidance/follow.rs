@@ -1435,9 +1435,9 @@ impl Guidance {
         // brakes now. A follower catching up on a leader that slows overshoots
         // its slot otherwise (a string of tiers amplifies it: 2.5, 3.3, 4.2 m/s
         // for a 2 m/s mission in `tiers`).
-        // Each vehicle we brake for, with the deceleration that stops our closing
-        // at its keep-out.
-        let mut braking: Vec<(&Obstacle, f64)> = Vec::new();
+        // Each vehicle we brake for, the unit vector from it to us, and the
+        // deceleration that stops our closing at its keep-out.
+        let mut braking: Vec<(&Obstacle, Vector3<f64>, f64)> = Vec::new();
         let brake = self.cfg.separation_brake_mss;
         if brake > 0.0 {
             for o in obstacles.iter().filter(|o| !o.gives_way) {
@@ -1466,7 +1466,7 @@ impl Guidance {
                 // Stop at the keep-out; inside it already, within a short distance
                 // (not all the braking there is for a drift of centimetres a second).
                 let decel = (closing * closing / (2.0 * gap.max(BRAKE_MIN_GAP_M))).min(brake);
-                braking.push((o, decel));
+                braking.push((o, n, decel));
             }
         }
         // Two paths: the straight one, and the one an autopilot still busy with its
@@ -1581,8 +1581,8 @@ impl Guidance {
         let (mut v, mut a) = (vel, accel);
         for o in obstacles {
             let d = q - o.ned_m;
-            let near =
-                d.norm() < radius(&q, o) * 1.01 || braking.iter().any(|(b, _)| std::ptr::eq(*b, o));
+            let near = d.norm() < radius(&q, o) * 1.01
+                || braking.iter().any(|(b, _, _)| std::ptr::eq(*b, o));
             if near && d.norm() > 1e-9 {
                 let n = d.normalize();
                 let closing = (v - o.vel_ned_mps).dot(&n);
@@ -1597,14 +1597,10 @@ impl Guidance {
         }
         // Braking: at least the deceleration that stops our closing in time, away
         // from the vehicle along the line from it to us.
-        for (o, decel) in &braking {
-            let d = own_ned - o.ned_m;
-            if d.norm() > 1e-9 {
-                let n = d.normalize();
-                let along = a.dot(&n);
-                if along < *decel {
-                    a += n * (decel - along);
-                }
+        for (_, n, decel) in &braking {
+            let along = a.dot(n);
+            if along < *decel {
+                a += n * (decel - along);
             }
         }
         let shift = largest.map(|(_, o)| SeparationShift {

@@ -450,8 +450,8 @@ pub struct GuidanceOutput {
     pub separation: Option<SeparationShift>,
 }
 
-/// The separation guard's move of one setpoint.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The separation guard's move of one setpoint (frames.jsonl `separation`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct SeparationShift {
     /// How far the setpoint was moved, m.
     pub shift_m: f64,
