@@ -14,6 +14,7 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
+use std::time::Duration;
 
 use clap::Args;
 use rf_model::IfcId;
@@ -30,6 +31,8 @@ use crate::roles::{BeaconMode, follow_tg_param, tg_param};
 pub const DEFAULT_CHIP_RATE_HZ: f64 = 1.0e6;
 /// Most snapshots accepted in one RF front-end array frame (the SITL bridge sends 256).
 pub const DEFAULT_RF_MAX_SNAPSHOTS: usize = 4096;
+/// How long periodic work waits for the first array frame by default, s.
+pub const DEFAULT_FIRST_FRAME_WAIT_S: f64 = 5.0;
 
 /// Default rate of the vehicle's position forwarded on the radio for ground stations,
 /// Hz: MAVProxy's default stream rate. Followers use the ATCC, not this; on a
@@ -172,6 +175,14 @@ pub struct RunArgs {
     /// [rf.max_snapshots; default 4096; 1 ..= 65536].
     #[arg(long, value_name = "N")]
     pub rf_max_snapshots: Option<f64>,
+
+    /// How long, wall seconds from start, heartbeats and everything periodic wait
+    /// for the RF front-end's first array frame (it may be a lockstep simulator's,
+    /// whose frame time then rules); `sitl-bridge run` gives its companions the
+    /// time it gives all of them to connect [rf.first_frame_wait_s; default 5;
+    /// 0 ..= 3600].
+    #[arg(long, value_name = "S")]
+    pub rf_first_frame_wait: Option<f64>,
 
     /// Log level: error, warn, info, debug or trace; RUST_LOG (e.g.
     /// `companion=debug`) wins when set [log.level; default info].
@@ -335,6 +346,8 @@ pub struct Config {
     pub chip_rate_hz: f64,
     /// Most snapshots accepted in one array frame.
     pub rf_max_snapshots: usize,
+    /// How long periodic work waits for the first array frame at start.
+    pub rf_first_frame_wait: Duration,
     /// Expected one-way radio latency used to extrapolate the leader's ATCC, s.
     pub link_latency_s: f64,
     /// Rate of the autopilot's GLOBAL_POSITION_INT forwarded on the radio for ground
@@ -441,6 +454,7 @@ struct RfSection {
     airframe: Option<PathBuf>,
     chip_rate_hz: Option<Num>,
     max_snapshots: Option<Num>,
+    first_frame_wait_s: Option<Num>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -960,6 +974,19 @@ impl Config {
                 )?
                 .unwrap_or(DEFAULT_RF_MAX_SNAPSHOTS as f64),
         } as usize;
+        let rf_first_frame_wait_s = match args.rf_first_frame_wait {
+            Some(x) => cli_num("rf-first-frame-wait", x, 0.0, 3600.0, "s")?,
+            None => cx
+                .num(
+                    "rf.first_frame_wait_s",
+                    &file.rf.first_frame_wait_s,
+                    0.0,
+                    3600.0,
+                    "s",
+                )?
+                .unwrap_or(DEFAULT_FIRST_FRAME_WAIT_S),
+        };
+        let rf_first_frame_wait = Duration::from_secs_f64(rf_first_frame_wait_s);
 
         // [follow]
         let f = &file.follow;
@@ -1250,6 +1277,7 @@ impl Config {
             spectrum_at_s,
             chip_rate_hz,
             rf_max_snapshots,
+            rf_first_frame_wait,
             link_latency_s,
             radio_position_rate_hz,
             log_level,

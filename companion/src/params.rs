@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use mavlink::dialects::ardupilotmega::MavParamType;
 use rf_model::IfcId;
 
-use crate::guidance::{FsAction, GuidanceConfig, GuidanceMode, Offset};
+use crate::guidance::{FsAction, GuidanceConfig, GuidanceMode, Offset, SetpointFrame};
 use crate::roles::{self, BeaconMode};
 
 /// One parameter's declaration.
@@ -450,6 +450,41 @@ impl Params {
         self.value("ATCC_RATE")
     }
 
+    /// FOLL_SYSID: the leader's system id, `None` for "whoever carries its code".
+    pub fn leader_sysid(&self) -> Option<u8> {
+        let v = self.value("FOLL_SYSID");
+        (v >= 1.0).then_some(v as u8)
+    }
+
+    /// FOLL_TKOFF_ALT: the lowest setpoint above home, m.
+    pub fn takeoff_alt_m(&self) -> f64 {
+        f64::from(self.value("FOLL_TKOFF_ALT"))
+    }
+
+    /// FOLL_SP_FRAME.
+    pub fn setpoint_frame(&self) -> SetpointFrame {
+        SetpointFrame::from_param(self.value("FOLL_SP_FRAME")).unwrap_or_default()
+    }
+
+    /// FOLL_AUTO_TKOFF.
+    pub fn auto_takeoff(&self) -> bool {
+        self.value("FOLL_AUTO_TKOFF") == 1.0
+    }
+
+    /// FOLL_TIMEOUT: leader silence before holding, s.
+    pub fn follow_timeout_s(&self) -> f64 {
+        f64::from(self.value("FOLL_TIMEOUT"))
+    }
+
+    /// FOLL_GUIDANCE.
+    pub fn guidance_mode(&self) -> GuidanceMode {
+        if self.value("FOLL_GUIDANCE") == 1.0 {
+            GuidanceMode::GpsOnly
+        } else {
+            GuidanceMode::Doa
+        }
+    }
+
     /// The offset FOLL_OFS_X/Y/Z.
     pub fn offset(&self) -> Offset {
         Offset::new(
@@ -465,15 +500,11 @@ impl Params {
     pub fn guidance_config(&self, base: &GuidanceConfig) -> GuidanceConfig {
         GuidanceConfig {
             offset: self.offset(),
-            mode: if self.value("FOLL_GUIDANCE") == 1.0 {
-                GuidanceMode::GpsOnly
-            } else {
-                GuidanceMode::Doa
-            },
+            mode: self.guidance_mode(),
             range_weight: f64::from(self.value("FOLL_RANGE_W")),
             min_separation_m: f64::from(self.value("FOLL_MIN_SEP")),
             slot_accel_mss: f64::from(self.value("FOLL_SLOT_ACC")),
-            follow_timeout_s: f64::from(self.value("FOLL_TIMEOUT")),
+            follow_timeout_s: self.follow_timeout_s(),
             fs_timeout_s: f64::from(self.value("FOLL_FS_TIMEOUT")),
             fs_action: FsAction::from_param(self.value("FOLL_FS_ACTION")).unwrap_or_default(),
             ..*base
@@ -707,6 +738,10 @@ mod tests {
             "BCN_POWER",
             "ATCC_RATE",
             "FOLL_RANGE_W",
+            "FOLL_SYSID",
+            "FOLL_TKOFF_ALT",
+            "FOLL_SP_FRAME",
+            "FOLL_AUTO_TKOFF",
         ] {
             assert!(p.get(name).is_some(), "{name}");
         }
@@ -715,6 +750,16 @@ mod tests {
         assert_eq!(p.beacon_mode(), BeaconMode::Auto);
         assert_eq!(p.own_ifc(), IfcId::SWARM_LEADER);
         assert_eq!(p.leader(), None);
+        // The typed accessors give the table's defaults (the code once read
+        // ATCC_RATE with a fallback of 5 where the table says 10).
+        assert_eq!(p.atcc_rate_hz(), 10.0);
+        assert_eq!(p.setpoint_rate_hz(), 20.0);
+        assert_eq!(p.leader_sysid(), None);
+        assert_eq!(p.takeoff_alt_m(), 2.5);
+        assert_eq!(p.setpoint_frame(), SetpointFrame::LocalNed);
+        assert!(!p.auto_takeoff());
+        assert_eq!(p.follow_timeout_s(), 3.0);
+        assert_eq!(p.guidance_mode(), GuidanceMode::Doa);
     }
 
     #[test]

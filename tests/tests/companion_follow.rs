@@ -81,6 +81,19 @@ fn the_follower_streams_setpoints_holds_the_offset_then_holds_and_rtls_on_leader
     let mut gcs1 = Gcs::connect(ports.gcs(1));
     gcs0.guided_takeoff(1, 10.0);
     gcs1.guided_takeoff(2, 10.0);
+    // Both at altitude before the leader leaves, as a pilot would fly it: the
+    // follower's companion sends no setpoints while its autopilot is still taking
+    // off, and catching up 10 m under the separation guard's braking would eat the
+    // window judged below (the RMS then depended on how fast the machine was).
+    for (gcs, sysid) in [(&mut gcs0, 1u8), (&mut gcs1, 2)] {
+        let up = gcs.inbox.wait_for(Instant::now(), Duration::from_secs(30), |r| {
+            r.header.system_id == u32::from(sysid)
+                && r.header.component_id == 1
+                && matches!(&r.msg, MavMessage::GLOBAL_POSITION_INT(p) if p.relative_alt > 9_500)
+        });
+        assert!(up.is_some(), "vehicle {sysid} did not reach 9.5 m");
+    }
+    std::thread::sleep(Duration::from_secs(1));
 
     // Fly the leader north at 5 m/s for 20 s (velocity targets time out: send at 10 Hz).
     let t_fly = Instant::now();

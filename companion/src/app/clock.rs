@@ -8,9 +8,10 @@
 //! may be waiting for another vehicle, or be slowed by a loaded machine); wall
 //! time would put this companion's periodic messages at steps that depend on
 //! timing. A companion with an RF front-end also holds its clock at 0 from its
-//! start until the first frame arrives (at most [`FIRST_FRAME_GRACE`]), so a
-//! lockstep run starts from the same state whenever its processes happened to
-//! start.
+//! start until the first frame arrives (at most `--rf-first-frame-wait`, 5 s by
+//! default; `sitl-bridge run` gives its companions as long as it gives them all to
+//! connect), so a lockstep run starts from the same state whenever its processes
+//! happened to start.
 //!
 //! Frame time comes from outside, so it is checked before it moves anything
 //! (issue 12 §2). Each RF connection's frame times are mapped onto mission time by
@@ -31,9 +32,6 @@ use std::time::{Duration, Instant};
 
 /// How long after the last array frame the clock keeps to frame time, wall.
 pub const FRAMES_FLOWING_WINDOW: Duration = Duration::from_secs(1);
-/// How long a companion with an RF front-end holds its clock at 0 waiting for the
-/// first array frame, wall.
-pub const FIRST_FRAME_GRACE: Duration = Duration::from_secs(5);
 /// How far a frame's time may be off where the local monotonic clock says it
 /// should be, s.
 pub const MAX_FRAME_SKEW_S: f64 = 2.0;
@@ -373,7 +371,7 @@ mod tests {
     fn a_frame_stamped_2_pow_62_us_is_refused_and_the_clock_runs_on() {
         let t0 = Instant::now();
         for lockstep in [false, true] {
-            let mut c = MissionClock::awaiting_first_frame(t0, FIRST_FRAME_GRACE);
+            let mut c = MissionClock::awaiting_first_frame(t0, Duration::from_secs(5));
             let mut hb = Every::hz(1.0);
             let mut beats = 0;
             let mut refused = 0;

@@ -51,8 +51,8 @@ use crate::link::{
     SigningConfig, StreamStore, encode_v2,
 };
 use crate::params::Params;
-use crate::roles::{BeaconMode, beacon_wanted, leader_of};
-use clock::{Every, FIRST_FRAME_GRACE, MissionClock};
+use crate::roles::{beacon_wanted, leader_of};
+use clock::{Every, MissionClock};
 use navstate::NavState;
 use params_proto::{ParamServer, Via};
 use radio::{RefusalLog, SigningPolicy};
@@ -385,8 +385,8 @@ impl App {
             mode_name(gcfg.mode),
             cfg.params_file.display()
         );
-        let sp_rate = f64::from(params.get("FOLL_SP_RATE").unwrap_or(20.0));
-        let atcc_rate = f64::from(params.get("ATCC_RATE").unwrap_or(5.0));
+        let sp_rate = f64::from(params.setpoint_rate_hz());
+        let atcc_rate = f64::from(params.atcc_rate_hz());
         let now = Instant::now();
         let mut app = App {
             sysid,
@@ -405,7 +405,7 @@ impl App {
             // With an RF front-end the first frame may be a lockstep one: hold the
             // clock (and everything periodic) for it.
             clock: if cfg.rf.is_some() {
-                MissionClock::awaiting_first_frame(now, FIRST_FRAME_GRACE)
+                MissionClock::awaiting_first_frame(now, cfg.rf_first_frame_wait)
             } else {
                 MissionClock::new(now)
             },
@@ -918,9 +918,15 @@ impl App {
             }
             RfEvent::Frame(frame) => {
                 let wall = Instant::now();
-                // A frame still waiting (no lockstep) is superseded: process it now.
                 if let Some((old, decoded, _)) = self.pending.take() {
-                    self.process_frame(old, decoded);
+                    if old.lockstep {
+                        // Every lockstep frame is processed and acknowledged.
+                        self.process_frame(old, decoded);
+                    } else {
+                        // A free-running frame superseded before it was processed:
+                        // direction finding is behind the front-end.
+                        self.skip_stale_frame(&old);
+                    }
                 }
                 self.pending = Some((frame, wall, wall + SYNC_TIMEOUT));
             }
@@ -945,6 +951,14 @@ impl App {
         if !ready && wall < *deadline {
             return;
         }
+        // Free-running frames come at the front-end's pace whatever ours is: when
+        // a newer one is already queued this one is stale, and processing every
+        // frame of a backlog would fly on ever older directions (a companion
+        // slower than the frame rate lagged its leader by seconds). The queued
+        // event supersedes it (see on_rf_event).
+        if !frame.lockstep && self.rf.as_ref().is_some_and(|r| r.has_queued()) {
+            return;
+        }
         if !ready {
             self.drops.sync_timeouts += 1;
             if let Some(n) = self.warn_limit.due("lockstep sync timeout", wall) {
@@ -961,6 +975,20 @@ impl App {
         }
         if let Some((frame, decoded, _)) = self.pending.take() {
             self.process_frame(frame, decoded);
+        }
+    }
+
+    /// Counts a free-running frame dropped for a newer one (warned about at most
+    /// once per warning interval, with the running count).
+    fn skip_stale_frame(&mut self, frame: &ArrayFrame) {
+        self.drops.rf_stale_skipped += 1;
+        if let Some(n) = self.warn_limit.due("stale array frame", Instant::now()) {
+            warn!(
+                "array frame {} skipped: a newer one was waiting (direction finding is slower than the front-end's frame rate); {} skipped so far{}",
+                frame.seq,
+                self.drops.rf_stale_skipped,
+                crate::warn_limit::held_back(n)
+            );
         }
     }
 
@@ -1221,7 +1249,7 @@ impl App {
             info!(
                 "waiting for autopilot heartbeat on {} (periodic messages wait for the first array frame, {} s at most)",
                 self.cfg.autopilot,
-                FIRST_FRAME_GRACE.as_secs()
+                self.cfg.rf_first_frame_wait.as_secs_f64()
             );
             self.hold_logged = Some(wall);
         }
@@ -1337,7 +1365,7 @@ impl App {
             return Some(format!("waiting for {w}"));
         }
         let flight = self.flight();
-        let safe = f64::from(self.params.get("FOLL_TKOFF_ALT").unwrap_or(2.5));
+        let safe = self.params.takeoff_alt_m();
         if let Err(h) = self.takeoff.gate(&flight, safe, now) {
             return Some(h.describe());
         }
@@ -1374,18 +1402,12 @@ impl App {
 
     /// FOLL_SYSID: the leader's vehicle, if pinned.
     fn leader_sysid(&self) -> Option<u8> {
-        match self.params.get("FOLL_SYSID") {
-            Some(v) if v >= 1.0 => Some(v as u8),
-            _ => None,
-        }
+        self.params.leader_sysid()
     }
 
     /// FOLL_SP_FRAME.
     fn setpoint_frame(&self) -> SetpointFrame {
-        self.params
-            .get("FOLL_SP_FRAME")
-            .and_then(SetpointFrame::from_param)
-            .unwrap_or_default()
+        self.params.setpoint_frame()
     }
 
     /// The local frame's origin was set or moved: guidance follows.
@@ -1448,7 +1470,7 @@ impl App {
             return false;
         };
         // Never below the safe height above home (a leader still low, or landing).
-        let safe = f64::from(self.params.get("FOLL_TKOFF_ALT").unwrap_or(2.5));
+        let safe = self.params.takeoff_alt_m();
         if let Some(home) = self.home_amsl_m()
             && sp.pos.alt_m < home + safe
         {
@@ -1490,19 +1512,19 @@ impl App {
 
     /// FOLL_AUTO_TKOFF: the own takeoff once the leader is up.
     fn auto_takeoff(&mut self, now: f64) {
-        let enabled = self.params.get("FOLL_AUTO_TKOFF") == Some(1.0);
+        let enabled = self.params.auto_takeoff();
         if !enabled || self.role.leader.is_none() {
             return;
         }
-        let timeout = f64::from(self.params.get("FOLL_TIMEOUT").unwrap_or(3.0));
+        let timeout = self.params.follow_timeout_s();
         let leader_up =
             self.leader_airborne && self.leader_heard_s.is_some_and(|t| now - t <= timeout);
-        let offset_down = f64::from(self.params.get("FOLL_OFS_Z").unwrap_or(0.0));
+        let offset_down = self.params.offset().z_m;
         let wanted = match (self.guidance.leader(), self.home_amsl_m()) {
             (Some(l), Some(home)) => Some(l.pos.alt_m - offset_down - home),
             _ => None,
         };
-        let safe = f64::from(self.params.get("FOLL_TKOFF_ALT").unwrap_or(2.5));
+        let safe = self.params.takeoff_alt_m();
         let flight = self.flight();
         if let Some(alt) = self
             .takeoff
@@ -1653,11 +1675,7 @@ impl App {
     }
 
     fn guidance_mode(&self) -> GuidanceMode {
-        if self.params.get("FOLL_GUIDANCE") == Some(1.0) {
-            GuidanceMode::GpsOnly
-        } else {
-            GuidanceMode::Doa
-        }
+        self.params.guidance_mode()
     }
 
     fn send_atcc(&mut self, now: f64) {
@@ -1689,7 +1707,7 @@ impl App {
                 unix_time,
                 airborne: self.vehicle.armed() && self.vehicle.airborne(),
             },
-            beacon_power_dbm: self.params.get("BCN_POWER").unwrap_or(0.0).round() as i8,
+            beacon_power_dbm: self.params.beacon_power_dbm().round() as i8,
             pos: GeoPoint::new(
                 f64::from(p.lat) / 1e7,
                 f64::from(p.lon) / 1e7,
@@ -1722,15 +1740,11 @@ impl App {
     }
 
     fn update_beacon(&mut self, _now: f64) {
-        let mode = self
-            .params
-            .get("BCN_ENABLE")
-            .and_then(BeaconMode::from_param)
-            .unwrap_or_default();
+        let mode = self.params.beacon_mode();
         let settings = BeaconSettings {
             ifc: self.role.own,
             enabled: beacon_wanted(mode, self.role.own, self.followers.len()),
-            power_dbm: self.params.get("BCN_POWER").unwrap_or(0.0),
+            power_dbm: self.params.beacon_power_dbm(),
         };
         if self.beacon != Some(settings) {
             info!(
@@ -1769,8 +1783,8 @@ impl App {
         self.guidance
             .set_config(self.params.guidance_config(&self.guidance_base));
         self.setpoint_every
-            .set_hz(f64::from(self.params.get("FOLL_SP_RATE").unwrap_or(20.0)));
-        let atcc = f64::from(self.params.get("ATCC_RATE").unwrap_or(5.0));
+            .set_hz(f64::from(self.params.setpoint_rate_hz()));
+        let atcc = f64::from(self.params.atcc_rate_hz());
         self.atcc_every.set_hz(atcc);
         self.update_beacon(now);
     }
@@ -1785,7 +1799,7 @@ impl App {
             .last_fix
             .filter(|f| now - f.time_s <= SEEN_WINDOW_S)
             .map(|f| (f.dir.az_deg, f.dir.el_deg, f.sinr_db));
-        let timeout = f64::from(self.params.get("FOLL_TIMEOUT").unwrap_or(3.0));
+        let timeout = self.params.follow_timeout_s();
         let blocked = self.blocked_reason(now);
         let mut links = self.missing_links();
         if self.vehicle.heartbeat.is_none() && self.ap.stats().connected {

@@ -36,6 +36,9 @@ pub struct Drops {
     pub leader_spoof: u64,
     /// Lockstep frames processed after the 1 s wait for link counts.
     pub sync_timeouts: u64,
+    /// Free-running array frames skipped unprocessed because a newer one was
+    /// already waiting (direction finding slower than the frame rate).
+    pub rf_stale_skipped: u64,
 }
 
 impl Drops {
@@ -67,6 +70,10 @@ impl Drops {
             ("ATCCs under our system id", self.sysid_clash),
             ("leader ATCCs from another system id", self.leader_spoof),
             ("lockstep sync timeouts", self.sync_timeouts),
+            (
+                "rf frames skipped (a newer one waiting)",
+                self.rf_stale_skipped,
+            ),
         ];
         let mut s = String::from("drops:");
         let mut first = true;

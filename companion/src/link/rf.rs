@@ -155,6 +155,12 @@ impl RfLink {
         self.events.recv().await
     }
 
+    /// Whether events (a newer frame, most often) are already waiting: a
+    /// companion slower than the frame rate then skips to the newest frame.
+    pub fn has_queued(&self) -> bool {
+        !self.events.is_empty()
+    }
+
     /// See [`RfSender::send_beacon`].
     pub fn send_beacon(&self, settings: BeaconSettings) -> bool {
         self.sender.send_beacon(settings)

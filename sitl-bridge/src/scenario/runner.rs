@@ -34,6 +34,8 @@ use crate::world::{World, WorldConfig};
 
 /// How long companions get to connect before the run is abandoned, wall s.
 const CONNECT_TIMEOUT: Duration = Duration::from_secs(60);
+/// The same for companions started by hand (`--external`), wall s.
+const EXTERNAL_CONNECT_TIMEOUT: Duration = Duration::from_secs(3600);
 /// Nice value of the companions in a real-time run. The world stands in for the
 /// physics, which never waits; at equal priority a hundred busy companion processes
 /// get a hundred shares of the CPU to the world thread's one, and the world falls
@@ -366,6 +368,21 @@ impl WorldHook for StartHold {
     }
 }
 
+/// How long companions wait for their first array frame before sending anything
+/// on the wall clock: in lockstep, longer than the world is held for them all to
+/// connect, so that a companion connected early does not start on its own while a
+/// slow one is still starting (the run would then depend on process start-up
+/// times); `None` (the companion's default) in real time.
+fn first_frame_wait(opts: &RunOptions) -> Option<Duration> {
+    matches!(opts.clock, ClockMode::Lockstep).then(|| {
+        if opts.external {
+            EXTERNAL_CONNECT_TIMEOUT
+        } else {
+            CONNECT_TIMEOUT + Duration::from_secs(30)
+        }
+    })
+}
+
 /// The companion command line for vehicle `i`.
 fn companion_args(
     sc: &Scenario,
@@ -373,6 +390,7 @@ fn companion_args(
     bridge: &Bridge,
     dir: &Path,
     guidance: Guidance,
+    first_frame_wait: Option<Duration>,
 ) -> Vec<String> {
     let v = &sc.vehicles[i];
     let tcp = |a: SocketAddr| format!("tcp:{a}");
@@ -410,6 +428,9 @@ fn companion_args(
     ]);
     // The slot the report judges against is the one the companions fly.
     args.extend(["--slot-accel".into(), format!("{}", sc.slot_accel_mss)]);
+    if let Some(w) = first_frame_wait {
+        args.extend(["--rf-first-frame-wait".into(), w.as_secs().to_string()]);
+    }
     let tdir = dir.join("companions").join(i.to_string());
     args.extend([
         "--airframe".into(),
@@ -696,7 +717,7 @@ fn drive(
             };
             println!(
                 "  companion {}{when}",
-                companion_args(sc, i, bridge, dir, guidance).join(" ")
+                companion_args(sc, i, bridge, dir, guidance, first_frame_wait(opts)).join(" ")
             );
         }
         None
@@ -710,7 +731,7 @@ fn drive(
     let started: Vec<usize> = (0..n).filter(|&i| !is_late(i)).collect();
     if lockstep {
         let timeout = if opts.external {
-            Duration::from_secs(3600)
+            EXTERNAL_CONNECT_TIMEOUT
         } else {
             CONNECT_TIMEOUT
         };
@@ -813,10 +834,17 @@ fn spawn_companion(
         source,
     })?;
     let mut cmd = Command::new(bin);
-    cmd.args(companion_args(sc, i, bridge, dir, guidance))
-        .stdin(Stdio::null())
-        .stdout(out)
-        .stderr(err);
+    cmd.args(companion_args(
+        sc,
+        i,
+        bridge,
+        dir,
+        guidance,
+        first_frame_wait(opts),
+    ))
+    .stdin(Stdio::null())
+    .stdout(out)
+    .stderr(err);
     if matches!(opts.clock, ClockMode::RealTime { .. }) {
         lower_priority(&mut cmd, REALTIME_COMPANION_NICE);
     }

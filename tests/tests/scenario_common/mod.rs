@@ -27,8 +27,24 @@ pub fn scenario(name: &str) -> PathBuf {
 /// `sitl-bridge run FILE --out OUT --quiet --base-port PORT …` (lockstep);
 /// ports are distinct per test so the tests can run side by side.
 pub fn run(file: &Path, out: &Path, base_port: u16, extra: &[&str]) -> Output {
+    run_with(
+        file,
+        out,
+        base_port,
+        &workspace_bin("companion", "companion"),
+        extra,
+    )
+}
+
+/// [`run`] with `companion` as the companion program.
+pub fn run_with(
+    file: &Path,
+    out: &Path,
+    base_port: u16,
+    companion: &Path,
+    extra: &[&str],
+) -> Output {
     let bridge = workspace_bin("sitl-bridge", "sitl-bridge");
-    let companion = workspace_bin("companion", "companion");
     Command::new(bridge)
         .arg("run")
         .arg(file)
@@ -47,7 +63,22 @@ pub fn run(file: &Path, out: &Path, base_port: u16, extra: &[&str]) -> Output {
 
 /// Runs and reads `summary.json`, failing with the run's output if it failed.
 pub fn run_ok(file: &Path, out: &Path, base_port: u16, extra: &[&str]) -> Value {
-    let o = run(file, out, base_port, extra);
+    report_of(run(file, out, base_port, extra), out)
+}
+
+/// [`run_ok`] with `companion` as the companion program.
+pub fn run_ok_with(
+    file: &Path,
+    out: &Path,
+    base_port: u16,
+    companion: &Path,
+    extra: &[&str],
+) -> Value {
+    report_of(run_with(file, out, base_port, companion, extra), out)
+}
+
+/// The run's summary.json, failing with the run's output if it failed.
+fn report_of(o: Output, out: &Path) -> Value {
     assert!(
         o.status.success(),
         "sitl-bridge run failed ({}):\nstdout:\n{}\nstderr (last lines):\n{}",
