@@ -14,7 +14,6 @@ use sitl_bridge::net::bridge::{Bridge, BridgeConfig, BridgeError};
 use sitl_bridge::net::endpoint::{DEFAULT_BASE_PORT, EndpointConfig};
 use sitl_bridge::net::radio::{DEFAULT_RADIO_BASE_PORT, RadioConfig}; // radio:
 use sitl_bridge::rf::{DEFAULT_RF_BASE_PORT, RfConfig};
-use sitl_bridge::sim::Airframe;
 use sitl_bridge::world::{Home, MAX_VEHICLES, World, WorldConfig};
 
 /// The airframe flown when `--airframe` is not given.
@@ -204,7 +203,7 @@ fn input<E: std::fmt::Display>(e: E) -> ServeError {
 fn bridge_input_error(e: &BridgeError) -> bool {
     use sitl_bridge::net::endpoint::EndpointError;
     use sitl_bridge::net::radio::RadioError;
-    use sitl_bridge::rf::{RfError, RfPortError};
+    use sitl_bridge::net::{RfError, RfPortError};
     match e {
         BridgeError::Endpoint(EndpointError::PortRange { .. })
         | BridgeError::Rf(RfError::Config(_) | RfError::Port(RfPortError::PortRange { .. }))
@@ -226,7 +225,9 @@ fn serve(args: ServeArgs) -> Result<(), ServeError> {
             "config/airframes/default.toml".to_string(),
         ),
     };
-    let airframe = Airframe::from_toml_str(&airframe_text, &airframe_name).map_err(input)?;
+    let airframe =
+        sitl_bridge::control::params::airframe_from_toml_str(&airframe_text, &airframe_name)
+            .map_err(input)?;
     // The array (with its element errors) every vehicle's RF feed receives on.
     let array = rf_model::parse_airframe_array(&airframe_text, &airframe_name).map_err(input)?;
     let rf = RfConfig {

@@ -29,10 +29,9 @@ use rf_model::geo::{self, LocalFrame};
 
 use crate::autopilot::{
     Autopilot, BatteryReading, Chan, Dest, EKF_ORIGIN_DELAY_S, GeoPoint, GpsFixKind, GpsReport,
-    Outbox, ParamDef, ParamKind, ParamTable, RxExt, SensorInput, TruthState,
+    NUM_CHANS, Outbox, ParamDef, ParamKind, ParamTable, RxExt, SensorInput, TruthState,
 };
 use crate::control::{ControlParams, ControlTarget, FlightController};
-use crate::net::endpoint::NUM_CHANS;
 use crate::rf::{Interferer, RfConfigError};
 use crate::sim::{
     Airframe, GpsFix, GpsGlitch, GpsSetup, Gust, NavSource, SimEnvironment, SimVehicle, WindConfig,

@@ -10,12 +10,14 @@
 //! - [`address`]: `tcp:` / `udpin:` / `udpout:` / `serial:` address strings.
 //! - [`frame`]: MAVLink 1/2 parser and MAVLink 2 encoder.
 //! - [`signing`]: keys, signer and verifier.
+//! - [`wire`]: the wire constants both use.
 
 pub mod address;
 pub mod frame;
 pub mod rf;
 pub mod signing;
 mod transport;
+pub mod wire;
 
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use sha2::{Digest, Sha256};
 
-use super::frame::{IFLAG_SIGNED, SIGNATURE_LEN, STX_V2, V2_HEADER_LEN};
+use super::wire::{IFLAG_SIGNED, SIGNATURE_LEN, STX_V2, V2_HEADER_LEN};
 
 /// Unix time of 2015-01-01 00:00:00 UTC, s: the signing clock's origin.
 const SIGNING_EPOCH_UNIX_S: u64 = 1_420_070_400;

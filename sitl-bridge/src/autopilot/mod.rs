@@ -57,6 +57,12 @@ pub use params::{ParamDef, ParamError, ParamKind, ParamTable};
 
 /// Which port of the vehicle a message came in on, or goes out on.
 pub type Chan = usize;
+/// The vehicle's MAVLink ports (ArduPilot's SERIAL0 and SERIAL2 as SITL serves
+/// them): the ground station's and the companion's.
+pub const CHAN_GCS: Chan = 0;
+pub const CHAN_COMPANION: Chan = 1;
+/// MAVLink ports per vehicle.
+pub const NUM_CHANS: usize = 2;
 
 /// Where an outgoing message goes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

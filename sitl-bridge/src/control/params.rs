@@ -18,7 +18,7 @@
 //! WPNAV_SPEED_UP 250, WPNAV_SPEED_DN 150, WPNAV_ACCEL_Z 100, PSC_JERK_XY 5,
 //! PSC_JERK_Z 5, PILOT_SPEED_UP 250, LAND_SPEED 50, MOT_SPIN_* and MOT_THST_*.
 
-use crate::sim::airframe::Airframe;
+use crate::sim::airframe::{Airframe, AirframeError};
 
 /// One parameter's declaration.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -142,6 +142,37 @@ impl std::ops::Index<P> for ControlParams {
     }
 }
 
+/// Loads an airframe file with its controller overrides checked
+/// ([`airframe_from_toml_str`]).
+pub fn load_airframe(path: impl AsRef<std::path::Path>) -> Result<Airframe, AirframeError> {
+    let af = Airframe::from_file(path.as_ref())?;
+    check_overrides(&af, &path.as_ref().display().to_string())?;
+    Ok(af)
+}
+
+/// Parses an airframe (physics: [`Airframe::from_toml_str`]) and checks its
+/// `[vehicle.params]` overrides against the controller's table, so that a typo
+/// or an out-of-range gain is refused at load time with its line; `file` names
+/// the origin in messages.
+pub fn airframe_from_toml_str(text: &str, file: &str) -> Result<Airframe, AirframeError> {
+    let af = Airframe::from_toml_str(text, file)?;
+    check_overrides(&af, file)?;
+    Ok(af)
+}
+
+fn check_overrides(af: &Airframe, file: &str) -> Result<(), AirframeError> {
+    let mut probe = ControlParams::for_airframe(af);
+    for (name, &x) in &af.params {
+        probe.set(name, x).map_err(|e| AirframeError::Param {
+            file: file.to_string(),
+            line: af.param_lines.get(name).copied().unwrap_or(0),
+            name: name.clone(),
+            reason: e.to_string(),
+        })?;
+    }
+    Ok(())
+}
+
 impl ControlParams {
     /// Every parameter's declaration, in a stable order (the MAVLink index).
     pub fn param_defs() -> &'static [ParamDef] {
@@ -162,8 +193,8 @@ impl ControlParams {
         put(P::MOT_THST_EXPO, af.thrust_expo);
         put(P::MOT_THST_HOVER, af.hover_thrust_fraction());
         for (name, &v) in &af.params {
-            // Validated when the airframe was loaded; a refusal here cannot happen
-            // for a loaded airframe, and a hand-built one keeps the default.
+            // Checked when the airframe was loaded (load_airframe); one loaded
+            // without the check, or built by hand, keeps the default.
             let _ = p.set(name, v);
         }
         p
@@ -205,6 +236,29 @@ impl ControlParams {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const DEFAULT_AIRFRAME: &str = include_str!("../../../config/airframes/default.toml");
+
+    #[test]
+    fn a_bad_override_in_an_airframe_is_refused_with_its_line() {
+        let text =
+            DEFAULT_AIRFRAME.replace("[vehicle.params]", "[vehicle.params]\nATC_RAT_RLL_Q = 1.0");
+        let line = text
+            .lines()
+            .position(|l| l.starts_with("ATC_RAT_RLL_Q"))
+            .expect("inserted")
+            + 1;
+        let e = airframe_from_toml_str(&text, "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&format!("x.toml:{line}:")) && e.contains("ATC_RAT_RLL_Q"),
+            "{e}"
+        );
+        // The physics alone does not know the controller's table.
+        assert!(Airframe::from_toml_str(&text, "x.toml").is_ok());
+        assert!(airframe_from_toml_str(DEFAULT_AIRFRAME, "d").is_ok());
+    }
 
     #[test]
     fn defaults_are_arducopters() {

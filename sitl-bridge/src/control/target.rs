@@ -1,7 +1,7 @@
 //! What the autopilot's mode logic asks of the flight controller, and what the
 //! controller knows of the vehicle.
 
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::Vector3;
 
 /// Heading demand that accompanies a horizontal target.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,20 +47,5 @@ pub enum ControlTarget {
     },
 }
 
-/// The controller's view of the vehicle: the navigation estimate (what an EKF
-/// would give), not necessarily the true state.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct NavState {
-    /// Position, metres, local NED from home.
-    pub pos_ned_m: Vector3<f64>,
-    /// Velocity, m/s, NED.
-    pub vel_ned_mps: Vector3<f64>,
-    /// Attitude, body FRD → NED.
-    pub att: UnitQuaternion<f64>,
-    /// Body rates, rad/s, FRD.
-    pub rate_frd_radps: Vector3<f64>,
-    /// Acceleration, m/s², NED (what the EKF's corrected accelerometers give).
-    pub accel_ned_mss: Vector3<f64>,
-    /// True when the vehicle rests on the ground.
-    pub landed: bool,
-}
+/// The controller's view of the vehicle (the simulation's navigation estimate).
+pub use crate::sim::NavState;

@@ -42,11 +42,12 @@ use super::endpoint::{
 };
 use super::frame::{Frame, encode_v2, encode_v2_ext};
 use super::radio::{RadioConfig, RadioError, RadioMedium, RadioStats}; // radio:
+use super::rf_feed::{RfError, RfFeed, RfStats};
 use super::routing::Router;
 use super::tlog::{TlogError, TlogWriter};
 use crate::autopilot::{Dest, Outbox};
 use crate::clock::{Clock, ClockMode, StepGate};
-use crate::rf::{RfConfig, RfError, RfFeed, RfStats};
+use crate::rf::RfConfig;
 use crate::world::World;
 use rf_model::frontend::LinkCounts;
 

@@ -19,14 +19,8 @@ use tokio::net::{TcpListener, TcpStream, UdpSocket};
 use tokio::sync::{mpsc, watch};
 
 use super::frame::{DecodeStats, Frame, FrameDecoder};
-/// A vehicle port, as the autopilot numbers its channels (0 = GCS side).
-pub type Chan = usize;
+pub use crate::autopilot::{CHAN_COMPANION, CHAN_GCS, Chan, NUM_CHANS};
 
-/// Channel numbers of a vehicle's MAVLink ports.
-pub const CHAN_GCS: Chan = 0;
-pub const CHAN_COMPANION: Chan = 1;
-/// MAVLink ports per vehicle.
-pub const NUM_CHANS: usize = 2;
 /// Port offsets from the vehicle's base (5760 + 10·i): SERIAL0 and SERIAL2.
 pub const PORT_OFFSETS: [u16; NUM_CHANS] = [0, 2];
 /// Port stride between vehicles, as ArduPilot's `-I` instance option.

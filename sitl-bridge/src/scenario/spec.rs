@@ -821,11 +821,12 @@ fn build(cx: &Ctx, raw: RawScenario) -> Result<Scenario, ScenarioError> {
             ),
         ));
     }
-    let airframe = Airframe::from_file(&af_path).map_err(|e| ScenarioError::Airframe {
-        path: path.to_path_buf(),
-        name: af_name.clone(),
-        message: e.to_string(),
-    })?;
+    let airframe =
+        crate::control::params::load_airframe(&af_path).map_err(|e| ScenarioError::Airframe {
+            path: path.to_path_buf(),
+            name: af_name.clone(),
+            message: e.to_string(),
+        })?;
     let companion_config = match &raw.companion_config {
         None => None,
         Some(c) => {

@@ -147,8 +147,12 @@ pub struct Airframe {
     /// Battery.
     pub battery: BatterySpec,
     /// Controller parameter overrides for this airframe (ArduPilot names, their
-    /// units), already validated against the controller's parameter table.
+    /// units), as the file gives them: the controller's table checks them
+    /// ([`crate::control::params::airframe_from_toml_str`], the loader every
+    /// command uses).
     pub params: BTreeMap<String, f32>,
+    /// The line of each override in its file, for messages.
+    pub param_lines: BTreeMap<String, usize>,
 }
 
 // ---- raw file layout -------------------------------------------------------------
@@ -447,6 +451,7 @@ impl Airframe {
             )?,
             battery,
             params: BTreeMap::new(),
+            param_lines: BTreeMap::new(),
         };
         let weight_n = af.mass_kg * GRAVITY_MSS;
         let max_thrust_n = 4.0 * af.motor_thrust_max_n;
@@ -457,18 +462,10 @@ impl Airframe {
                 weight_n,
             });
         }
-        // Overrides are checked against the controller's table so a typo or an
-        // out-of-range gain is caught at load time, with its line.
-        let mut probe = crate::control::ControlParams::for_airframe(&af);
         for (name, value) in &v.params {
-            let x = *value.get_ref() as f32;
-            probe.set(name, x).map_err(|e| AirframeError::Param {
-                file: file.to_string(),
-                line: line_of(text, value.span().start),
-                name: name.clone(),
-                reason: e.to_string(),
-            })?;
-            af.params.insert(name.clone(), x);
+            af.params.insert(name.clone(), *value.get_ref() as f32);
+            af.param_lines
+                .insert(name.clone(), line_of(text, value.span().start));
         }
         Ok(af)
     }
@@ -589,15 +586,6 @@ mod tests {
             e.contains("vehicle.spin_max") && e.contains("[0.6, 1]"),
             "{e}"
         );
-    }
-
-    #[test]
-    fn bad_param_override_is_refused() {
-        let text = DEFAULT.replace("[vehicle.params]", "[vehicle.params]\nATC_RAT_RLL_Q = 1.0");
-        let e = Airframe::from_toml_str(&text, "x.toml")
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("ATC_RAT_RLL_Q"), "{e}");
     }
 
     #[test]

@@ -21,6 +21,6 @@ pub use airframe::{Airframe, AirframeError, FrameType, GRAVITY_MSS};
 pub use battery::Battery;
 pub use copter::{Copter, RigidBodyState};
 pub use gps::{GpsCommonMode, GpsFix, GpsGlitch, GpsPreset, GpsReceiver};
-pub use nav::{NavFilter, NavSource, truth_nav};
+pub use nav::{NavFilter, NavSource, NavState, truth_nav};
 pub use vehicle::{GpsSetup, SimEnvironment, SimVehicle};
 pub use wind::{Gust, Turbulence, WindConfig, WindField};

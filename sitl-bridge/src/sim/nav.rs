@@ -24,12 +24,29 @@
 
 use super::copter::RigidBodyState;
 use super::gps::{GpsEvent, GpsFix};
-use crate::control::NavState;
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use std::collections::VecDeque;
+
+/// The navigation estimate (what an EKF would give), not necessarily the true
+/// state: the flight controller's and the autopilot's view of the vehicle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NavState {
+    /// Position, metres, local NED from home.
+    pub pos_ned_m: Vector3<f64>,
+    /// Velocity, m/s, NED.
+    pub vel_ned_mps: Vector3<f64>,
+    /// Attitude, body FRD → NED.
+    pub att: UnitQuaternion<f64>,
+    /// Body rates, rad/s, FRD.
+    pub rate_frd_radps: Vector3<f64>,
+    /// Acceleration, m/s², NED (what the EKF's corrected accelerometers give).
+    pub accel_ned_mss: Vector3<f64>,
+    /// True when the vehicle rests on the ground.
+    pub landed: bool,
+}
 
 /// Where the controller's navigation comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -16,9 +16,9 @@ use super::gps::{
     GpsCommonMode, GpsFix, GpsGlitch, GpsPreset, GpsReceiver, MarkovSpec, default_common_mode,
     rtk_common_mode,
 };
+use super::nav::NavState;
 use super::nav::{NavFilter, NavSource};
 use super::wind::{Turbulence, WindConfig, WindField};
-use crate::control::NavState;
 use nalgebra::Vector3;
 use rf_model::geo::GeoPoint;
 

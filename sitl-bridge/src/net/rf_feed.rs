@@ -5,9 +5,9 @@ use std::sync::Arc;
 
 use rf_model::frontend::{self, ArrayFrame, BeaconSettings, LinkCounts, Message};
 
-use super::config::{InterfererWaveform, RfConfig, RfConfigError};
-use super::port::{RfEvent, RfPortError, RfPorts};
-use super::synth::{FrameSynth, Receiver, Transmitter, TxWaveform};
+use super::rf_port::{RfEvent, RfPortError, RfPorts};
+use crate::rf::config::{InterfererWaveform, RfConfig, RfConfigError};
+use crate::rf::synth::{FrameSynth, Receiver, Transmitter, TxWaveform};
 use crate::world::World;
 
 /// The RF feed could not start.

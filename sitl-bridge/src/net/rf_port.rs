@@ -18,7 +18,7 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{mpsc, watch};
 
-use crate::net::endpoint::INSTANCE_STRIDE;
+use super::endpoint::INSTANCE_STRIDE;
 
 /// Encoded array frames queued per port before new ones are dropped.
 const SEND_QUEUE: usize = 4;
