@@ -523,11 +523,7 @@ struct FileCx<'a> {
 
 impl FileCx<'_> {
     fn line(&self, offset: usize) -> usize {
-        self.text[..offset.min(self.text.len())]
-            .bytes()
-            .filter(|&b| b == b'\n')
-            .count()
-            + 1
+        rf_model::textpos::line(self.text, offset)
     }
 
     fn err(&self, key: &str, offset: usize, value: String, expected: &str) -> ConfigError {

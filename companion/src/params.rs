@@ -558,10 +558,9 @@ impl Params {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
-        let line_of = |offset: usize| text[..offset.min(text.len())].matches('\n').count() + 1;
         let mut params = Self::new();
         for (key, value) in &table {
-            let line = line_of(key.span().start);
+            let line = rf_model::textpos::line(text, key.span().start);
             let name = key.get_ref();
             if Self::index_of(name).is_none() {
                 return Err(ParamError::UnknownKey {

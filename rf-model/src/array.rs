@@ -236,10 +236,7 @@ const LEN_WL: (f64, f64) = (1.0e-3, 1000.0);
 
 impl Ctx<'_> {
     fn line_col(&self, offset: usize) -> (usize, usize) {
-        let before = &self.text[..offset.min(self.text.len())];
-        let line = before.matches('\n').count() + 1;
-        let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
-        (line, column)
+        crate::textpos::line_col(self.text, offset)
     }
 
     fn line(&self, span: Range<usize>) -> usize {

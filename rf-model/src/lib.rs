@@ -22,6 +22,7 @@ pub mod geometry;
 pub mod ifc;
 pub mod sigmf;
 pub mod synth;
+pub mod textpos;
 
 pub use array::{ConfigError, load_airframe_array, parse_airframe_array};
 pub use crb::{

@@ -569,8 +569,7 @@ struct Ctx<'a> {
 
 impl Ctx<'_> {
     fn line_of(&self, span: Range<usize>) -> usize {
-        let end = span.start.min(self.text.len());
-        self.text[..end].bytes().filter(|b| *b == b'\n').count() + 1
+        rf_model::textpos::line(self.text, span.start)
     }
 
     fn value_err<T: fmt::Display>(

@@ -12,6 +12,7 @@
 //! front/back pair, yaw from the CW/CCW imbalance times the torque coefficient k).
 
 use nalgebra::{Matrix3, Vector3};
+use rf_model::textpos::line as line_of;
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -211,15 +212,6 @@ struct RawBattery {
     internal_resistance_ohm: Num,
     avionics_current_a: Num,
     power_efficiency: Num,
-}
-
-/// Line (1-based) of a byte offset in `text`.
-fn line_of(text: &str, offset: usize) -> usize {
-    text.as_bytes()[..offset.min(text.len())]
-        .iter()
-        .filter(|&&b| b == b'\n')
-        .count()
-        + 1
 }
 
 struct Checker<'a> {
