@@ -14,11 +14,11 @@ use std::net::{IpAddr, SocketAddr, TcpListener as StdListener, UdpSocket as StdU
 use std::sync::Arc;
 use std::sync::mpsc as std_mpsc;
 
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::net::{TcpListener, TcpStream, UdpSocket};
+use tokio::net::{TcpListener, UdpSocket};
 use tokio::sync::{mpsc, watch};
 
 use super::frame::{DecodeStats, Frame, FrameDecoder};
+use super::serve::{Session, serve};
 pub use crate::autopilot::{CHAN_COMPANION, CHAN_GCS, Chan, NUM_CHANS};
 
 /// Port offsets from the vehicle's base (5760 + 10·i): SERIAL0 and SERIAL2.
@@ -213,7 +213,12 @@ impl Endpoints {
                         side: side_name(chan),
                         source,
                     })?;
-                runtime.spawn(port.run(listener, rx));
+                let client = TcpClient {
+                    port,
+                    decoder: FrameDecoder::new(),
+                    undecodable: 0,
+                };
+                runtime.spawn(serve(listener, rx, shutdown_rx.clone(), client));
             }
             let [gcs, companion]: [mpsc::Sender<Arc<[u8]>>; NUM_CHANS] = txs
                 .try_into()
@@ -326,37 +331,7 @@ struct Port {
     shutdown: watch::Receiver<bool>,
 }
 
-/// How a client session ended.
-enum SessionEnd {
-    /// The client left or the connection failed: serve the next one.
-    ClientGone,
-    /// The bridge is shutting down.
-    Shutdown,
-}
-
 impl Port {
-    async fn run(mut self, listener: TcpListener, mut rx: mpsc::Receiver<Arc<[u8]>>) {
-        loop {
-            tokio::select! {
-                accepted = listener.accept() => match accepted {
-                    Ok((stream, peer)) => {
-                        if let SessionEnd::Shutdown = self.session(stream, peer, &mut rx).await {
-                            return;
-                        }
-                    }
-                    Err(e) => {
-                        tracing::warn!(vehicle = self.vehicle, chan = self.chan, "accept failed: {e}");
-                        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
-                    }
-                },
-                // Nobody connected: what the vehicle sends is lost, as on an
-                // unplugged serial port.
-                out = rx.recv() => if out.is_none() { return },
-                _ = self.shutdown.changed() => return,
-            }
-        }
-    }
-
     /// The UDP mirror of a GCS port: sends every queued frame to `dest` and
     /// hands what arrives on the socket to the world as GCS-port frames.
     async fn run_udp(
@@ -413,70 +388,57 @@ impl Port {
         }
         true
     }
+}
 
-    async fn session(
-        &mut self,
-        stream: TcpStream,
-        peer: SocketAddr,
-        rx: &mut mpsc::Receiver<Arc<[u8]>>,
-    ) -> SessionEnd {
-        let _ = stream.set_nodelay(true);
-        // Frames queued before this client came are not its business.
-        while rx.try_recv().is_ok() {}
-        tracing::info!(vehicle = self.vehicle, chan = self.chan, %peer, "client connected");
-        let _ = self.events.send(PortEvent::Connected {
-            vehicle: self.vehicle,
-            chan: self.chan,
+/// One TCP client of a port (the accept and session loops are [`super::serve`]'s).
+struct TcpClient {
+    port: Port,
+    decoder: FrameDecoder,
+    undecodable: u64,
+}
+
+impl Session for TcpClient {
+    fn connected(&mut self, peer: SocketAddr) {
+        let p = &self.port;
+        tracing::info!(vehicle = p.vehicle, chan = p.chan, %peer, "client connected");
+        let _ = p.events.send(PortEvent::Connected {
+            vehicle: p.vehicle,
+            chan: p.chan,
             peer,
         });
-        let (mut rd, mut wr) = stream.into_split();
-        let mut decoder = FrameDecoder::new();
-        let mut buf = vec![0u8; 8192];
-        let mut out = Vec::with_capacity(8192);
-        let mut undecodable = 0;
-        let end = loop {
-            tokio::select! {
-                n = rd.read(&mut buf) => match n {
-                    Ok(0) | Err(_) => break SessionEnd::ClientGone,
-                    Ok(n) => {
-                        self.forward(&mut decoder, &buf[..n], &mut undecodable);
-                    }
-                },
-                msg = rx.recv() => match msg {
-                    Some(first) => {
-                        // Write what is queued in one go.
-                        out.clear();
-                        out.extend_from_slice(&first);
-                        while out.len() < 64 * 1024 {
-                            match rx.try_recv() {
-                                Ok(m) => out.extend_from_slice(&m),
-                                Err(_) => break,
-                            }
-                        }
-                        if wr.write_all(&out).await.is_err() {
-                            break SessionEnd::ClientGone;
-                        }
-                    }
-                    None => break SessionEnd::Shutdown,
-                },
-                _ = self.shutdown.changed() => break SessionEnd::Shutdown,
-            }
-        };
-        let stats = decoder.stats();
+        self.decoder = FrameDecoder::new();
+        self.undecodable = 0;
+    }
+
+    fn received(&mut self, bytes: &[u8]) {
+        self.port
+            .forward(&mut self.decoder, bytes, &mut self.undecodable);
+    }
+
+    fn left(&mut self, peer: SocketAddr) {
+        let p = &self.port;
+        let stats = self.decoder.stats();
         tracing::info!(
-            vehicle = self.vehicle,
-            chan = self.chan,
+            vehicle = p.vehicle,
+            chan = p.chan,
             %peer,
             frames = stats.frames,
             bad_frames = stats.bad_frames(),
             "client left"
         );
-        let _ = self.events.send(PortEvent::Disconnected {
-            vehicle: self.vehicle,
-            chan: self.chan,
+        let _ = p.events.send(PortEvent::Disconnected {
+            vehicle: p.vehicle,
+            chan: p.chan,
             peer,
             stats,
         });
-        end
+    }
+
+    fn accept_failed(&self, e: &io::Error) {
+        tracing::warn!(
+            vehicle = self.port.vehicle,
+            chan = self.port.chan,
+            "accept failed: {e}"
+        );
     }
 }

@@ -13,6 +13,8 @@
 //!   into the world, acknowledgements for lockstep, counts of what was refused.
 //! - [`radio`]: the radio medium (modem ports 5768 + 10·i, the ground station on
 //!   UDP 14550): range, latency and loss per link.
+//! - [`serve`]: the accept and session loops every listening port shares (one
+//!   client at a time).
 //! - [`routing`]: ArduPilot's `MAVLink_routing` rules.
 //! - [`tlog`]: telemetry logs.
 
@@ -23,6 +25,7 @@ pub mod radio;
 pub mod rf_feed;
 pub mod rf_port;
 pub mod routing;
+pub mod serve;
 pub mod tlog;
 
 pub use endpoint::{EndpointConfig, EndpointError, Endpoints, PortEvent, VehiclePorts};

@@ -14,11 +14,11 @@ use std::sync::Arc;
 use std::sync::mpsc as std_mpsc;
 
 use rf_model::frontend::{DecodeStats, Decoder, FrameError, Message};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::net::{TcpListener, TcpStream};
+use tokio::net::TcpListener;
 use tokio::sync::{mpsc, watch};
 
 use super::endpoint::INSTANCE_STRIDE;
+use super::serve::{Session, serve};
 
 /// Encoded array frames queued per port before new ones are dropped.
 const SEND_QUEUE: usize = 4;
@@ -134,9 +134,10 @@ impl RfPorts {
             let port = Port {
                 vehicle,
                 events: event_tx.clone(),
-                shutdown: shutdown_rx.clone(),
+                decoder: Decoder::new(),
+                peer: None,
             };
-            runtime.spawn(port.run(listener, rx));
+            runtime.spawn(serve(listener, rx, shutdown_rx.clone(), port));
             addrs.push(addr);
             senders.push(tx);
         }
@@ -179,94 +180,60 @@ impl Drop for RfPorts {
     }
 }
 
+/// One vehicle's RF port (the accept and session loops are [`super::serve`]'s).
 struct Port {
     vehicle: usize,
     events: std_mpsc::Sender<RfEvent>,
-    shutdown: watch::Receiver<bool>,
+    decoder: Decoder,
+    /// The client being served.
+    peer: Option<SocketAddr>,
 }
 
-impl Port {
-    async fn run(mut self, listener: TcpListener, mut rx: mpsc::Receiver<Arc<[u8]>>) {
-        loop {
-            tokio::select! {
-                accepted = listener.accept() => match accepted {
-                    Ok((stream, peer)) => {
-                        if !self.session(stream, peer, &mut rx).await {
-                            return;
-                        }
-                    }
-                    Err(e) => {
-                        tracing::warn!(vehicle = self.vehicle, "RF port: accept failed: {e}");
-                        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
-                    }
-                },
-                // Nobody connected: frames are not made for an empty port, but
-                // one queued as a client left is dropped here.
-                out = rx.recv() => if out.is_none() { return },
-                _ = self.shutdown.changed() => return,
-            }
-        }
-    }
-
-    /// Serves one client; false when the bridge is shutting down.
-    async fn session(
-        &mut self,
-        stream: TcpStream,
-        peer: SocketAddr,
-        rx: &mut mpsc::Receiver<Arc<[u8]>>,
-    ) -> bool {
-        let _ = stream.set_nodelay(true);
-        while rx.try_recv().is_ok() {}
+impl Session for Port {
+    fn connected(&mut self, peer: SocketAddr) {
         tracing::info!(vehicle = self.vehicle, %peer, "RF client connected");
         let _ = self.events.send(RfEvent::Connected {
             vehicle: self.vehicle,
             peer,
         });
-        let (mut rd, mut wr) = stream.into_split();
-        let mut decoder = Decoder::new();
-        let mut buf = vec![0u8; 4096];
-        let keep_serving = loop {
-            tokio::select! {
-                n = rd.read(&mut buf) => match n {
-                    Ok(0) | Err(_) => break true,
-                    Ok(n) => {
-                        decoder.push(&buf[..n]);
-                        while let Some(result) = decoder.next_message() {
-                            let ev = match result {
-                                Ok(msg) => RfEvent::Message { vehicle: self.vehicle, msg },
-                                Err(error) => {
-                                    tracing::warn!(
-                                        vehicle = self.vehicle,
-                                        %peer,
-                                        "RF port: refused a frame from the companion: {error}"
-                                    );
-                                    RfEvent::Refused { vehicle: self.vehicle, error }
-                                }
-                            };
-                            if self.events.send(ev).is_err() {
-                                break;
-                            }
-                        }
-                    }
+        self.decoder = Decoder::new();
+        self.peer = Some(peer);
+    }
+
+    fn received(&mut self, bytes: &[u8]) {
+        self.decoder.push(bytes);
+        while let Some(result) = self.decoder.next_message() {
+            let ev = match result {
+                Ok(msg) => RfEvent::Message {
+                    vehicle: self.vehicle,
+                    msg,
                 },
-                frame = rx.recv() => match frame {
-                    Some(bytes) => {
-                        if wr.write_all(&bytes).await.is_err() {
-                            break true;
-                        }
+                Err(error) => {
+                    tracing::warn!(
+                        vehicle = self.vehicle,
+                        peer = ?self.peer,
+                        "RF port: refused a frame from the companion: {error}"
+                    );
+                    RfEvent::Refused {
+                        vehicle: self.vehicle,
+                        error,
                     }
-                    None => break false,
-                },
-                _ = self.shutdown.changed() => break false,
+                }
+            };
+            if self.events.send(ev).is_err() {
+                break;
             }
-        };
-        let stats = decoder.stats();
-        let truncated = decoder.buffered() > 0;
+        }
+    }
+
+    fn left(&mut self, peer: SocketAddr) {
+        let stats = self.decoder.stats();
+        let truncated = self.decoder.buffered() > 0;
         if truncated {
             tracing::warn!(
                 vehicle = self.vehicle,
                 %peer,
-                bytes = decoder.buffered(),
+                bytes = self.decoder.buffered(),
                 "RF port: the companion left in the middle of a frame"
             );
         }
@@ -284,6 +251,9 @@ impl Port {
             stats,
             truncated,
         });
-        keep_serving
+    }
+
+    fn accept_failed(&self, e: &io::Error) {
+        tracing::warn!(vehicle = self.vehicle, "RF port: accept failed: {e}");
     }
 }
