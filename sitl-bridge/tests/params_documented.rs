@@ -1,10 +1,11 @@
-//! The autopilot parameter table in sitl-bridge/README.md is the one the bridge's
-//! autopilot serves (`AUTOPILOT_PARAMS`; the flight controller's are listed by
-//! `param_defs()`): every parameter, and only those, with its unit, range and
-//! default. A parameter added, retuned or moved in the code without its line in
-//! the README (or the other way round) fails here.
+//! The parameter tables in sitl-bridge/README.md are the ones the bridge serves:
+//! the autopilot's own (`AUTOPILOT_PARAMS`) and the flight controller's
+//! (`ControlParams::param_defs()`), every parameter and only those, with its unit,
+//! range and default. A parameter added, retuned or moved in the code without its
+//! line in the README (or the other way round) fails here.
 
 use sitl_bridge::autopilot::params::AUTOPILOT_PARAMS;
+use sitl_bridge::control::ControlParams;
 
 /// A documented parameter: name, unit, min, max, and the default when the table
 /// gives a number.
@@ -39,14 +40,15 @@ fn nth(cell: &str, i: usize, n: usize) -> &str {
     if parts.len() == n { parts[i] } else { cell }
 }
 
-fn documented() -> Vec<Row> {
+/// The rows of the README table whose header starts with `header`.
+fn documented(header: &str) -> Vec<Row> {
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md"))
         .expect("sitl-bridge/README.md");
     let mut lines = text.lines();
     lines
         .by_ref()
-        .find(|l| l.starts_with("| name | unit | range | default | meaning |"))
-        .expect("the README's autopilot parameter table");
+        .find(|l| l.starts_with(header))
+        .unwrap_or_else(|| panic!("no README table headed `{header}`"));
     let mut rows = Vec::new();
     for line in lines.skip(1).take_while(|l| l.starts_with('|')) {
         let cells: Vec<&str> = line.trim_matches('|').split('|').map(str::trim).collect();
@@ -78,7 +80,7 @@ fn documented() -> Vec<Row> {
 
 #[test]
 fn the_documented_autopilot_parameters_are_the_ones_served() {
-    let doc = documented();
+    let doc = documented("| name | unit | range | default | meaning |");
     let mut doc_names: Vec<&str> = doc.iter().map(|r| r.name.as_str()).collect();
     let mut code_names: Vec<&str> = AUTOPILOT_PARAMS.iter().map(|d| d.name).collect();
     doc_names.sort_unstable();
@@ -96,5 +98,39 @@ fn the_documented_autopilot_parameters_are_the_ones_served() {
             default: row.default.map(|_| d.default),
         };
         assert_eq!(row, &want, "README row vs AUTOPILOT_PARAMS for {}", d.name);
+    }
+}
+
+#[test]
+fn the_documented_controller_parameters_are_the_ones_served() {
+    let doc = documented("| controller parameter | unit | range | default | meaning |");
+    let defs = ControlParams::param_defs();
+    let mut doc_names: Vec<&str> = doc.iter().map(|r| r.name.as_str()).collect();
+    let mut code_names: Vec<&str> = defs.iter().map(|d| d.name).collect();
+    doc_names.sort_unstable();
+    code_names.sort_unstable();
+    assert_eq!(
+        doc_names, code_names,
+        "controller parameters documented vs served"
+    );
+    for d in defs {
+        let row = doc.iter().find(|r| r.name == d.name).expect("documented");
+        let want = Row {
+            name: d.name.to_string(),
+            unit: d.unit.to_string(),
+            min: f64::from(d.min),
+            max: f64::from(d.max),
+            default: Some(f64::from(d.default)),
+        };
+        // The README writes numbers as printed (%g); compare at f32 precision.
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-6 * b.abs().max(1.0);
+        assert!(
+            row.name == want.name
+                && row.unit == want.unit
+                && close(row.min, want.min)
+                && close(row.max, want.max)
+                && row.default.is_some_and(|x| close(x, f64::from(d.default))),
+            "README row {row:?} vs param_defs() {want:?}"
+        );
     }
 }
