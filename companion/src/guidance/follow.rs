@@ -598,114 +598,143 @@ impl Guidance {
         let atcc_fresh = self
             .atcc_heard_s
             .is_some_and(|t| now_s - t <= self.cfg.follow_timeout_s);
-        let fix_range;
-        if atcc_fresh {
-            let then = self.leader_at(&frame, &leader, fix.time_s);
-            let r_gps = then.ned_m - at.ned_m;
-            let Some(fused) = self.fuse(&fix, &at.att, rho_rssi, &r_gps) else {
-                self.counters.doa_outliers += 1;
-                self.rejected_s = Some(now_s);
-                return;
-            };
-            // Every fix counts towards the consistency, the refused ones too.
-            let consistent = self.consistent_after(fused.nis, fix.time_s);
-            if fused.nis > self.cfg.fusion_gate_chi2 {
-                self.counters.doa_outliers += 1;
-                self.rejected_s = Some(now_s);
-                return;
-            }
-            if !consistent {
-                self.counters.doa_inconsistent += 1;
-                self.rejected_s = Some(now_s);
-                return;
-            }
-            let r_doa = fused.r_ned_m;
-            let rho = u.dot(&r_doa);
-            fix_range = rho;
-            // The relative vector, predicted over the frame gap by the relative
-            // velocity (small in formation) and low-passed.
-            let v_rel = then.vel_ned_mps - at.vel_ned_mps;
-            if let Some(f) = self.rel
-                && now_s - f.at_s <= self.cfg.doa_max_age_s
-            {
-                let predicted = f.r_ned_m + v_rel * (fix.time_s - f.fix_time_s);
-                if !self.bearing_consistent(&u, &predicted) {
-                    return;
-                }
-            }
-            let r = match self.rel {
-                Some(f) if now_s - f.at_s <= self.cfg.doa_max_age_s => {
-                    let dt = fix.time_s - f.fix_time_s;
-                    let predicted = f.r_ned_m + v_rel * dt;
-                    predicted + low_pass_gain(dt, self.cfg.doa_filter_tau_s) * (r_doa - predicted)
-                }
-                _ => r_doa,
-            };
-            self.rel = Some(RelFilter {
-                r_ned_m: r,
-                cov_ned_m2: fused.cov_ned_m2,
-                fix_time_s: fix.time_s,
-                at_s: now_s,
-            });
-            let c_raw = r_doa - r_gps;
-            let c = match self.corr {
-                Some(c) if now_s - c.at_s <= self.cfg.doa_max_age_s => {
-                    let alpha = low_pass_gain(fix.time_s - c.fix_time_s, self.cfg.correction_tau_s);
-                    c.c_ned_m + alpha * (c_raw - c.c_ned_m)
-                }
-                _ => c_raw,
-            };
-            self.corr = Some(Correction {
-                c_ned_m: c,
-                fix_time_s: fix.time_s,
-                at_s: now_s,
-            });
-            // Keep the array-only estimate warm for a radio outage.
-            self.doa_leader = Some(DoaLeader {
-                ned_m: at.ned_m + r,
-                vel_ned_mps: then.vel_ned_mps,
-                fix_time_s: fix.time_s,
-            });
+        let accepted = if atcc_fresh {
+            self.fuse_fix(&fix, &at, &leader, &frame, &u, rho_rssi, now_s)
         } else {
-            if !(rho_rssi.is_finite() && rho_rssi > 0.0) {
-                self.counters.doa_refused += 1;
-                return;
-            }
-            fix_range = rho_rssi;
-            let raw = at.ned_m + rho_rssi * u;
-            if let Some(d) = self.doa_leader
-                && fix.time_s > d.fix_time_s
-            {
-                let predicted = d.ned_m + d.vel_ned_mps * (fix.time_s - d.fix_time_s) - at.ned_m;
-                if !self.bearing_consistent(&u, &predicted) {
-                    return;
-                }
-            }
-            self.doa_leader = Some(match self.doa_leader {
-                Some(d) if fix.time_s > d.fix_time_s => {
-                    let dt = fix.time_s - d.fix_time_s;
-                    let predicted = d.ned_m + d.vel_ned_mps * dt;
-                    let alpha = low_pass_gain(dt, self.cfg.doa_filter_tau_s);
-                    let ned_m = predicted + alpha * (raw - predicted);
-                    let beta = low_pass_gain(dt, DOA_VEL_TAU_S);
-                    let vel_raw = (ned_m - d.ned_m) / dt;
-                    DoaLeader {
-                        ned_m,
-                        vel_ned_mps: d.vel_ned_mps + beta * (vel_raw - d.vel_ned_mps),
-                        fix_time_s: fix.time_s,
-                    }
-                }
-                _ => DoaLeader {
-                    ned_m: raw,
-                    vel_ned_mps: Vector3::zeros(),
-                    fix_time_s: fix.time_s,
-                },
-            });
-        }
+            self.array_only_fix(&fix, &at, &u, rho_rssi)
+        };
+        let Some(fix_range) = accepted else { return };
         self.counters.doa_accepted += 1;
         self.fix_range_m = Some(fix_range);
         self.last_fix_s = Some(fix.time_s);
         self.doa_seen_s = Some(now_s);
+    }
+
+    /// A fix with the leader's ATCC fresh: fused with the radioed GPS vector
+    /// (gated, checked for consistency), then the relative filter and the GPS
+    /// correction updated. The range along the bearing when accepted.
+    #[allow(clippy::too_many_arguments)]
+    fn fuse_fix(
+        &mut self,
+        fix: &DoaFix,
+        at: &OwnSample,
+        leader: &LeaderTrack,
+        frame: &LocalFrame,
+        u: &Vector3<f64>,
+        rho_rssi: f64,
+        now_s: f64,
+    ) -> Option<f64> {
+        let then = self.leader_at(frame, leader, fix.time_s);
+        let r_gps = then.ned_m - at.ned_m;
+        let Some(fused) = self.fuse(fix, &at.att, rho_rssi, &r_gps) else {
+            self.counters.doa_outliers += 1;
+            self.rejected_s = Some(now_s);
+            return None;
+        };
+        // Every fix counts towards the consistency, the refused ones too.
+        let consistent = self.consistent_after(fused.nis, fix.time_s);
+        if fused.nis > self.cfg.fusion_gate_chi2 {
+            self.counters.doa_outliers += 1;
+            self.rejected_s = Some(now_s);
+            return None;
+        }
+        if !consistent {
+            self.counters.doa_inconsistent += 1;
+            self.rejected_s = Some(now_s);
+            return None;
+        }
+        let r_doa = fused.r_ned_m;
+        let rho = u.dot(&r_doa);
+        // The relative vector, predicted over the frame gap by the relative
+        // velocity (small in formation) and low-passed.
+        let v_rel = then.vel_ned_mps - at.vel_ned_mps;
+        if let Some(f) = self.rel
+            && now_s - f.at_s <= self.cfg.doa_max_age_s
+        {
+            let predicted = f.r_ned_m + v_rel * (fix.time_s - f.fix_time_s);
+            if !self.bearing_consistent(u, &predicted) {
+                return None;
+            }
+        }
+        let r = match self.rel {
+            Some(f) if now_s - f.at_s <= self.cfg.doa_max_age_s => {
+                let dt = fix.time_s - f.fix_time_s;
+                let predicted = f.r_ned_m + v_rel * dt;
+                predicted + low_pass_gain(dt, self.cfg.doa_filter_tau_s) * (r_doa - predicted)
+            }
+            _ => r_doa,
+        };
+        self.rel = Some(RelFilter {
+            r_ned_m: r,
+            cov_ned_m2: fused.cov_ned_m2,
+            fix_time_s: fix.time_s,
+            at_s: now_s,
+        });
+        let c_raw = r_doa - r_gps;
+        let c = match self.corr {
+            Some(c) if now_s - c.at_s <= self.cfg.doa_max_age_s => {
+                let alpha = low_pass_gain(fix.time_s - c.fix_time_s, self.cfg.correction_tau_s);
+                c.c_ned_m + alpha * (c_raw - c.c_ned_m)
+            }
+            _ => c_raw,
+        };
+        self.corr = Some(Correction {
+            c_ned_m: c,
+            fix_time_s: fix.time_s,
+            at_s: now_s,
+        });
+        // Keep the array-only estimate warm for a radio outage.
+        self.doa_leader = Some(DoaLeader {
+            ned_m: at.ned_m + r,
+            vel_ned_mps: then.vel_ned_mps,
+            fix_time_s: fix.time_s,
+        });
+        Some(rho)
+    }
+
+    /// A fix without a fresh ATCC: the array alone (bearing and range from the
+    /// received power) keeps the leader's estimate. The range when accepted.
+    fn array_only_fix(
+        &mut self,
+        fix: &DoaFix,
+        at: &OwnSample,
+        u: &Vector3<f64>,
+        rho_rssi: f64,
+    ) -> Option<f64> {
+        if !(rho_rssi.is_finite() && rho_rssi > 0.0) {
+            self.counters.doa_refused += 1;
+            return None;
+        }
+        let raw = at.ned_m + rho_rssi * u;
+        if let Some(d) = self.doa_leader
+            && fix.time_s > d.fix_time_s
+        {
+            let predicted = d.ned_m + d.vel_ned_mps * (fix.time_s - d.fix_time_s) - at.ned_m;
+            if !self.bearing_consistent(u, &predicted) {
+                return None;
+            }
+        }
+        self.doa_leader = Some(match self.doa_leader {
+            Some(d) if fix.time_s > d.fix_time_s => {
+                let dt = fix.time_s - d.fix_time_s;
+                let predicted = d.ned_m + d.vel_ned_mps * dt;
+                let alpha = low_pass_gain(dt, self.cfg.doa_filter_tau_s);
+                let ned_m = predicted + alpha * (raw - predicted);
+                let beta = low_pass_gain(dt, DOA_VEL_TAU_S);
+                let vel_raw = (ned_m - d.ned_m) / dt;
+                DoaLeader {
+                    ned_m,
+                    vel_ned_mps: d.vel_ned_mps + beta * (vel_raw - d.vel_ned_mps),
+                    fix_time_s: fix.time_s,
+                }
+            }
+            _ => DoaLeader {
+                ned_m: raw,
+                vel_ned_mps: Vector3::zeros(),
+                fix_time_s: fix.time_s,
+            },
+        });
+        Some(rho_rssi)
     }
 
     /// The innovation gate on the bearing: a fix more than `doa_gate_deg` off the
