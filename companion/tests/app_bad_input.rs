@@ -6,64 +6,30 @@
 mod app_common;
 
 use std::io::{Read, Write};
-use std::net::TcpListener;
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use app_common::{Kill, accept, autopilot_heartbeat};
-use rf_model::frontend::{self, ArrayFrame, Decoder, LinkCounts, Message};
-use rf_model::{
-    ArrayGeometry, Cf32, Direction, IfcId, Noise, Source, SynthConfig, Waveform, synthesize,
-};
+use app_common::{Started, autopilot_heartbeat, encode_frame, leader_samples, start_companion};
+use rf_model::Cf32;
+use rf_model::frontend::{Decoder, Message};
 
 fn array_frame(seq: u32, lockstep: bool, nan: bool) -> Vec<u8> {
-    let array = ArrayGeometry::default_airframe();
-    let src = [Source::new(
-        Direction::new(135.0, 0.0),
-        -50.0,
-        Waveform::Ifc {
-            id: IfcId::SWARM_LEADER,
-        },
-    )];
-    let cfg = SynthConfig::new(2.0e6, 1.0e6, Noise::PowerDbm(-105.0));
-    let mut samples = synthesize(&array, &src, &cfg, 256, u64::from(seq)).expect("synthesis");
+    let mut samples = leader_samples(seq);
     if nan {
         samples[(3, 7)] = Cf32::new(f32::NAN, 0.0);
     }
-    frontend::encode(&Message::Array(ArrayFrame {
-        seq,
-        time_us: u64::from(seq) * 20_000,
-        sample_rate_hz: 2.0e6,
-        freq_hz: array.freq_hz,
-        lockstep,
-        sent: LinkCounts::default(),
-        samples,
-    }))
+    encode_frame(seq, u64::from(seq) * 20_000, lockstep, samples)
 }
 
 #[test]
 fn bad_rf_frames_and_mavlink_garbage_are_counted_and_a_good_frame_is_acknowledged() {
-    let ap = TcpListener::bind("127.0.0.1:0").expect("bind");
-    let rf = TcpListener::bind("127.0.0.1:0").expect("bind");
     let dir = std::env::temp_dir().join(format!("companion-app-bad-input-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
-    let log_path = dir.join("companion.log");
-    let child = Command::new(env!("CARGO_BIN_EXE_companion"))
-        .args(["run", "--sysid", "1", "--ifc", "2.1", "--radio", "none"])
-        .arg("--autopilot")
-        .arg(format!("tcp:{}", ap.local_addr().expect("addr")))
-        .arg("--rf")
-        .arg(format!("tcp:{}", rf.local_addr().expect("addr")))
-        .arg("--params-file")
-        .arg(dir.join("p.toml"))
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&log_path).expect("log"))
-        .spawn()
-        .expect("start companion");
-    let mut child = Kill(child);
-    let mut ap_sock = accept(&ap, Duration::from_secs(10));
-    let mut rf_sock = accept(&rf, Duration::from_secs(10));
+    let Started {
+        mut child,
+        ap: mut ap_sock,
+        rf: mut rf_sock,
+        log: log_path,
+    } = start_companion(&dir, 1, &[]);
 
     // Autopilot side: a heartbeat, garbage, a frame with a broken checksum, a heartbeat.
     ap_sock.write_all(&autopilot_heartbeat(0)).expect("write");

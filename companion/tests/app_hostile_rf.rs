@@ -9,37 +9,17 @@
 mod app_common;
 
 use std::io::{Read, Write};
-use std::net::{TcpListener, TcpStream};
-use std::process::{Command, Stdio};
+use std::net::TcpStream;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
-use app_common::{Kill, accept, autopilot_heartbeat};
-use rf_model::frontend::{self, ArrayFrame, Decoder, LinkCounts, MAGIC, Message, VERSION};
-use rf_model::{ArrayGeometry, Direction, IfcId, Noise, Source, SynthConfig, Waveform, synthesize};
+use app_common::{Started, autopilot_heartbeat, encode_frame, leader_samples, start_companion};
+use rf_model::frontend::{Decoder, MAGIC, Message, VERSION};
 
 /// A lockstep frame of the default array, 20 ms of frame time per seq.
 fn array_frame(seq: u32, time_us: u64) -> Vec<u8> {
-    let array = ArrayGeometry::default_airframe();
-    let src = [Source::new(
-        Direction::new(135.0, 0.0),
-        -50.0,
-        Waveform::Ifc {
-            id: IfcId::SWARM_LEADER,
-        },
-    )];
-    let cfg = SynthConfig::new(2.0e6, 1.0e6, Noise::PowerDbm(-105.0));
-    let samples = synthesize(&array, &src, &cfg, 256, u64::from(seq)).expect("synthesis");
-    frontend::encode(&Message::Array(ArrayFrame {
-        seq,
-        time_us,
-        sample_rate_hz: 2.0e6,
-        freq_hz: array.freq_hz,
-        lockstep: true,
-        sent: LinkCounts::default(),
-        samples,
-    }))
+    encode_frame(seq, time_us, true, leader_samples(seq))
 }
 
 fn header(kind: u8, len: u32) -> Vec<u8> {
@@ -120,27 +100,14 @@ fn count_heartbeats(mut s: TcpStream, count: Arc<AtomicUsize>) {
 
 #[test]
 fn hostile_rf_bytes_cost_only_themselves_and_heartbeats_go_on() {
-    let ap = TcpListener::bind("127.0.0.1:0").expect("bind");
-    let rf = TcpListener::bind("127.0.0.1:0").expect("bind");
     let dir = std::env::temp_dir().join(format!("companion-hostile-rf-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
-    let log_path = dir.join("companion.log");
-    let child = Command::new(env!("CARGO_BIN_EXE_companion"))
-        .args(["run", "--sysid", "1", "--ifc", "2.1", "--radio", "none"])
-        .arg("--autopilot")
-        .arg(format!("tcp:{}", ap.local_addr().expect("addr")))
-        .arg("--rf")
-        .arg(format!("tcp:{}", rf.local_addr().expect("addr")))
-        .arg("--params-file")
-        .arg(dir.join("p.toml"))
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&log_path).expect("log"))
-        .spawn()
-        .expect("start companion");
-    let mut child = Kill(child);
-    let mut ap_sock = accept(&ap, Duration::from_secs(10));
-    let mut rf_sock = accept(&rf, Duration::from_secs(10));
+    let Started {
+        mut child,
+        ap: mut ap_sock,
+        rf: mut rf_sock,
+        log: log_path,
+    } = start_companion(&dir, 1, &[]);
     ap_sock.write_all(&autopilot_heartbeat(0)).expect("write");
     let beats = Arc::new(AtomicUsize::new(0));
     {

@@ -7,40 +7,16 @@
 mod app_common;
 
 use std::io::{Read, Write};
-use std::net::TcpListener;
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use app_common::{Kill, accept, autopilot_heartbeat};
-use rf_model::frontend::{self, ArrayFrame, LinkCounts, Message};
-use rf_model::{ArrayGeometry, Direction, IfcId, Noise, Source, SynthConfig, Waveform, synthesize};
+use app_common::{Started, autopilot_heartbeat, encode_frame, leader_samples, start_companion};
 
-/// Free-running frames of the default array (the leader at az 135°), 20 ms of
-/// receiver time per seq, all written at once: a backlog.
+/// Free-running frames (the leader at az 135°), 20 ms of receiver time per seq,
+/// all written at once: a backlog.
 fn backlog(n: u32) -> Vec<u8> {
-    let array = ArrayGeometry::default_airframe();
-    let src = [Source::new(
-        Direction::new(135.0, 0.0),
-        -50.0,
-        Waveform::Ifc {
-            id: IfcId::SWARM_LEADER,
-        },
-    )];
-    let cfg = SynthConfig::new(2.0e6, 1.0e6, Noise::PowerDbm(-105.0));
-    let mut bytes = Vec::new();
-    for seq in 1..=n {
-        let samples = synthesize(&array, &src, &cfg, 256, u64::from(seq)).expect("synthesis");
-        bytes.extend(frontend::encode(&Message::Array(ArrayFrame {
-            seq,
-            time_us: u64::from(seq) * 20_000,
-            sample_rate_hz: 2.0e6,
-            freq_hz: array.freq_hz,
-            lockstep: false,
-            sent: LinkCounts::default(),
-            samples,
-        })));
-    }
-    bytes
+    (1..=n)
+        .flat_map(|seq| encode_frame(seq, u64::from(seq) * 20_000, false, leader_samples(seq)))
+        .collect()
 }
 
 /// The `seq` of every frame in frames.jsonl.
@@ -56,30 +32,16 @@ fn processed(frames: &std::path::Path) -> Vec<u64> {
 #[test]
 fn a_backlog_of_frames_is_skipped_to_the_newest() {
     const N: u32 = 40;
-    let ap = TcpListener::bind("127.0.0.1:0").expect("bind");
-    let rf = TcpListener::bind("127.0.0.1:0").expect("bind");
     let dir = std::env::temp_dir().join(format!("companion-rf-backlog-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("dir");
-    let log_path = dir.join("companion.log");
-    let child = Command::new(env!("CARGO_BIN_EXE_companion"))
-        .args(["run", "--sysid", "2", "--ifc", "2.1", "--radio", "none"])
-        .arg("--autopilot")
-        .arg(format!("tcp:{}", ap.local_addr().expect("addr")))
-        .arg("--rf")
-        .arg(format!("tcp:{}", rf.local_addr().expect("addr")))
-        .arg("--params-file")
-        .arg(dir.join("p.toml"))
-        .arg("--telemetry")
-        .arg(dir.join("telemetry"))
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&log_path).expect("log"))
-        .spawn()
-        .expect("start companion");
-    let mut child = Kill(child);
-    let mut ap_sock = accept(&ap, Duration::from_secs(10));
-    let mut rf_sock = accept(&rf, Duration::from_secs(10));
+    let telemetry = dir.join("telemetry");
+    let Started {
+        mut child,
+        ap: mut ap_sock,
+        rf: mut rf_sock,
+        log: log_path,
+    } = start_companion(&dir, 2, &["--telemetry".as_ref(), telemetry.as_os_str()]);
     ap_sock.write_all(&autopilot_heartbeat(0)).expect("write");
     // Drain what the companion sends the autopilot so its writes never block.
     std::thread::spawn(move || {

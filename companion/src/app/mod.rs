@@ -854,7 +854,7 @@ impl App {
             atcc.ifc,
             sysid,
             self.role.leader,
-            self.leader_sysid(),
+            self.params.leader_sysid(),
         ) {
             Ok(l) => l,
             Err(owner) => {
@@ -1185,7 +1185,7 @@ impl App {
             leader,
             expected_ifc: self.role.leader.map(|l| l.to_string()),
             state: self.last_output.map_or("idle", |o| o.state.name()),
-            guidance: mode_name(self.guidance_mode()),
+            guidance: mode_name(self.params.guidance_mode()),
             fusion: self.last_output.map(|o| o.rel_source.name()),
             setpoint,
             separation: self.last_output.and_then(|o| o.separation),
@@ -1258,7 +1258,7 @@ impl App {
             let now = self.clock.now_s(wall);
             let own = self.own_state(now);
             if let Some(own) = &own
-                && self.guidance_mode() == GuidanceMode::Doa
+                && self.params.guidance_mode() == GuidanceMode::Doa
                 && self.rf.is_none()
             {
                 // No array at all: tell guidance each tick so leader loss is timed.
@@ -1400,16 +1400,6 @@ impl App {
             .map(|(p, _)| f64::from(p.alt - p.relative_alt) / 1000.0)
     }
 
-    /// FOLL_SYSID: the leader's vehicle, if pinned.
-    fn leader_sysid(&self) -> Option<u8> {
-        self.params.leader_sysid()
-    }
-
-    /// FOLL_SP_FRAME.
-    fn setpoint_frame(&self) -> SetpointFrame {
-        self.params.setpoint_frame()
-    }
-
     /// The local frame's origin was set or moved: guidance follows.
     fn anchor(&mut self, o: navstate::Origin) {
         info!(
@@ -1418,7 +1408,7 @@ impl App {
             o.pos.lon_deg,
             o.pos.alt_m,
             o.source.describe(),
-            self.setpoint_frame().name()
+            self.params.setpoint_frame().name()
         );
         self.guidance.set_origin(o.pos);
     }
@@ -1436,7 +1426,7 @@ impl App {
             return;
         }
         self.target_warned_s = Some(now);
-        let frame = self.setpoint_frame();
+        let frame = self.params.setpoint_frame();
         let hint = match (m, frame) {
             (target_check::Mismatch::AccelDropped { .. }, SetpointFrame::GlobalInt) => {
                 " (ArduCopter flies SET_POSITION_TARGET_GLOBAL_INT without its acceleration; FOLL_SP_FRAME 0 sends LOCAL_NED)"
@@ -1482,7 +1472,7 @@ impl App {
         let target_comp = self.vehicle.heartbeat.map_or(1, |h| h.compid);
         let time_boot_ms = (now * 1000.0) as u32;
         let frame = rf_model::geo::LocalFrame::new(origin);
-        let msg = match self.setpoint_frame() {
+        let msg = match self.params.setpoint_frame() {
             SetpointFrame::LocalNed => {
                 setpoint_message_local_ned(&sp, &frame, self.sysid, target_comp, time_boot_ms)
                     .map(MavMessage::SET_POSITION_TARGET_LOCAL_NED)
@@ -1674,10 +1664,6 @@ impl App {
         })
     }
 
-    fn guidance_mode(&self) -> GuidanceMode {
-        self.params.guidance_mode()
-    }
-
     fn send_atcc(&mut self, now: f64) {
         let Some(radio) = &self.radio else { return };
         let Some((p, a)) = self.vehicle.fresh(now) else {
@@ -1697,7 +1683,7 @@ impl App {
             follow: self.role.leader,
             flags: AtccFlags {
                 beacon_on: self.beacon.is_some_and(|b| b.enabled),
-                gps_only: self.guidance_mode() == GuidanceMode::GpsOnly,
+                gps_only: self.params.guidance_mode() == GuidanceMode::GpsOnly,
                 leader_seen: self
                     .last_fix
                     .is_some_and(|f| now - f.time_s <= SEEN_WINDOW_S),

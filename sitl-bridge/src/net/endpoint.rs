@@ -410,7 +410,7 @@ impl Session for TcpClient {
         self.undecodable = 0;
     }
 
-    fn received(&mut self, bytes: &[u8]) {
+    fn received(&mut self, _peer: SocketAddr, bytes: &[u8]) {
         self.port
             .forward(&mut self.decoder, bytes, &mut self.undecodable);
     }

@@ -135,7 +135,6 @@ impl RfPorts {
                 vehicle,
                 events: event_tx.clone(),
                 decoder: Decoder::new(),
-                peer: None,
             };
             runtime.spawn(serve(listener, rx, shutdown_rx.clone(), port));
             addrs.push(addr);
@@ -185,8 +184,6 @@ struct Port {
     vehicle: usize,
     events: std_mpsc::Sender<RfEvent>,
     decoder: Decoder,
-    /// The client being served.
-    peer: Option<SocketAddr>,
 }
 
 impl Session for Port {
@@ -197,10 +194,9 @@ impl Session for Port {
             peer,
         });
         self.decoder = Decoder::new();
-        self.peer = Some(peer);
     }
 
-    fn received(&mut self, bytes: &[u8]) {
+    fn received(&mut self, peer: SocketAddr, bytes: &[u8]) {
         self.decoder.push(bytes);
         while let Some(result) = self.decoder.next_message() {
             let ev = match result {
@@ -211,7 +207,7 @@ impl Session for Port {
                 Err(error) => {
                     tracing::warn!(
                         vehicle = self.vehicle,
-                        peer = ?self.peer,
+                        %peer,
                         "RF port: refused a frame from the companion: {error}"
                     );
                     RfEvent::Refused {

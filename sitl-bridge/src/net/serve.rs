@@ -25,8 +25,8 @@ const READ_BUF: usize = 8192;
 pub trait Session: Send + 'static {
     /// A client connected (start its decoding afresh).
     fn connected(&mut self, peer: SocketAddr);
-    /// Bytes the client sent.
-    fn received(&mut self, bytes: &[u8]);
+    /// Bytes client `peer` sent.
+    fn received(&mut self, peer: SocketAddr, bytes: &[u8]);
     /// The client left, or its connection failed.
     fn left(&mut self, peer: SocketAddr);
     /// `listener.accept()` failed (the port goes on after a short pause).
@@ -82,7 +82,7 @@ async fn one_client<S: Session>(
         tokio::select! {
             n = rd.read(&mut buf) => match n {
                 Ok(0) | Err(_) => break true,
-                Ok(n) => session.received(&buf[..n]),
+                Ok(n) => session.received(peer, &buf[..n]),
             },
             frame = outgoing.recv() => match frame {
                 Some(first) => {
